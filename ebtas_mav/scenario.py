@@ -1,0 +1,409 @@
+"""Scenarios: cruise points with data volumes, ground base stations, UAVs, the geodetic origin and parameters.
+
+A scenario is read from TOML or JSON (same structure), validated field by field, and held as frozen
+dataclasses with numpy views for the planner.  File layout::
+
+    name = "paper-2uav-fig7"
+    c_max = 11                       # optional, default ceil(K/N) + 1
+    [origin]                         # geodetic origin of the local east/north frame
+    lat = 47.397742
+    lon = 8.545594
+    alt_m = 488.0                    # ground altitude AMSL
+    [params]                         # optional overrides of SystemParams fields (and channel_preset)
+    v_max_mps = 20.0
+    [[cruise_points]]
+    id = "s1"
+    east_m = 120.0
+    north_m = 80.0
+    q_mbit = 208.0
+    hover_s = 0.0                    # optional
+    [[gbs]]
+    id = "g1"
+    east_m = 250.0
+    north_m = 250.0
+    [[uavs]]
+    id = "a"
+    start = [0.0, 0.0]               # east, north [m]
+    end = [2000.0, 2000.0]
+    start_id = "sI"                  # optional; ids of the start and end nodes in routes
+    end_id = "sF"
+
+Every error names the file, the field (``cruise_points[7].q_mbit``) and the value.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from .errors import ScenarioError
+from .params import SystemParams
+
+MBIT = 1.0e6
+MIN_POINT_SEPARATION_M = 1.0
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic origin of the local east/north/up frame (WGS84 degrees, ground altitude AMSL in metres)."""
+
+    lat: float
+    lon: float
+    alt_m: float
+
+
+@dataclass(frozen=True)
+class CruisePoint:
+    id: str
+    east_m: float
+    north_m: float
+    q_mbit: float
+    hover_s: float = 0.0
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.east_m, self.north_m])
+
+    @property
+    def q_bits(self) -> float:
+        return self.q_mbit * MBIT
+
+
+@dataclass(frozen=True)
+class GroundStation:
+    id: str
+    east_m: float
+    north_m: float
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.east_m, self.north_m])
+
+
+@dataclass(frozen=True)
+class Uav:
+    id: str
+    start: tuple[float, float]
+    end: tuple[float, float]
+    start_id: str = "sI"
+    end_id: str = "sF"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    cruise_points: tuple[CruisePoint, ...]
+    gbs: tuple[GroundStation, ...]
+    uavs: tuple[Uav, ...]
+    origin: Origin
+    params: SystemParams = field(default_factory=SystemParams)
+    c_max_override: int | None = None
+    description: str = ""
+
+    # ------------------------------------------------------------------ derived views
+    @cached_property
+    def point_xy(self) -> np.ndarray:
+        """Cruise point positions, shape (K, 2) [m]."""
+        return np.array([[p.east_m, p.north_m] for p in self.cruise_points], dtype=float).reshape(-1, 2)
+
+    @cached_property
+    def q_bits(self) -> np.ndarray:
+        """Data volume of each cruise point, shape (K,) [bit]."""
+        return np.array([p.q_bits for p in self.cruise_points], dtype=float)
+
+    @cached_property
+    def gbs_xy(self) -> np.ndarray:
+        """GBS positions, shape (M, 2) [m]."""
+        return np.array([[g.east_m, g.north_m] for g in self.gbs], dtype=float).reshape(-1, 2)
+
+    @cached_property
+    def point_ids(self) -> tuple[str, ...]:
+        return tuple(p.id for p in self.cruise_points)
+
+    @cached_property
+    def _point_index(self) -> dict[str, int]:
+        return {p.id: i for i, p in enumerate(self.cruise_points)}
+
+    def point_index(self, point_id: str) -> int:
+        try:
+            return self._point_index[point_id]
+        except KeyError:
+            raise ScenarioError(f"scenario {self.name!r}: no cruise point with id {point_id!r}") from None
+
+    def point(self, point_id: str) -> CruisePoint:
+        return self.cruise_points[self.point_index(point_id)]
+
+    def uav(self, uav_id: str) -> Uav:
+        for u in self.uavs:
+            if u.id == uav_id:
+                return u
+        raise ScenarioError(f"scenario {self.name!r}: no UAV with id {uav_id!r}")
+
+    def node_xy(self, uav: Uav, node_id: str) -> np.ndarray:
+        """Position of a route node: the UAV's start or end, or a cruise point."""
+        if node_id == uav.start_id:
+            return np.array(uav.start, dtype=float)
+        if node_id == uav.end_id:
+            return np.array(uav.end, dtype=float)
+        return self.point(node_id).xy
+
+    @property
+    def n_points(self) -> int:
+        return len(self.cruise_points)
+
+    @property
+    def n_uavs(self) -> int:
+        return len(self.uavs)
+
+    @property
+    def c_max(self) -> int:
+        """Most cruise points one UAV may take: the file's value or ``ceil(K/N) + 1`` (MODEL.md)."""
+        if self.c_max_override is not None:
+            return self.c_max_override
+        return math.ceil(self.n_points / max(self.n_uavs, 1)) + 1
+
+    @property
+    def map_side_m(self) -> float:
+        """Side of the smallest square holding every point, GBS, start and end (for the D feature's ``d``)."""
+        xy = np.vstack([self.point_xy, self.gbs_xy] + [np.array([u.start, u.end]) for u in self.uavs])
+        span = xy.max(axis=0) - xy.min(axis=0)
+        return float(max(span.max(), 1.0))
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """The file structure (what :func:`scenario_from_dict` reads)."""
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        if self.c_max_override is not None:
+            out["c_max"] = self.c_max_override
+        out["origin"] = {"lat": self.origin.lat, "lon": self.origin.lon, "alt_m": self.origin.alt_m}
+        overrides = self.params.overrides()
+        if overrides:
+            out["params"] = overrides
+        out["cruise_points"] = []
+        for p in self.cruise_points:
+            item = {"id": p.id, "east_m": p.east_m, "north_m": p.north_m, "q_mbit": p.q_mbit}
+            if p.hover_s:
+                item["hover_s"] = p.hover_s
+            out["cruise_points"].append(item)
+        out["gbs"] = [{"id": g.id, "east_m": g.east_m, "north_m": g.north_m} for g in self.gbs]
+        out["uavs"] = [{"id": u.id, "start": list(u.start), "end": list(u.end), "start_id": u.start_id,
+                        "end_id": u.end_id} for u in self.uavs]
+        return out
+
+
+# ---------------------------------------------------------------------- parsing and validation
+_TOP_KEYS = {"name", "description", "c_max", "origin", "params", "cruise_points", "gbs", "uavs"}
+_POINT_KEYS = {"id": True, "east_m": True, "north_m": True, "q_mbit": True, "hover_s": False}
+_GBS_KEYS = {"id": True, "east_m": True, "north_m": True}
+_UAV_KEYS = {"id": True, "start": True, "end": True, "start_id": False, "end_id": False}
+_ORIGIN_KEYS = {"lat": True, "lon": True, "alt_m": True}
+
+
+class _Checker:
+    """Field-level validation helpers that prefix every message with the source file."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, message: str) -> None:
+        raise ScenarioError(f"{self.source}: {where}: {message}")
+
+    def table(self, value: Any, where: str, keys: Mapping[str, bool]) -> dict:
+        if not isinstance(value, Mapping):
+            self.fail(where, f"expected a table, got {value!r}")
+        for key in value:
+            if key not in keys:
+                self.fail(f"{where}.{key}", f"unknown key (value {value[key]!r}); expected one of "
+                                            f"{', '.join(keys)}")
+        for key, required in keys.items():
+            if required and key not in value:
+                self.fail(f"{where}.{key}", "missing")
+        return dict(value)
+
+    def number(self, value: Any, where: str, minimum: float | None = None) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(where, f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            self.fail(where, f"must be finite, got {value!r}")
+        if minimum is not None and value < minimum:
+            self.fail(where, f"must be >= {minimum:g}, got {value!r}")
+        return value
+
+    def ident(self, value: Any, where: str) -> str:
+        if isinstance(value, bool) or not isinstance(value, (str, int)) or str(value).strip() == "":
+            self.fail(where, f"expected a non-empty string or integer id, got {value!r}")
+        return str(value)
+
+    def xy(self, value: Any, where: str) -> tuple[float, float]:
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            self.fail(where, f"expected [east_m, north_m], got {value!r}")
+        return (self.number(value[0], f"{where}[0]"), self.number(value[1], f"{where}[1]"))
+
+    def array(self, value: Any, where: str) -> list:
+        if not isinstance(value, list):
+            self.fail(where, f"expected an array of tables, got {value!r}")
+        return value
+
+    def unique(self, ids: Iterable[str], where: str) -> None:
+        seen: dict[str, int] = {}
+        for i, ident in enumerate(ids):
+            if ident in seen:
+                self.fail(f"{where}[{i}].id", f"duplicate id {ident!r} (also {where}[{seen[ident]}])")
+            seen[ident] = i
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a scenario mapping (as read from TOML/JSON) and build the :class:`Scenario`."""
+    c = _Checker(source)
+    if not isinstance(data, Mapping):
+        c.fail("top level", f"expected a table, got {type(data).__name__}")
+    for key in data:
+        if key not in _TOP_KEYS:
+            c.fail(key, f"unknown key (value {data[key]!r}); expected one of {', '.join(sorted(_TOP_KEYS))}")
+    for key in ("origin", "cruise_points", "gbs", "uavs"):
+        if key not in data:
+            c.fail(key, "missing")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        c.fail("name", f"expected a string, got {name!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        c.fail("description", f"expected a string, got {description!r}")
+
+    o = c.table(data["origin"], "origin", _ORIGIN_KEYS)
+    lat = c.number(o["lat"], "origin.lat")
+    lon = c.number(o["lon"], "origin.lon")
+    if not -90 <= lat <= 90:
+        c.fail("origin.lat", f"must be within [-90, 90], got {lat!r}")
+    if not -180 <= lon <= 180:
+        c.fail("origin.lon", f"must be within [-180, 180], got {lon!r}")
+    origin = Origin(lat, lon, c.number(o["alt_m"], "origin.alt_m"))
+
+    raw_params = data.get("params", {})
+    if not isinstance(raw_params, Mapping):
+        c.fail("params", f"expected a table, got {raw_params!r}")
+    try:
+        params = SystemParams.from_overrides(raw_params, where="params")
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+
+    points = []
+    for i, raw in enumerate(c.array(data["cruise_points"], "cruise_points")):
+        w = f"cruise_points[{i}]"
+        p = c.table(raw, w, _POINT_KEYS)
+        points.append(CruisePoint(
+            id=c.ident(p["id"], f"{w}.id"), east_m=c.number(p["east_m"], f"{w}.east_m"),
+            north_m=c.number(p["north_m"], f"{w}.north_m"), q_mbit=c.number(p["q_mbit"], f"{w}.q_mbit", 0.0),
+            hover_s=c.number(p.get("hover_s", 0.0), f"{w}.hover_s", 0.0)))
+    if not points:
+        c.fail("cruise_points", "at least one cruise point is needed")
+    c.unique((p.id for p in points), "cruise_points")
+
+    stations = []
+    for i, raw in enumerate(c.array(data["gbs"], "gbs")):
+        w = f"gbs[{i}]"
+        g = c.table(raw, w, _GBS_KEYS)
+        stations.append(GroundStation(id=c.ident(g["id"], f"{w}.id"), east_m=c.number(g["east_m"], f"{w}.east_m"),
+                                      north_m=c.number(g["north_m"], f"{w}.north_m")))
+    if not stations:
+        c.fail("gbs", "at least one ground base station is needed")
+    c.unique((g.id for g in stations), "gbs")
+
+    uavs = []
+    for i, raw in enumerate(c.array(data["uavs"], "uavs")):
+        w = f"uavs[{i}]"
+        u = c.table(raw, w, _UAV_KEYS)
+        uav = Uav(id=c.ident(u["id"], f"{w}.id"), start=c.xy(u["start"], f"{w}.start"),
+                  end=c.xy(u["end"], f"{w}.end"),
+                  start_id=c.ident(u.get("start_id", "sI"), f"{w}.start_id"),
+                  end_id=c.ident(u.get("end_id", "sF"), f"{w}.end_id"))
+        if uav.start_id == uav.end_id:
+            c.fail(f"{w}.end_id", f"must differ from start_id (both {uav.start_id!r})")
+        uavs.append(uav)
+    if not uavs:
+        c.fail("uavs", "at least one UAV is needed")
+    c.unique((u.id for u in uavs), "uavs")
+    point_ids = {p.id for p in points}
+    for i, u in enumerate(uavs):
+        for key in ("start_id", "end_id"):
+            if getattr(u, key) in point_ids:
+                c.fail(f"uavs[{i}].{key}", f"{getattr(u, key)!r} is also a cruise point id")
+
+    c_max = data.get("c_max")
+    if c_max is not None:
+        if isinstance(c_max, bool) or not isinstance(c_max, int) or c_max < 1:
+            c.fail("c_max", f"expected a positive integer, got {c_max!r}")
+        if len(uavs) * c_max < len(points):
+            c.fail("c_max", f"{len(uavs)} UAVs x c_max {c_max} = {len(uavs) * c_max} < {len(points)} cruise points")
+
+    xy = np.array([[p.east_m, p.north_m] for p in points])
+    if len(points) > 1:
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(xy).query_pairs(MIN_POINT_SEPARATION_M)
+        if pairs:
+            i, j = sorted(min(pairs))
+            dist = float(np.linalg.norm(xy[i] - xy[j]))
+            c.fail(f"cruise_points[{j}]", f"{points[j].id!r} is {dist:.3f} m from cruise_points[{i}] "
+                                          f"{points[i].id!r}; points must be at least "
+                                          f"{MIN_POINT_SEPARATION_M:g} m apart")
+    return Scenario(name=name, cruise_points=tuple(points), gbs=tuple(stations), uavs=tuple(uavs), origin=origin,
+                    params=params, c_max_override=c_max, description=description)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (``.toml`` or ``.json``)."""
+    path = Path(path)
+    source = str(path)
+    if not path.exists():
+        raise ScenarioError(f"{source}: no such file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{source}: cannot read: {exc}") from None
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".json":
+            data = json.loads(text)
+        elif suffix == ".toml":
+            data = tomllib.loads(text)
+        else:
+            raise ScenarioError(f"{source}: unknown scenario format {suffix!r} (use .toml or .json)")
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"{source}: line {exc.lineno}: invalid JSON: {exc.msg}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: invalid TOML: {exc}") from None
+    return scenario_from_dict(data, source)
+
+
+def dumps_scenario(scenario: Scenario, fmt: str = "toml", header: str = "") -> str:
+    """Serialise a scenario to TOML or JSON text; ``header`` becomes leading ``#`` comment lines in TOML."""
+    data = scenario.to_dict()
+    if fmt == "json":
+        return json.dumps(data, indent=2) + "\n"
+    if fmt != "toml":
+        raise ValueError(f"unknown format {fmt!r}")
+    import tomli_w
+
+    comments = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    return comments + tomli_w.dumps(data)
+
+
+def save_scenario(scenario: Scenario, path: str | Path, header: str = "") -> Path:
+    """Write a scenario file; the format follows the suffix (``.toml`` or ``.json``). Written atomically."""
+    path = Path(path)
+    fmt = "json" if path.suffix.lower() == ".json" else "toml"
+    text = dumps_scenario(scenario, fmt, header)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path
