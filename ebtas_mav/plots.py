@@ -62,3 +62,125 @@ def plot_scenario(scenario, path: str | Path) -> Path:
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
+
+
+UAV_COLOURS = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:olive", "tab:cyan"]
+
+
+def _colour(i: int) -> str:
+    return UAV_COLOURS[i % len(UAV_COLOURS)]
+
+
+def plot_plan_trajectories(plans: dict, path: str | Path) -> Path:
+    """Routes (dashed straight lines) and optimised trajectories over the GBS map, one panel per strategy
+    (paper Figs. 5, 7, 10, 11)."""
+    plt = _pyplot()
+    n = len(plans)
+    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 6.0), squeeze=False)
+    for ax, (name, plan) in zip(axes[0], plans.items()):
+        draw_scenario_map(ax, plan.scenario, heat=True, labels=plan.scenario.n_points <= 60)
+        for i, u in enumerate(plan.uavs):
+            uav = plan.scenario.uav(u.id)
+            straight = np.array([plan.scenario.node_xy(uav, nid) for nid in u.route])
+            ax.plot(straight[:, 0], straight[:, 1], ls=":", lw=0.8, c=_colour(i), alpha=0.7)
+            track = np.vstack([s.waypoints for s in u.segments]) if u.segments else straight
+            ax.plot(track[:, 0], track[:, 1], lw=1.6, c=_colour(i),
+                    label=f"UAV {u.id}: T={u.time_s:.0f} s, E={u.energy_j / 1e3:.1f} kJ")
+        ax.set_title(f"{name}: total {plan.total_energy_j / 1e3:.1f} kJ, avg T {plan.avg_time_s:.0f} s", fontsize=10)
+        ax.legend(loc="lower right", fontsize=7, framealpha=0.85)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def speed_rate_series(uav_plan):
+    """Piecewise-constant speed [m/s] and achieved offload rate [Mbit/s] over the UAV's mission time:
+    ``(t_edges, speed, rate)`` with hover times as zero-speed pieces."""
+    t, edges, speed, rate = 0.0, [0.0], [], []
+    for s in uav_plan.segments:
+        if s.hover_s > 0:
+            t += s.hover_s
+            edges.append(t)
+            speed.append(0.0)
+            rate.append(0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(s.durations > 0, s.bits_offloaded / np.where(s.durations > 0, s.durations, 1), 0.0) / 1e6
+        for d, v, rr in zip(s.durations, s.speeds, r):
+            t += float(d)
+            edges.append(t)
+            speed.append(float(v))
+            rate.append(float(rr))
+    return np.array(edges), np.array(speed), np.array(rate)
+
+
+def plot_speed_rate(plan, path: str | Path) -> Path:
+    """Speed and communication rate over time per UAV (paper Figs. 8-9); cruise point arrivals marked."""
+    plt = _pyplot()
+    n = len(plan.uavs)
+    fig, axes = plt.subplots(n, 2, figsize=(11, 2.4 * n), squeeze=False, sharex="row")
+    for i, u in enumerate(plan.uavs):
+        edges, speed, rate = speed_rate_series(u)
+        axes[i, 0].stairs(speed, edges, color=_colour(i))
+        axes[i, 0].axhline(plan.params.v_max_mps, color="k", lw=0.6, ls="--")
+        axes[i, 0].set_ylabel(f"UAV {u.id}\nspeed [m/s]")
+        axes[i, 1].stairs(rate, edges, color=_colour(i), fill=True, alpha=0.6)
+        axes[i, 1].set_ylabel("offload rate [Mbit/s]")
+        t = 0.0
+        for s in u.segments[:-1]:
+            t += s.hover_s + s.duration_s
+            for ax in axes[i]:
+                ax.axvline(t, color="grey", lw=0.4)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(f"{plan.scenario.name} ({plan.strategy}): speed and communication rate")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_distances(plans: dict, path: str | Path) -> Path:
+    """Straight-line versus flown distance per strategy and UAV (paper Fig. 12)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    names = list(plans)
+    n_uav = max(len(p.uavs) for p in plans.values())
+    width = 0.8 / n_uav
+    for j in range(n_uav):
+        x = np.arange(len(names)) + (j - (n_uav - 1) / 2) * width
+        straight = [plans[n].uavs[j].straight_distance_m / 1e3 if j < len(plans[n].uavs) else 0 for n in names]
+        flown = [plans[n].uavs[j].distance_m / 1e3 if j < len(plans[n].uavs) else 0 for n in names]
+        ax.bar(x, flown, width * 0.9, color=_colour(j), alpha=0.45, label=f"UAV {plans[names[0]].uavs[j].id} flown")
+        ax.bar(x, straight, width * 0.5, color=_colour(j), label=f"UAV {plans[names[0]].uavs[j].id} straight")
+    ax.set_xticks(np.arange(len(names)), names)
+    ax.set_ylabel("distance [km]")
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("straight-line vs flown distance")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_q_sweep(results: dict, path: str | Path) -> Path:
+    """Total energy and average completion time versus a uniform Q per strategy (paper Fig. 6)."""
+    plt = _pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for i, (name, rows) in enumerate(results.items()):
+        q = [r["q_mbit"] for r in rows]
+        a.plot(q, [r["total_energy_j"] / 1e3 for r in rows], "o-", c=_colour(i), label=name)
+        b.plot(q, [r["avg_time_s"] for r in rows], "o-", c=_colour(i), label=name)
+    a.set_xlabel("Q per point [Mbit]")
+    a.set_ylabel("total energy [kJ]")
+    b.set_xlabel("Q per point [Mbit]")
+    b.set_ylabel("average completion time [s]")
+    a.legend()
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

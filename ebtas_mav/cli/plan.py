@@ -1,0 +1,222 @@
+"""``ebtas plan``, ``ebtas compare`` and ``ebtas sweep-q``: the fleet planner and the paper's comparisons."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .common import print_table, progress_enabled
+
+COMPARE_STRATEGIES = ("region", "shortest", "ebtas")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="plan a fleet: assign, order, optimise every leg; write plan.json, missions, plots",
+                       description="Plan the fleet (problem P0): assign the cruise points with a strategy, order "
+                                   "each UAV's points (P2), optimise every leg (P3), and write DIR/plan.json, "
+                                   "DIR/summary.txt, plots and the MAVLink missions DIR/uav-<id>.waypoints/.plan.")
+    p.add_argument("scenario", type=Path)
+    _common(p)
+    p.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--no-missions", action="store_true", help="skip the .waypoints/.plan export")
+    p.set_defaults(func=cmd_plan)
+
+    c = sub.add_parser("compare", help="plan with region, shortest and ebtas and print the paper's table",
+                       description="Plan with the region criterion, the shortest-distance criterion and EBTAS and "
+                                   "print the paper's Tables I-II (per-UAV completion time and energy, average "
+                                   "time, total energy); write DIR/comparison.json and the figures.")
+    c.add_argument("scenario", type=Path)
+    _common(c, strategy=False)
+    c.add_argument("--out", required=True, type=Path)
+    c.set_defaults(func=cmd_compare)
+
+    q = sub.add_parser("sweep-q", help="energy and time versus a uniform data volume Q (paper Fig. 6)")
+    q.add_argument("scenario", type=Path)
+    _common(q, strategy=False)
+    q.add_argument("--q-mbit", default="50,100,200,300,400",
+                   help="comma-separated uniform Q values [Mbit] (default 50,100,200,300,400)")
+    q.add_argument("--out", required=True, type=Path)
+    q.set_defaults(func=cmd_sweep_q)
+
+
+def _common(p: argparse.ArgumentParser, strategy: bool = True) -> None:
+    if strategy:
+        p.add_argument("--strategy", default="ebtas", help="assignment strategy: ebtas (default), region, "
+                                                           "shortest, kmeans")
+    p.add_argument("--workers", type=int, default=None, help="leg-solving processes (default: CPU count; 1 = "
+                                                             "in-process)")
+    p.add_argument("--seed", type=int, default=0, help="assignment seed (default 0)")
+    p.add_argument("--no-outer-loop", action="store_true", help="ebtas: skip the assignment/trajectory outer loop")
+
+
+class _Progress:
+    """Per-leg progress on a terminal (tqdm), silent in pipes and tests."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self.bar = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if not progress_enabled():
+            return
+        from tqdm import tqdm
+
+        if self.bar is None or self.bar.total != total or done == 1:
+            if self.bar is not None:
+                self.bar.close()
+            self.bar = tqdm(total=total, desc=f"{self.label}: {stage}", unit="leg", leave=False, file=sys.stderr)
+        self.bar.n = done
+        self.bar.refresh()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _plan(scenario, strategy: str, args) -> "FleetPlan":
+    from ..planner import PlannerOptions, plan_fleet
+
+    progress = _Progress(strategy)
+    try:
+        return plan_fleet(scenario, strategy, seed=args.seed, workers=args.workers,
+                          options=PlannerOptions(outer_loop=not args.no_outer_loop), progress=progress)
+    finally:
+        progress.close()
+
+
+def plan_summary_rows(plan) -> list[list]:
+    rows = []
+    for u in plan.uavs:
+        b = u.energy_breakdown_j
+        rows.append([u.id, len(u.points), u.time_s, u.energy_j, b.get("flight", 0.0), b.get("transmission", 0.0),
+                     b.get("computing", 0.0), b.get("hover", 0.0), u.distance_m, u.straight_distance_m,
+                     u.bits_onboard / 1e6, u.bits_offloaded / 1e6])
+    return rows
+
+
+SUMMARY_HEADERS = ["uav", "points", "T_s", "E_J", "flight_J", "tx_J", "comp_J", "hover_J", "flown_m", "straight_m",
+                   "onboard_Mbit", "offloaded_Mbit"]
+
+
+def write_summary(plan, out, stream=None) -> None:
+    import io
+
+    buf = io.StringIO()
+    print(f"{plan.scenario.name}: strategy {plan.strategy}, seed {plan.seed}", file=buf)
+    print_table(SUMMARY_HEADERS, plan_summary_rows(plan), out=buf)
+    print(f"average time {plan.avg_time_s:.1f} s, total energy {plan.total_energy_j:.1f} J, "
+          f"P0 objective {plan.objective:.1f} J", file=buf)
+    for u in plan.uavs:
+        print(f"  {u.id}: {' -> '.join(u.route)}", file=buf)
+    text = buf.getvalue()
+    _atomic_write(out, text)
+    (stream or sys.stdout).write(text)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from ..plan import save_plan
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    plan = _plan(scenario, args.strategy, args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    save_plan(plan, args.out / "plan.json")
+    write_summary(plan, args.out / "summary.txt")
+    written = [args.out / "plan.json", args.out / "summary.txt"]
+    if not args.no_missions:
+        from mission_export.export import export_plan
+
+        written += export_plan(plan, args.out)
+    if not args.no_plots:
+        from ..plots import plot_plan_trajectories, plot_speed_rate
+
+        written.append(plot_plan_trajectories({plan.strategy: plan}, args.out / "trajectories.png"))
+        written.append(plot_speed_rate(plan, args.out / "speed-rate.png"))
+    print(f"wrote {', '.join(str(p.name) for p in written)} in {args.out}")
+    return 0
+
+
+def comparison_dict(plans: dict) -> dict:
+    return {"scenario": next(iter(plans.values())).scenario.name,
+            "strategies": {name: {"avg_time_s": p.avg_time_s, "total_energy_j": p.total_energy_j,
+                                  "objective": p.objective,
+                                  "time_spread_s": max(u.time_s for u in p.uavs) - min(u.time_s for u in p.uavs),
+                                  "distance_m": sum(u.distance_m for u in p.uavs),
+                                  "straight_distance_m": sum(u.straight_distance_m for u in p.uavs),
+                                  "uavs": [{"id": u.id, "time_s": u.time_s, "energy_j": u.energy_j,
+                                            "points": list(u.points)} for u in p.uavs]}
+                           for name, p in plans.items()}}
+
+
+def print_comparison(comp: dict, out=None) -> None:
+    """The paper's Tables I-II: per-UAV time and energy, average time, total energy, per strategy."""
+    out = out or sys.stdout
+    strategies = comp["strategies"]
+    uav_ids = [u["id"] for u in next(iter(strategies.values()))["uavs"]]
+    headers = ["performance"] + [f"{s}:{u}" for s in strategies for u in uav_ids]
+    rows = [["completion time (s)"] + [u["time_s"] for s in strategies.values() for u in s["uavs"]],
+            ["energy (J)"] + [u["energy_j"] for s in strategies.values() for u in s["uavs"]]]
+    print_table(headers, rows, out=out)
+    print(file=out)
+    print_table(["strategy", "avg_time_s", "total_energy_j", "P0", "T_spread_s", "flown_m", "straight_m"],
+                [[n, s["avg_time_s"], s["total_energy_j"], s["objective"], s["time_spread_s"], s["distance_m"],
+                  s["straight_distance_m"]] for n, s in strategies.items()], out=out)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from ..plan import save_plan
+    from ..plots import plot_distances, plot_plan_trajectories
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    plans = {name: _plan(scenario, name, args) for name in COMPARE_STRATEGIES}
+    args.out.mkdir(parents=True, exist_ok=True)
+    comp = comparison_dict(plans)
+    _atomic_write(args.out / "comparison.json", json.dumps(comp, indent=2) + "\n")
+    for name, p in plans.items():
+        save_plan(p, args.out / f"plan-{name}.json")
+    plot_plan_trajectories(plans, args.out / "trajectories.png")
+    plot_distances(plans, args.out / "distances.png")
+    print(f"{scenario.name}: {scenario.n_points} points, {scenario.n_uavs} UAVs")
+    print_comparison(comp)
+    print(f"wrote comparison.json, plan-*.json, trajectories.png, distances.png in {args.out}")
+    return 0
+
+
+def cmd_sweep_q(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from ..errors import ScenarioError
+    from ..plots import plot_q_sweep
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    try:
+        qs = [float(v) for v in args.q_mbit.split(",")]
+    except ValueError:
+        raise ScenarioError(f"--q-mbit: expected comma-separated numbers, got {args.q_mbit!r}") from None
+    if any(q < 0 for q in qs):
+        raise ScenarioError(f"--q-mbit: values must be >= 0, got {args.q_mbit!r}")
+    results = {name: [] for name in COMPARE_STRATEGIES}
+    for q in qs:
+        points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
+        sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
+        for name in COMPARE_STRATEGIES:
+            p = _plan(sc, name, args)
+            results[name].append({"q_mbit": q, "total_energy_j": p.total_energy_j, "avg_time_s": p.avg_time_s,
+                                  "objective": p.objective})
+    args.out.mkdir(parents=True, exist_ok=True)
+    _atomic_write(args.out / "sweep-q.json", json.dumps(results, indent=2) + "\n")
+    plot_q_sweep(results, args.out / "sweep-q.png")
+    print_table(["strategy", "q_mbit", "total_energy_j", "avg_time_s"],
+                [[n, r["q_mbit"], r["total_energy_j"], r["avg_time_s"]] for n, rs in results.items() for r in rs])
+    print(f"wrote sweep-q.json, sweep-q.png in {args.out}")
+    return 0

@@ -1,0 +1,404 @@
+"""The fleet planner (problem P0): assign -> order -> optimise every leg -> totals and objective.
+
+``plan_fleet`` composes the three stages of the paper (Section III):
+
+1. **Assignment** with a registered strategy (:mod:`ebtas_mav.assignment`).
+2. **Visit order** per UAV, the hybrid time-energy open TSP (:mod:`ebtas_mav.routing`, P2).
+3. **Trajectory** of every leg by SCA + BCD (:mod:`ebtas_mav.trajectory`, P3), legs solved in parallel through a
+   :class:`concurrent.futures.Executor` (a process pool by default).
+
+The paper says the two steps are iterated.  For the ``ebtas`` strategy the planner runs an **outer loop**
+(:func:`_outer_loop`):
+
+* every distinct EBTAS restart is a candidate; each is improved by moving single cruise points between UAVs
+  while that lowers P0 under a fast leg-cost estimate (straight flight at the fastest speed that still processes
+  the leg's data, :func:`ebtas_mav.routing.straight_leg_estimate`), respecting ``c_max``;
+* the best few candidates by estimated P0 are planned for real (every leg optimised) and scored by their planned
+  P0;
+* from the best planned candidate, single-point moves are proposed again, now with the estimate calibrated by
+  what the solved legs cost (legs already solved use their true cost); a move is kept only if the fully planned
+  P0 improves; the loop stops when P0 stops improving or after ``max_rounds``.
+
+Legs are cached by ``(from, to)``: a leg is never solved twice in one planning run.
+"""
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .params import SystemParams
+from .plan import FleetPlan, SegmentPlan, UavPlan, p0_objective
+from .scenario import Scenario, Uav
+
+ProgressFn = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class PlannerOptions:
+    """Knobs of :func:`plan_fleet` (the physics lives in ``SystemParams``)."""
+
+    outer_loop: bool = True          #: run the assignment/trajectory outer loop (ebtas strategy only)
+    candidates_planned: int = 2      #: EBTAS candidates planned in full and scored by planned P0
+    max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
+    moves_per_round: int = 3         #: most promising single-point moves tried per round
+    trajectory_options: object | None = None   #: passed to ``optimise_segment``
+
+
+# --------------------------------------------------------------------------------------------- legs
+@dataclass(frozen=True)
+class LegTask:
+    from_id: str
+    to_id: str
+    a_xy: tuple[float, float]
+    b_xy: tuple[float, float]
+    q_bits: float
+    hover_s: float
+
+
+def _init_worker() -> None:
+    """Worker processes: one BLAS thread each, or two workers oversubscribe two cores (SOLVERS.md)."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:  # threadpoolctl is optional
+        pass
+
+
+def _solve_leg(task: LegTask, gbs_xy: np.ndarray, params: SystemParams, trajectory_options) -> object:
+    from .trajectory import optimise_segment
+
+    return optimise_segment(np.array(task.a_xy), np.array(task.b_xy), task.q_bits, gbs_xy, params,
+                            from_id=task.from_id, to_id=task.to_id, options=trajectory_options)
+
+
+class LegSolver:
+    """Solves legs through an executor and caches them by ``(from, to)`` so that no leg is solved twice."""
+
+    def __init__(self, scenario: Scenario, executor: Executor | None, trajectory_options=None,
+                 progress: ProgressFn | None = None):
+        self.scenario = scenario
+        self.executor = executor
+        self.trajectory_options = trajectory_options
+        self.progress = progress
+        self.cache: dict[LegTask, object] = {}
+        self.solve_time_s = 0.0
+
+    def task(self, uav: Uav, a: str, b: str) -> LegTask:
+        s = self.scenario
+        q = 0.0 if a == uav.start_id else float(s.point(a).q_bits)
+        hover = 0.0 if a == uav.start_id else float(s.point(a).hover_s)
+        return LegTask(a, b, tuple(s.node_xy(uav, a)), tuple(s.node_xy(uav, b)), q, hover)
+
+    def solve(self, tasks: Iterable[LegTask]) -> None:
+        todo = {t: t for t in tasks if t not in self.cache}
+        if not todo:
+            return
+        start = time.perf_counter()
+        s = self.scenario
+        items = list(todo.items())
+        if self.executor is None:
+            for n, (key, t) in enumerate(items, 1):
+                self.cache[key] = _solve_leg(t, s.gbs_xy, s.params, self.trajectory_options)
+                if self.progress:
+                    self.progress("legs", n, len(items))
+        else:
+            futures = {key: self.executor.submit(_solve_leg, t, s.gbs_xy, s.params, self.trajectory_options)
+                       for key, t in items}
+            for n, (key, fut) in enumerate(futures.items(), 1):
+                self.cache[key] = fut.result()
+                if self.progress:
+                    self.progress("legs", n, len(items))
+        self.solve_time_s += time.perf_counter() - start
+
+    def solved(self, uav: Uav, a: str, b: str):
+        """The solved leg ``a -> b`` of ``uav`` (its own start/end positions), or ``None``."""
+        return self.cache.get(self.task(uav, a, b))
+
+
+# --------------------------------------------------------------------------------------------- totals
+def _segment_plan(seg, task: LegTask, scenario: Scenario) -> SegmentPlan:
+    from .physics.propulsion import hover_power
+
+    params = scenario.params
+    hover_j = hover_power(params) * task.hover_s
+    breakdown = {"flight": float(seg.energy_flight_j), "transmission": float(seg.energy_transmission_j),
+                 "computing": float(seg.energy_computing_j), "hover": float(hover_j)}
+    gbs_idx = np.asarray(seg.gbs_indices, dtype=int).reshape(-1)
+    airtime = np.asarray(seg.airtime, dtype=float).reshape(len(seg.durations), len(gbs_idx))
+    offl = np.asarray(seg.bits_offloaded, dtype=float).reshape(len(seg.durations), -1)
+    return SegmentPlan(
+        from_id=task.from_id, to_id=task.to_id, q_bits=float(task.q_bits), processed_bits=float(seg.processed_bits),
+        hover_s=float(task.hover_s), duration_s=float(np.sum(seg.durations)),
+        energy_j=float(sum(breakdown.values())), energy_breakdown_j=breakdown,
+        waypoints=np.asarray(seg.waypoints, dtype=float), durations=np.asarray(seg.durations, dtype=float),
+        bits_onboard=np.asarray(seg.bits_onboard, dtype=float).reshape(-1), bits_offloaded=offl.sum(axis=1),
+        airtime_s=airtime, gbs_ids=tuple(scenario.gbs[int(i)].id for i in gbs_idx))
+
+
+def uav_plan(scenario: Scenario, uav: Uav, route: Sequence[str], legs: LegSolver) -> UavPlan:
+    """Sum the solved legs of one route into a :class:`UavPlan` (T_i, E_i and its split, distances, bits)."""
+    segments = []
+    for a, b in zip(route[:-1], route[1:]):
+        task = legs.task(uav, a, b)
+        segments.append(_segment_plan(legs.cache[task], task, scenario))
+    breakdown = {k: float(sum(s.energy_breakdown_j.get(k, 0.0) for s in segments))
+                 for k in ("flight", "transmission", "computing", "hover")}
+    straight = float(sum(np.linalg.norm(s.waypoints[-1] - s.waypoints[0]) for s in segments))
+    return UavPlan(
+        id=uav.id, route=tuple(route), segments=tuple(segments),
+        time_s=float(sum(s.duration_s + s.hover_s for s in segments)),
+        energy_j=float(sum(s.energy_j for s in segments)), energy_breakdown_j=breakdown,
+        distance_m=float(sum(s.distance_m for s in segments)), straight_distance_m=straight,
+        bits_onboard=float(sum(s.bits_onboard.sum() for s in segments)),
+        bits_offloaded=float(sum(s.processed_bits - s.bits_onboard.sum() for s in segments)))
+
+
+# --------------------------------------------------------------------------------------------- estimate
+class LegEstimator:
+    """Fast leg cost (energy, time) from a straight flight (``straight_leg_estimate``), memoised, optionally
+    replaced by the true cost of solved legs and calibrated by their ratio to the estimate."""
+
+    def __init__(self, scenario: Scenario, legs: LegSolver | None = None):
+        self.scenario = scenario
+        self.legs = legs
+        self.memo: dict[tuple, tuple[float, float]] = {}
+        self.energy_ratio = 1.0
+        self.time_ratio = 1.0
+
+    def _raw(self, uav: Uav, a: str, b: str) -> tuple[float, float]:
+        key = (uav.start_id, uav.end_id, uav.start, uav.end, a, b)
+        if key not in self.memo:
+            from .physics.propulsion import hover_power
+            from .routing import straight_leg_estimate
+
+            s = self.scenario
+            q = 0.0 if a == uav.start_id else s.point(a).q_bits
+            hover = 0.0 if a == uav.start_id else s.point(a).hover_s
+            est = straight_leg_estimate(s.node_xy(uav, a), s.node_xy(uav, b), q, s.gbs_xy, s.params)
+            self.memo[key] = (float(est.energy_j) + hover_power(s.params) * hover, float(est.time_s) + hover)
+        return self.memo[key]
+
+    def calibrate(self) -> None:
+        """Fit the ratio true/estimated cost over every solved leg (used for legs not solved yet)."""
+        if self.legs is None or not self.legs.cache:
+            return
+        from .physics.propulsion import hover_power
+        from .routing import straight_leg_estimate
+
+        s = self.scenario
+        est_e = est_t = true_e = true_t = 0.0
+        for task, seg in self.legs.cache.items():
+            raw = straight_leg_estimate(np.array(task.a_xy), np.array(task.b_xy), task.q_bits, s.gbs_xy, s.params)
+            est_e += float(raw.energy_j)
+            est_t += float(raw.time_s)
+            true_e += float(seg.energy_j)
+            true_t += float(np.sum(seg.durations))
+        if est_e > 0 and est_t > 0:
+            self.energy_ratio, self.time_ratio = true_e / est_e, true_t / est_t
+
+    def leg(self, uav: Uav, a: str, b: str) -> tuple[float, float]:
+        if self.legs is not None:
+            seg = self.legs.solved(uav, a, b)
+            if seg is not None:
+                from .physics.propulsion import hover_power
+
+                hover = 0.0 if a == uav.start_id else self.scenario.point(a).hover_s
+                return (float(seg.energy_j) + hover_power(self.scenario.params) * hover,
+                        float(np.sum(seg.durations)) + hover)
+        e, t = self._raw(uav, a, b)
+        return e * self.energy_ratio, t * self.time_ratio
+
+    def route(self, uav: Uav, route: Sequence[str]) -> tuple[float, float]:
+        e = t = 0.0
+        for a, b in zip(route[:-1], route[1:]):
+            de, dt = self.leg(uav, a, b)
+            e += de
+            t += dt
+        return e, t
+
+
+def _p0_of_routes(scenario: Scenario, est: LegEstimator, routes: Mapping[str, Sequence[str]]) -> float:
+    costs = [est.route(scenario.uav(uid), r) for uid, r in routes.items()]
+    return p0_objective([c[1] for c in costs], [c[0] for c in costs], scenario.params)
+
+
+def _order(scenario: Scenario, groups: Mapping[str, Sequence[str]]) -> dict[str, tuple[str, ...]]:
+    from .routing import order_points
+
+    return {u.id: tuple(order_points(scenario, u, list(groups[u.id])).nodes) for u in scenario.uavs}
+
+
+def _best_insertion(scenario: Scenario, est: LegEstimator, uav: Uav, route: Sequence[str],
+                    point: str) -> tuple[str, ...]:
+    """Insert ``point`` where it raises the estimated (energy + time) of the route least."""
+    best, best_cost = None, np.inf
+    for i in range(1, len(route)):
+        cand = tuple(route[:i]) + (point,) + tuple(route[i:])
+        e, t = est.route(uav, cand)
+        cost = e + scenario.params.lambda_balance * t
+        if cost < best_cost:
+            best, best_cost = cand, cost
+    return best
+
+
+def _single_point_moves(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple[str, ...]],
+                        limit: int | None = None) -> list[tuple[float, dict[str, tuple[str, ...]]]]:
+    """Every move of one cruise point from one UAV to another (removal + cheapest insertion, ``c_max``
+    respected), with its estimated P0, best first."""
+    base = _p0_of_routes(scenario, est, routes)
+    moves = []
+    for src, r_src in routes.items():
+        if len(r_src) <= 3:  # a UAV keeps at least one point
+            continue
+        for point in r_src[1:-1]:
+            removed = tuple(x for x in r_src if x != point)
+            for dst, r_dst in routes.items():
+                if dst == src or len(r_dst) - 2 >= scenario.c_max:
+                    continue
+                inserted = _best_insertion(scenario, est, scenario.uav(dst), r_dst, point)
+                new = dict(routes)
+                new[src], new[dst] = removed, inserted
+                p0 = _p0_of_routes(scenario, est, new)
+                if p0 < base - 1e-9:
+                    moves.append((p0, new))
+    moves.sort(key=lambda m: m[0])
+    return moves[:limit] if limit else moves
+
+
+def _local_search(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple[str, ...]],
+                  max_moves: int = 200) -> dict[str, tuple[str, ...]]:
+    """Greedy descent on the estimated P0 by single-point moves, re-ordering the two changed routes."""
+    from .routing import order_points
+
+    current = dict(routes)
+    current_p0 = _p0_of_routes(scenario, est, current)
+    for _ in range(max_moves):
+        moves = _single_point_moves(scenario, est, current, limit=1)
+        if not moves:
+            break
+        _, new = moves[0]
+        for uid in new:
+            if new[uid] != current[uid]:
+                new[uid] = tuple(order_points(scenario, scenario.uav(uid), list(new[uid][1:-1])).nodes)
+        p0 = _p0_of_routes(scenario, est, new)
+        if p0 >= current_p0 - 1e-9:
+            break
+        current, current_p0 = new, p0
+    return current
+
+
+# --------------------------------------------------------------------------------------------- planning
+@dataclass
+class _Candidate:
+    routes: dict[str, tuple[str, ...]]
+    origin: str
+    estimated_p0: float = np.inf
+    planned_p0: float = np.inf
+    plans: tuple[UavPlan, ...] = ()
+
+
+def _plan_routes(scenario: Scenario, routes: Mapping[str, Sequence[str]], legs: LegSolver) -> tuple[UavPlan, ...]:
+    tasks = [legs.task(u, a, b) for u in scenario.uavs for a, b in zip(routes[u.id][:-1], routes[u.id][1:])]
+    legs.solve(tasks)
+    return tuple(uav_plan(scenario, u, routes[u.id], legs) for u in scenario.uavs)
+
+
+def _planned_p0(scenario: Scenario, plans: Sequence[UavPlan]) -> float:
+    return p0_objective([u.time_s for u in plans], [u.energy_j for u in plans], scenario.params)
+
+
+def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: PlannerOptions,
+                log: list[dict]) -> _Candidate:
+    est = LegEstimator(scenario, None)
+    assignments = strategy_obj.assign_all(scenario) if hasattr(strategy_obj, "assign_all") \
+        else [strategy_obj.assign(scenario)]
+    candidates = []
+    seen = set()
+    for n, a in enumerate(assignments):
+        routes = _local_search(scenario, est, _order(scenario, a.groups))
+        key = tuple(sorted(tuple(sorted(r[1:-1])) for r in routes.values()))
+        if key in seen:
+            continue
+        seen.add(key)
+        c = _Candidate(routes, f"restart {n}", _p0_of_routes(scenario, est, routes))
+        candidates.append(c)
+    candidates.sort(key=lambda c: c.estimated_p0)
+    for c in candidates[:max(1, options.candidates_planned)]:
+        c.plans = _plan_routes(scenario, c.routes, legs)
+        c.planned_p0 = _planned_p0(scenario, c.plans)
+        log.append({"stage": "candidate", "origin": c.origin, "estimated_p0": c.estimated_p0,
+                    "planned_p0": c.planned_p0})
+    best = min(candidates[:max(1, options.candidates_planned)], key=lambda c: c.planned_p0)
+
+    calibrated = LegEstimator(scenario, legs)
+    from .routing import order_points
+
+    for rnd in range(options.max_rounds):
+        calibrated.calibrate()
+        improved = False
+        for est_p0, new in _single_point_moves(scenario, calibrated, best.routes, limit=options.moves_per_round):
+            for uid in new:
+                if new[uid] != best.routes[uid]:
+                    new[uid] = tuple(order_points(scenario, scenario.uav(uid), list(new[uid][1:-1])).nodes)
+            plans = _plan_routes(scenario, new, legs)
+            p0 = _planned_p0(scenario, plans)
+            log.append({"stage": f"round {rnd + 1}", "estimated_p0": est_p0, "planned_p0": p0,
+                        "accepted": p0 < best.planned_p0 - 1e-6})
+            if p0 < best.planned_p0 - 1e-6:
+                best = _Candidate(new, f"round {rnd + 1} move", est_p0, p0, plans)
+                improved = True
+                break
+        if not improved:
+            break
+    return best
+
+
+def default_executor(workers: int | None) -> Executor | None:
+    """A process pool of ``workers`` (default: the CPU count), or ``None`` for in-process solving (1 worker)."""
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if n <= 1:
+        return None
+    return ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
+
+
+def plan_fleet(scenario: Scenario, strategy: str = "ebtas", seed: int = 0, workers: int | None = None,
+               executor: Executor | None = None, options: PlannerOptions | None = None,
+               progress: ProgressFn | None = None, strategy_params: Mapping | None = None) -> FleetPlan:
+    """Plan the fleet: assign with ``strategy``, order each UAV's points, optimise every leg, total up (P0).
+
+    ``executor`` (any :class:`concurrent.futures.Executor`) wins over ``workers``; with neither, a process pool
+    of the CPU count is used.  The outer loop runs for ``ebtas`` unless ``options.outer_loop`` is false.
+    """
+    from .assignment import get_strategy
+
+    options = options or PlannerOptions()
+    started = time.perf_counter()
+    strategy_obj = get_strategy(strategy, seed=seed, **dict(strategy_params or {}))
+    own_executor = executor is None
+    if own_executor:
+        executor = default_executor(workers)
+    log: list[dict] = []
+    try:
+        legs = LegSolver(scenario, executor, options.trajectory_options, progress)
+        if strategy == "ebtas" and options.outer_loop:
+            best = _outer_loop(scenario, strategy_obj, legs, options, log)
+            routes, plans = best.routes, best.plans
+        else:
+            assignment = strategy_obj.assign(scenario)
+            routes = _order(scenario, assignment.groups)
+            plans = _plan_routes(scenario, routes, legs)
+    finally:
+        if own_executor and executor is not None:
+            executor.shutdown()
+    objective = _planned_p0(scenario, plans)
+    info = {"legs_solved": len(legs.cache), "leg_solve_wall_s": round(legs.solve_time_s, 3),
+            "plan_wall_s": round(time.perf_counter() - started, 3), "outer_loop": log}
+    return FleetPlan(strategy=strategy, seed=seed, scenario=scenario, uavs=plans, objective=objective, info=info)
