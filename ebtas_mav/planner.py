@@ -10,7 +10,8 @@
 The paper says the two steps are iterated.  For the ``ebtas`` strategy the planner runs an **outer loop**
 (:func:`_outer_loop`):
 
-* every distinct EBTAS restart is a candidate; each is improved by moving single cruise points between UAVs
+* the best-P1 EBTAS assignment as it is (so the loop never ends worse than plain EBTAS), and every distinct
+  EBTAS restart as a candidate; each is improved by moving single cruise points between UAVs
   while that lowers P0 under a fast leg-cost estimate (straight flight at the fastest speed that still processes
   the leg's data, :func:`ebtas_mav.routing.straight_leg_estimate`), respecting ``c_max``;
 * the best few candidates by estimated P0 are planned for real (every leg optimised) and scored by their planned
@@ -331,12 +332,16 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
         c = _Candidate(routes, f"restart {n}", _p0_of_routes(scenario, est, routes))
         candidates.append(c)
     candidates.sort(key=lambda c: c.estimated_p0)
-    for c in candidates[:max(1, options.candidates_planned)]:
+    # the plain best-P1 assignment is always planned too, so the loop can only improve on EBTAS without it
+    plain_routes = _order(scenario, assignments[0].groups)
+    plain = _Candidate(plain_routes, "best P1, no moves", _p0_of_routes(scenario, est, plain_routes))
+    planned = [plain] + [c for c in candidates[:max(1, options.candidates_planned)] if c.routes != plain.routes]
+    for c in planned:
         c.plans = _plan_routes(scenario, c.routes, legs)
         c.planned_p0 = _planned_p0(scenario, c.plans)
         log.append({"stage": "candidate", "origin": c.origin, "estimated_p0": c.estimated_p0,
                     "planned_p0": c.planned_p0})
-    best = min(candidates[:max(1, options.candidates_planned)], key=lambda c: c.planned_p0)
+    best = min(planned, key=lambda c: c.planned_p0)
 
     calibrated = LegEstimator(scenario, legs)
     from .routing import order_points
