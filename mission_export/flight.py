@@ -1,0 +1,253 @@
+"""Fly a fleet at once: per vehicle upload, verify, start, watch until landed, record a tlog; progress per UAV.
+
+One thread per vehicle runs :func:`fly_vehicle`: connect (wait for the autopilot heartbeat), upload the mission
+and download it again to compare (:mod:`mission_export.link`, or MAVSDK with ``client="mavsdk"``), arm and start
+it, then watch the telemetry until the vehicle has landed and disarmed.  Every message of the vehicle goes to
+``<out_dir>/uav-<id>.tlog`` as it arrives.  A vehicle that stops answering for ``link_timeout_s`` ends its own
+thread with status ``"lost"`` (the others fly on); a rejected mission ends it with ``"failed"`` and the error's
+message.  :func:`fly_fleet` returns one :class:`VehicleOutcome` per UAV and never hangs: each vehicle also has a
+wall-clock deadline derived from the plan's duration and the speedup.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from ebtas_mav.errors import EbtasError
+
+from .link import MissionItemLike, VehicleLink, mavlink
+from .telemetry import TlogRecorder
+
+CLIENTS = ("pymavlink", "mavsdk")
+#: Status of a vehicle's flight, in the order of severity.
+STATUS_COMPLETED, STATUS_LOST, STATUS_TIMEOUT, STATUS_FAILED = "completed", "lost", "timeout", "failed"
+
+
+@dataclass
+class FlightOptions:
+    """How to fly: which client, the mock's speedup (for wall-clock deadlines), and when to give up."""
+
+    client: str = "pymavlink"
+    speedup: float = 1.0
+    link_timeout_s: float = 5.0        #: wall seconds without any message before a vehicle counts as lost
+    heartbeat_timeout_s: float = 15.0  #: wall seconds to wait for the first heartbeat
+    deadline_factor: float = 3.0       #: wall deadline = factor * expected mission seconds / speedup + margin
+    deadline_margin_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.client not in CLIENTS:
+            raise EbtasError(f"--client: choose {' or '.join(CLIENTS)}, got {self.client!r}")
+        if not self.speedup > 0:
+            raise EbtasError(f"--speedup: must be > 0, got {self.speedup!r}")
+
+    def deadline_s(self, expected_mission_s: float) -> float:
+        return self.deadline_factor * expected_mission_s / self.speedup + self.deadline_margin_s
+
+
+@dataclass
+class VehicleOutcome:
+    """How one vehicle's flight ended."""
+
+    uav_id: str
+    address: str
+    tlog: Path
+    status: str = STATUS_FAILED
+    error: str | None = None
+    items_total: int = 0
+    last_item_reached: int = -1
+    system_id: int | None = None
+    wall_s: float = 0.0
+    messages: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_COMPLETED
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"uav": self.uav_id, "address": self.address, "tlog": str(self.tlog), "status": self.status,
+                "error": self.error, "items_total": self.items_total, "last_item_reached": self.last_item_reached,
+                "system_id": self.system_id, "wall_s": self.wall_s, "messages": self.messages}
+
+
+class MissionMonitor:
+    """Follows a vehicle's mission from its messages (a listener): items reached, armed and landed states.
+
+    The mission is over when the vehicle, having been armed and in the air, is disarmed again or reports
+    ``MAV_LANDED_STATE_ON_GROUND`` after the last item was reached.
+    """
+
+    def __init__(self, items_total: int, on_change: Callable[["MissionMonitor"], None] | None = None):
+        self.items_total = items_total
+        self.on_change = on_change
+        self.reached: set[int] = set()
+        self.current_seq = -1
+        self.armed = False
+        self.was_armed = False
+        self.in_air_seen = False
+        self.landed_state = mavlink.MAV_LANDED_STATE_UNDEFINED
+        self.finished = threading.Event()
+
+    @property
+    def last_reached(self) -> int:
+        return max(self.reached) if self.reached else -1
+
+    def __call__(self, msg: Any) -> None:
+        mtype = msg.get_type()
+        changed = False
+        if mtype == "MISSION_ITEM_REACHED":
+            if msg.seq not in self.reached:
+                self.reached.add(int(msg.seq))
+                changed = True
+        elif mtype == "MISSION_CURRENT":
+            if msg.seq != self.current_seq:
+                self.current_seq = int(msg.seq)
+                changed = True
+        elif mtype == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+            armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            if armed != self.armed:
+                self.armed = armed
+                self.was_armed |= armed
+                changed = True
+        elif mtype == "EXTENDED_SYS_STATE":
+            state = int(msg.landed_state)
+            if state != self.landed_state:
+                self.landed_state = state
+                self.in_air_seen |= state in (mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF,
+                                              mavlink.MAV_LANDED_STATE_LANDING)
+                changed = True
+        if self.was_armed and not self.finished.is_set():
+            disarmed_after_flight = not self.armed
+            landed_at_end = (self.in_air_seen and self.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+                             and self.last_reached >= self.items_total - 1)
+            if disarmed_after_flight or landed_at_end:
+                self.finished.set()
+                changed = True
+        if changed and self.on_change is not None:
+            self.on_change(self)
+
+
+class FleetProgress:
+    """Progress per UAV: one tqdm bar each on a terminal (items reached / items), silent otherwise."""
+
+    def __init__(self, uav_ids: Sequence[str], enabled: bool):
+        self.enabled = enabled
+        self._bars: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        if enabled:
+            from tqdm import tqdm
+
+            width = max(len(u) for u in uav_ids) if uav_ids else 1
+            for i, uav in enumerate(uav_ids):
+                self._bars[uav] = tqdm(total=1, desc=f"UAV {uav:<{width}}", position=i, leave=True,
+                                       unit="item", dynamic_ncols=True)
+
+    def update(self, uav: str, phase: str, done: int | None = None, total: int | None = None) -> None:
+        bar = self._bars.get(uav)
+        if bar is None:
+            return
+        with self._lock:
+            if total is not None and bar.total != total:
+                bar.total = total
+            if done is not None:
+                bar.n = max(0, done)
+            bar.set_postfix_str(phase, refresh=False)
+            bar.refresh()
+
+    def close(self) -> None:
+        for bar in self._bars.values():
+            bar.close()
+
+
+def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlog: Path,
+                options: FlightOptions, expected_mission_s: float,
+                progress: FleetProgress | None = None) -> VehicleOutcome:
+    """Fly one vehicle end to end; never raises for vehicle-side problems (they become the outcome's status)."""
+    outcome = VehicleOutcome(uav_id=uav_id, address=address, tlog=Path(tlog), items_total=len(items))
+    report = (lambda phase, done=None: progress.update(uav_id, phase, done, len(items))) if progress else \
+        (lambda phase, done=None: None)
+    monitor = MissionMonitor(len(items), on_change=lambda m: report("flying", m.last_reached + 1))
+    recorder = TlogRecorder(tlog)
+    started = time.monotonic()
+    try:
+        if options.client == "mavsdk":
+            from .mavsdk_client import MavsdkVehicle
+
+            session = MavsdkVehicle(address, name=uav_id, on_message=[recorder, monitor])
+        else:
+            session = VehicleLink(address, name=uav_id, on_message=[recorder, monitor])
+        with session:
+            report("connecting")
+            ident = session.wait_heartbeat(options.heartbeat_timeout_s)
+            outcome.system_id = ident.system_id
+            report("uploading")
+            session.upload_mission(items)
+            session.verify_mission(items)
+            report("starting")
+            session.start_mission()
+            report("flying", 0)
+            deadline = started + options.deadline_s(expected_mission_s)
+            outcome.status = _watch(session, monitor, options, deadline)
+            if outcome.status == STATUS_LOST:
+                outcome.error = (f"vehicle {uav_id}: no message for {options.link_timeout_s:g} s after item "
+                                 f"{monitor.last_reached} of {len(items) - 1}")
+            elif outcome.status == STATUS_TIMEOUT:
+                outcome.error = (f"vehicle {uav_id}: mission not finished within "
+                                 f"{options.deadline_s(expected_mission_s):.0f} s (item {monitor.last_reached} "
+                                 f"of {len(items) - 1})")
+            outcome.messages = session.messages_received
+    except EbtasError as exc:
+        outcome.status = STATUS_FAILED
+        outcome.error = str(exc)
+    finally:
+        recorder.close()
+        outcome.last_item_reached = monitor.last_reached
+        outcome.wall_s = time.monotonic() - started
+        report(outcome.status, monitor.last_reached + 1)
+    return outcome
+
+
+def _watch(session: Any, monitor: MissionMonitor, options: FlightOptions, deadline: float) -> str:
+    while True:
+        if monitor.finished.wait(0.1):
+            return STATUS_COMPLETED
+        if session.seconds_since_last_message() > options.link_timeout_s:
+            return STATUS_LOST
+        if time.monotonic() > deadline:
+            return STATUS_TIMEOUT
+
+
+def fly_fleet(missions: Mapping[str, Sequence[MissionItemLike]], addresses: Mapping[str, str], out_dir: str | Path,
+              options: FlightOptions, expected_mission_s: Mapping[str, float],
+              show_progress: bool = False) -> list[VehicleOutcome]:
+    """Fly every UAV of ``missions`` at once (one thread each); tlogs go to ``out_dir/uav-<id>.tlog``.
+
+    ``addresses`` maps UAV id -> vehicle address; ``expected_mission_s`` maps UAV id -> the planned flight
+    duration in vehicle seconds (sets the wall-clock deadline with the speedup).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    missing = [u for u in missions if u not in addresses]
+    if missing:
+        raise EbtasError(f"no vehicle address for UAV(s) {', '.join(missing)}")
+    uav_ids = list(missions)
+    progress = FleetProgress(uav_ids, enabled=show_progress)
+    outcomes: dict[str, VehicleOutcome] = {}
+
+    def run(uav: str) -> None:
+        outcomes[uav] = fly_vehicle(uav, addresses[uav], missions[uav], tlog_path(out_dir, uav), options,
+                                    expected_mission_s.get(uav, 0.0), progress)
+
+    threads = [threading.Thread(target=run, args=(u,), name=f"fly-{u}", daemon=True) for u in uav_ids]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    progress.close()
+    return [outcomes[u] for u in uav_ids]
+
+
+def tlog_path(out_dir: str | Path, uav_id: str) -> Path:
+    return Path(out_dir) / f"uav-{uav_id}.tlog"

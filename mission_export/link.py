@@ -1,0 +1,535 @@
+"""The ground-station side of a MAVLink link, written on pymavlink: the mission protocol, commands, streaming.
+
+One :class:`VehicleLink` per vehicle.  A reader thread receives every message, hands each one to the
+``on_message`` listeners (the tlog recorder of :mod:`mission_export.telemetry`, progress tracking) and puts the
+protocol messages (``MISSION_*``, ``COMMAND_ACK``) in a mailbox that the protocol calls wait on.  A second thread
+sends the GCS heartbeat at 1 Hz, which also tells a vehicle that answers "whoever last sent to it" where we are.
+
+The mission protocol follows the MAVLink guide (MAVLINK.md, "Mission protocol"): ``MISSION_COUNT`` ->
+``MISSION_REQUEST_INT(seq)`` -> ``MISSION_ITEM_INT(seq)`` ... -> ``MISSION_ACK``.  The GCS restarts a timeout
+after every message it sends (1500 ms for the first answer, 250 ms between items) and resends the last message at
+most 5 times; a timeout is not an error until the retries are spent, an error ``MISSION_ACK`` is final and raises
+:class:`MissionUploadError` naming the vehicle, the item and the ``MAV_MISSION_RESULT``.  After an upload,
+:meth:`VehicleLink.verify_mission` downloads the mission and compares it field by field.
+
+Starting a mission follows what MAVSDK does (MAVLINK.md, "Commands and telemetry"): for an ArduPilot-typed vehicle
+``DO_SET_MODE(1, 3)`` (AUTO) then ``MISSION_START``; for a PX4-typed one ``DO_SET_MODE(1, 4, 4)`` (AUTO/MISSION);
+both after ``ARM``.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Protocol, Sequence
+
+os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 (mission_type) must be chosen before mavutil is imported
+
+from pymavlink import mavutil  # noqa: E402
+
+from ebtas_mav.errors import EbtasError  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+#: MAVLink guide defaults for the mission protocol.
+FIRST_ANSWER_TIMEOUT_S = 1.5
+ITEM_TIMEOUT_S = 0.25
+MAX_RETRIES = 5
+COMMAND_TIMEOUT_S = 1.0
+HEARTBEAT_WAIT_S = 10.0
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+#: Frames whose x/y are latitude/longitude (degrees * 1e7 in MISSION_ITEM_INT).
+GLOBAL_FRAMES = frozenset({
+    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+#: Frames whose x/y are local metres (metres * 1e4 in MISSION_ITEM_INT).
+LOCAL_FRAMES = frozenset({mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_ENU,
+                          mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_NED,
+                          mavlink.MAV_FRAME_BODY_OFFSET_NED})
+
+PROTOCOL_MESSAGES = frozenset({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT",
+                               "MISSION_ITEM_INT", "MISSION_ITEM", "COMMAND_ACK"})
+
+#: ArduCopter custom mode numbers and PX4 main/sub modes used here.
+ARDUCOPTER_MODE_AUTO = 3
+PX4_MAIN_MODE_AUTO = 4
+PX4_SUB_MODE_AUTO_MISSION = 4
+
+
+class MissionUploadError(EbtasError):
+    """A vehicle rejected a mission, an upload or download timed out, or the vehicle holds a different mission.
+
+    The message names the vehicle, the item (seq) and the ``MAV_MISSION_RESULT`` (or what differed)."""
+
+    exit_code = 4
+
+
+class VehicleCommandError(EbtasError):
+    """A command was refused (``COMMAND_ACK`` not accepted) or never acknowledged; names vehicle, command, result."""
+
+    exit_code = 4
+
+
+class VehicleLinkError(EbtasError):
+    """No heartbeat from a vehicle, or a vehicle that stopped answering; names the vehicle and the address."""
+
+    exit_code = 5
+
+
+class MissionItemLike(Protocol):
+    """What an uploadable item provides (``mission_export.export.MissionItem`` does): x/y in degrees for global
+    frames, z in metres."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: float
+    y: float
+    z: float
+
+
+def result_name(enum: str, value: int) -> str:
+    """``MAV_MISSION_RESULT`` / ``MAV_RESULT`` value as its MAVLink name (``"MAV_MISSION_INVALID_PARAM1"``)."""
+    entry = mavlink.enums.get(enum, {}).get(int(value))
+    return entry.name if entry is not None else f"{enum}({int(value)})"
+
+
+def encode_xy(frame: int, value: float) -> int:
+    """x or y of a ``MISSION_ITEM_INT``: degrees * 1e7 for global frames, metres * 1e4 for local ones, else the
+    value itself (e.g. ``MAV_FRAME_MISSION`` params 5/6)."""
+    if frame in GLOBAL_FRAMES:
+        return int(round(float(value) * 1e7))
+    if frame in LOCAL_FRAMES:
+        return int(round(float(value) * 1e4))
+    return int(round(float(value)))
+
+
+def decode_xy(frame: int, value: int) -> float:
+    """Inverse of :func:`encode_xy`."""
+    if frame in GLOBAL_FRAMES:
+        return int(value) / 1e7
+    if frame in LOCAL_FRAMES:
+        return int(value) / 1e4
+    return float(value)
+
+
+@dataclass(frozen=True)
+class WireItem:
+    """A mission item as it travels in ``MISSION_ITEM_INT`` (params float32, x/y int32): what verification compares."""
+
+    seq: int
+    frame: int
+    command: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+
+    @classmethod
+    def from_item(cls, item: MissionItemLike) -> "WireItem":
+        import numpy as np
+
+        f32 = lambda v: float(np.float32(v))  # noqa: E731 - what the wire keeps of a float
+        return cls(int(item.seq), int(item.frame), int(item.command), int(item.autocontinue),
+                   f32(item.param1), f32(item.param2), f32(item.param3), f32(item.param4),
+                   encode_xy(int(item.frame), item.x), encode_xy(int(item.frame), item.y), f32(item.z))
+
+    @classmethod
+    def from_message(cls, msg: Any) -> "WireItem":
+        return cls(int(msg.seq), int(msg.frame), int(msg.command), int(msg.autocontinue), float(msg.param1),
+                   float(msg.param2), float(msg.param3), float(msg.param4), int(msg.x), int(msg.y), float(msg.z))
+
+    def differences(self, other: "WireItem") -> list[str]:
+        """Fields that differ, as ``"name: ours != theirs"``; NaN params count as equal to NaN."""
+        out = []
+        for name in ("frame", "command", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z"):
+            a, b = getattr(self, name), getattr(other, name)
+            if a != b and not (isinstance(a, float) and a != a and b != b):
+                out.append(f"{name}: {a!r} != {b!r}")
+        return out
+
+
+@dataclass(frozen=True)
+class VehicleIdentity:
+    """From the first autopilot HEARTBEAT: ids and types."""
+
+    system_id: int
+    component_id: int
+    autopilot: int
+    vehicle_type: int
+
+    @property
+    def is_px4(self) -> bool:
+        return self.autopilot == mavlink.MAV_AUTOPILOT_PX4
+
+    @property
+    def autopilot_name(self) -> str:
+        return result_name("MAV_AUTOPILOT", self.autopilot)
+
+
+def pymavlink_url(address: str) -> str:
+    """Turn a vehicle address into a pymavlink connection string.
+
+    ``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` mean "the vehicle listens on HOST:PORT" and become
+    ``udpout:HOST:PORT``; other pymavlink strings (``udpin:``, ``tcp:``, serial devices) pass unchanged.
+    """
+    text = address.strip()
+    for prefix in ("udp://", "udpout://", "udpout:"):
+        if text.startswith(prefix):
+            return "udpout:" + text[len(prefix):]
+    if ":" in text and not text.startswith(("udpin:", "udp:", "tcp:", "tcpin:", "/", "COM")):
+        host, _, port = text.rpartition(":")
+        if port.isdigit():
+            return f"udpout:{host}:{port}"
+    return text
+
+
+class VehicleLink:
+    """One GCS link to one vehicle: reader and heartbeat threads, listeners, mission protocol and commands.
+
+    Use as a context manager::
+
+        with VehicleLink("udp://127.0.0.1:14540", name="a", on_message=[recorder.write]) as link:
+            link.wait_heartbeat()
+            link.upload_mission(items)
+            link.verify_mission(items)
+            link.start_mission()
+    """
+
+    def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = (),
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID):
+        self.address = address
+        self.name = name or address
+        self.listeners: list[Callable[[Any], None]] = list(on_message)
+        self._conn = mavutil.mavlink_connection(pymavlink_url(address), source_system=source_system,
+                                                source_component=source_component, autoreconnect=True)
+        self._send_lock = threading.Lock()
+        self._mailbox: "queue.Queue[Any]" = queue.Queue()
+        self._stop = threading.Event()
+        self._heartbeat_seen = threading.Event()
+        self.identity: VehicleIdentity | None = None
+        self.last_message_time: float | None = None  # monotonic time of the last message from the vehicle
+        self.messages_received = 0
+        self._reader = threading.Thread(target=self._read_loop, name=f"mav-read-{self.name}", daemon=True)
+        self._beater = threading.Thread(target=self._heartbeat_loop, name=f"mav-hb-{self.name}", daemon=True)
+        self._reader.start()
+        self._beater.start()
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> "VehicleLink":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the threads and close the socket (idempotent)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._beater.join(timeout=2.0)
+        self._reader.join(timeout=2.0)
+        try:
+            self._conn.close()
+        except OSError:
+            pass
+
+    # ------------------------------------------------------------------ threads
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self._conn.recv_match(blocking=True, timeout=0.1)
+            except (OSError, ValueError):  # socket closed under us or a vehicle not there yet (ECONNREFUSED)
+                if self._stop.wait(0.05):
+                    return
+                continue
+            if msg is None:
+                continue
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                continue
+            if self.identity is not None and msg.get_srcSystem() != self.identity.system_id:
+                continue  # another system on the same link: not ours to record
+            if self.identity is None and mtype == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+                self.identity = VehicleIdentity(msg.get_srcSystem(), msg.get_srcComponent(), msg.autopilot,
+                                                msg.type)
+                self._heartbeat_seen.set()
+            if self.identity is None:
+                continue
+            self.last_message_time = time.monotonic()
+            self.messages_received += 1
+            for listener in self.listeners:
+                listener(msg)
+            if mtype in PROTOCOL_MESSAGES:
+                self._mailbox.put(msg)
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.send("heartbeat_send", mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                          mavlink.MAV_STATE_ACTIVE)
+            except OSError:
+                pass
+            self._stop.wait(1.0)
+
+    # ------------------------------------------------------------------ primitives
+    def send(self, method: str, *args: Any) -> None:
+        """Send a message by its pymavlink ``*_send`` method name (thread-safe)."""
+        with self._send_lock:
+            getattr(self._conn.mav, method)(*args)
+
+    def wait_heartbeat(self, timeout_s: float = HEARTBEAT_WAIT_S) -> VehicleIdentity:
+        """Wait for the first autopilot heartbeat; :class:`VehicleLinkError` if none comes."""
+        if not self._heartbeat_seen.wait(timeout_s):
+            raise VehicleLinkError(f"vehicle {self.name}: no heartbeat from {self.address} in {timeout_s:g} s")
+        assert self.identity is not None
+        return self.identity
+
+    def seconds_since_last_message(self) -> float:
+        if self.last_message_time is None:
+            return float("inf")
+        return time.monotonic() - self.last_message_time
+
+    def _target(self) -> tuple[int, int]:
+        ident = self.identity or self.wait_heartbeat()
+        return ident.system_id, ident.component_id
+
+    def _drain_mailbox(self) -> None:
+        while True:
+            try:
+                self._mailbox.get_nowait()
+            except queue.Empty:
+                return
+
+    def _await(self, accept: Callable[[Any], bool], timeout_s: float) -> Any | None:
+        """The next mailbox message for which ``accept`` is true, or None after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            try:
+                msg = self._mailbox.get(timeout=left)
+            except queue.Empty:
+                return None
+            if accept(msg):
+                return msg
+
+    # ------------------------------------------------------------------ mission protocol
+    def upload_mission(self, items: Sequence[MissionItemLike], mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
+                       first_timeout_s: float = FIRST_ANSWER_TIMEOUT_S, item_timeout_s: float = ITEM_TIMEOUT_S,
+                       retries: int = MAX_RETRIES) -> bool:
+        """Upload ``items`` (seq 0..n-1 in order) by the MAVLink mission protocol.
+
+        Returns True when the vehicle ACCEPTED, False when every item went out but the final ``MISSION_ACK``
+        never arrived (lost on a lossy link: :meth:`verify_mission` then decides).  Raises
+        :class:`MissionUploadError` on an error ACK (final), an out-of-range request, or when ``retries`` resends
+        of the last message got no answer before all items were requested.
+        """
+        wire = [WireItem.from_item(it) for it in items]
+        for i, w in enumerate(wire):
+            if w.seq != i:
+                raise MissionUploadError(f"vehicle {self.name}: item {i} has seq {w.seq}; items must be numbered "
+                                         f"0..{len(wire) - 1} in order")
+        ts, tc = self._target()
+        self._drain_mailbox()
+
+        def send_count() -> None:
+            self.send("mission_count_send", ts, tc, len(wire), mission_type)
+
+        def send_item(seq: int) -> None:
+            w = wire[seq]
+            self.send("mission_item_int_send", ts, tc, seq, w.frame, w.command, 1 if seq == 0 else 0,
+                      w.autocontinue, w.param1, w.param2, w.param3, w.param4, w.x, w.y, w.z, mission_type)
+
+        def answer(msg: Any) -> bool:
+            t = msg.get_type()
+            if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                return getattr(msg, "mission_type", 0) == mission_type
+            return t == "MISSION_ACK" and getattr(msg, "mission_type", 0) == mission_type
+
+        resend: Callable[[], None] = send_count
+        resend()
+        timeout = first_timeout_s
+        tries = 0
+        last_sent: int | None = None  # the seq of the last item we sent (None: only the count so far)
+        sent_any = set()
+        while True:
+            msg = self._await(answer, timeout)
+            if msg is None:
+                tries += 1
+                if tries > retries:
+                    if len(sent_any) == len(wire):
+                        return False
+                    what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
+                    raise MissionUploadError(
+                        f"vehicle {self.name}: upload of {len(wire)} items timed out after {what} "
+                        f"({retries} retries, no answer from {self.address})")
+                resend()
+                continue
+            tries = 0
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                    item = "the item count" if last_sent is None else f"item {last_sent}"
+                    detail = ""
+                    if last_sent is not None:
+                        w = wire[last_sent]
+                        detail = (f" ({result_name('MAV_CMD', w.command)}, frame {w.frame}, params "
+                                  f"{[w.param1, w.param2, w.param3, w.param4]}, x {w.x}, y {w.y}, z {w.z:g})")
+                    raise MissionUploadError(f"vehicle {self.name}: mission rejected at {item}{detail}: "
+                                             f"{result_name('MAV_MISSION_RESULT', msg.type)}")
+                if len(sent_any) < len(wire):
+                    missing = sorted(set(range(len(wire))) - sent_any)
+                    raise MissionUploadError(f"vehicle {self.name}: accepted the mission before requesting items "
+                                             f"{missing[:5]}{'...' if len(missing) > 5 else ''}")
+                return True
+            seq = int(msg.seq)
+            if not 0 <= seq < len(wire):
+                raise MissionUploadError(f"vehicle {self.name}: requested item {seq} of a {len(wire)}-item mission "
+                                         f"({result_name('MAV_MISSION_RESULT', mavlink.MAV_MISSION_INVALID_SEQUENCE)})")
+            send_item(seq)
+            sent_any.add(seq)
+            last_sent = seq
+            resend = (lambda s=seq: send_item(s))
+            timeout = item_timeout_s if seq < len(wire) - 1 else first_timeout_s
+
+    def download_mission(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
+                         first_timeout_s: float = FIRST_ANSWER_TIMEOUT_S, item_timeout_s: float = ITEM_TIMEOUT_S,
+                         retries: int = MAX_RETRIES) -> list[WireItem]:
+        """Download the vehicle's mission (``MISSION_REQUEST_LIST`` -> count -> each item -> ``MISSION_ACK``)."""
+        ts, tc = self._target()
+        self._drain_mailbox()
+
+        def request_list() -> None:
+            self.send("mission_request_list_send", ts, tc, mission_type)
+
+        count_msg = self._exchange(request_list, lambda m: m.get_type() == "MISSION_COUNT"
+                                   and getattr(m, "mission_type", 0) == mission_type,
+                                   first_timeout_s, retries, "the mission count")
+        count = int(count_msg.count)
+        items: list[WireItem] = []
+        for seq in range(count):
+            def request_item(s: int = seq) -> None:
+                self.send("mission_request_int_send", ts, tc, s, mission_type)
+
+            msg = self._exchange(request_item, lambda m, s=seq: m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
+                                 and int(m.seq) == s and getattr(m, "mission_type", 0) == mission_type,
+                                 item_timeout_s if seq else first_timeout_s, retries, f"item {seq}")
+            if msg.get_type() == "MISSION_ITEM":  # a vehicle that answers the float form: convert
+                frame = int(msg.frame)
+                msg = _FloatItem(msg, encode_xy(frame, msg.x), encode_xy(frame, msg.y))
+            items.append(WireItem.from_message(msg))
+        self.send("mission_ack_send", ts, tc, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+        return items
+
+    def _exchange(self, send: Callable[[], None], accept: Callable[[Any], bool], timeout_s: float, retries: int,
+                  what: str) -> Any:
+        for _ in range(retries + 1):
+            send()
+            msg = self._await(lambda m: accept(m) or m.get_type() == "MISSION_ACK", timeout_s)
+            if msg is None:
+                continue
+            if msg.get_type() == "MISSION_ACK" and not accept(msg):
+                if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                    continue  # a late ACK of an earlier transaction
+                raise MissionUploadError(f"vehicle {self.name}: download refused at {what}: "
+                                         f"{result_name('MAV_MISSION_RESULT', msg.type)}")
+            return msg
+        raise MissionUploadError(f"vehicle {self.name}: download timed out waiting for {what} "
+                                 f"({retries} retries, no answer from {self.address})")
+
+    def verify_mission(self, items: Sequence[MissionItemLike], skip_home: bool | None = None) -> list[WireItem]:
+        """Download the mission and compare it item by item with ``items``; raise on any difference.
+
+        ``skip_home`` (default: for ArduPilot-typed vehicles, which overwrite item 0 with their real home) leaves
+        item 0 out of the comparison.
+        """
+        ours = [WireItem.from_item(it) for it in items]
+        theirs = self.download_mission()
+        if len(theirs) != len(ours):
+            raise MissionUploadError(f"vehicle {self.name}: holds {len(theirs)} mission items, uploaded {len(ours)}")
+        if skip_home is None:
+            skip_home = self.identity is not None and self.identity.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        for a, b in zip(ours, theirs):
+            if skip_home and a.seq == 0:
+                continue
+            diff = a.differences(b)
+            if diff:
+                raise MissionUploadError(f"vehicle {self.name}: item {a.seq} ({result_name('MAV_CMD', a.command)}) "
+                                         f"differs after upload: {'; '.join(diff)}")
+        return theirs
+
+    def clear_mission(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> None:
+        ts, tc = self._target()
+        self._drain_mailbox()
+        msg = self._exchange(lambda: self.send("mission_clear_all_send", ts, tc, mission_type),
+                             lambda m: m.get_type() == "MISSION_ACK", FIRST_ANSWER_TIMEOUT_S, MAX_RETRIES,
+                             "the clear-all acknowledgement")
+        if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+            raise MissionUploadError(f"vehicle {self.name}: clear-all refused: "
+                                     f"{result_name('MAV_MISSION_RESULT', msg.type)}")
+
+    # ------------------------------------------------------------------ commands
+    def command(self, command: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S,
+                retries: int = MAX_RETRIES) -> int:
+        """``COMMAND_LONG`` with up to 7 params, resent with an increasing ``confirmation`` until a ``COMMAND_ACK``.
+
+        Returns the ``MAV_RESULT`` (ACCEPTED or IN_PROGRESS); anything else raises :class:`VehicleCommandError`.
+        """
+        p = list(params) + [0.0] * (7 - len(params))
+        ts, tc = self._target()
+        name = result_name("MAV_CMD", command)
+        for confirmation in range(retries + 1):
+            self.send("command_long_send", ts, tc, command, confirmation, *p)
+            ack = self._await(lambda m: m.get_type() == "COMMAND_ACK" and int(m.command) == command, timeout_s)
+            if ack is None:
+                continue
+            if ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
+                return int(ack.result)
+            raise VehicleCommandError(f"vehicle {self.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}")
+        raise VehicleCommandError(f"vehicle {self.name}: {name} not acknowledged ({retries} retries)")
+
+    def arm(self) -> None:
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def set_mission_mode(self) -> None:
+        """AUTO (ArduPilot) or AUTO/MISSION (PX4) by ``DO_SET_MODE``."""
+        ident = self.identity or self.wait_heartbeat()
+        custom = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if ident.is_px4:
+            self.command(mavlink.MAV_CMD_DO_SET_MODE, custom, PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION)
+        else:
+            self.command(mavlink.MAV_CMD_DO_SET_MODE, custom, ARDUCOPTER_MODE_AUTO)
+
+    def start_mission(self) -> None:
+        """Arm, switch to the mission mode and (ArduPilot-like) send ``MISSION_START`` from item 0."""
+        ident = self.identity or self.wait_heartbeat()
+        self.arm()
+        self.set_mission_mode()
+        if not ident.is_px4:
+            self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+
+
+class _FloatItem:
+    """A ``MISSION_ITEM`` (float x/y) seen through the ``MISSION_ITEM_INT`` field names."""
+
+    def __init__(self, msg: Any, x: int, y: int):
+        self._msg, self.x, self.y = msg, x, y
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._msg, name)

@@ -1,0 +1,337 @@
+"""Telemetry: record every message of a vehicle to a ``.tlog`` and read the flown track back out of one.
+
+A ``.tlog`` is pymavlink's (and MAVProxy's) telemetry log: for every message an 8-byte big-endian microsecond
+UNIX timestamp followed by the raw MAVLink frame exactly as received (MAVLINK.md, "Independent tools").  Frames
+keep their sequence numbers, so ``mavloss.py`` measures the link loss from the file.  :class:`TlogRecorder`
+writes one message at a time and flushes, so a log cut off by a vehicle that stops answering is still complete up
+to its last message.  :class:`TlogRelay` is a recording UDP relay for clients that own their socket (MAVSDK):
+the client talks to the relay, the relay to the vehicle, and every frame the vehicle sends goes into the log.
+
+:func:`read_flight_log` reads a tlog with pymavlink's own reader and extracts the time series the report needs,
+on the **vehicle's clock** (``time_boot_ms``; a mock flying at a speedup runs its clock faster than the wall):
+
+* the track: ``GLOBAL_POSITION_INT`` -> east/north (via :mod:`mission_export.geodesy`, WGS84) and height above
+  home;
+* energy: ``BATTERY_STATUS.energy_consumed`` (hJ, so 100 J resolution), timed by the last ``time_boot_ms`` seen;
+* every ``NAMED_VALUE_FLOAT`` stream by name (the mock's exact energy, link rate and data model);
+* ``MISSION_ITEM_REACHED`` / ``MISSION_CURRENT``, armed state (HEARTBEAT) and landed state (EXTENDED_SYS_STATE).
+"""
+from __future__ import annotations
+
+import os
+import select
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+from ebtas_mav.errors import EbtasError  # noqa: E402
+
+mavlink = mavutil.mavlink
+HJ = 100.0  #: BATTERY_STATUS.energy_consumed unit [J]
+
+
+class TelemetryError(EbtasError):
+    """A tlog that cannot be read or holds no usable telemetry; the message names the file."""
+
+    exit_code = 2
+
+
+def tlog_frame(msg: Any, unix_time_s: float | None = None) -> bytes:
+    """One tlog record: ``>Q`` microseconds since the UNIX epoch, then the raw frame."""
+    t = time.time() if unix_time_s is None else unix_time_s
+    return struct.pack(">Q", int(t * 1e6)) + bytes(msg.get_msgbuf())
+
+
+class TlogRecorder:
+    """Append messages to a ``.tlog`` file, flushing each one (thread-safe; usable as a listener callable)."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._lock = threading.Lock()
+        self.count = 0
+
+    def __call__(self, msg: Any) -> None:
+        self.write(msg)
+
+    def write(self, msg: Any, unix_time_s: float | None = None) -> None:
+        record = tlog_frame(msg, unix_time_s)
+        with self._lock:
+            if self._file.closed:
+                return
+            self._file.write(record)
+            self._file.flush()
+            self.count += 1
+
+    def close(self) -> None:
+        with self._lock:
+            if not self._file.closed:
+                self._file.close()
+
+    def __enter__(self) -> "TlogRecorder":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class TlogRelay:
+    """A recording UDP relay between a client that owns its own socket (MAVSDK) and one vehicle.
+
+    The client sends to ``127.0.0.1:self.port``; datagrams are forwarded to ``vehicle`` (host, port); every
+    datagram from the vehicle is parsed with pymavlink, each frame of ``vehicle``'s messages is handed to
+    ``on_message`` (a :class:`TlogRecorder`, progress) and the datagram goes on to the client unchanged.
+    """
+
+    def __init__(self, vehicle: tuple[str, int], on_message: list[Callable[[Any], None]] | None = None,
+                 name: str = ""):
+        self.vehicle = vehicle
+        self.name = name or f"{vehicle[0]}:{vehicle[1]}"
+        self.listeners = list(on_message or [])
+        self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._client_sock.bind(("127.0.0.1", 0))
+        self.port = self._client_sock.getsockname()[1]
+        self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._vehicle_sock.bind(("127.0.0.1", 0))
+        self._client_addr: tuple[str, int] | None = None
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.last_message_time: float | None = None
+        self.messages_received = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name=f"relay-{self.name}", daemon=True)
+        self._thread.start()
+
+    @property
+    def client_url(self) -> str:
+        """Where the client should send (MAVSDK connection string)."""
+        return f"udpout://127.0.0.1:{self.port}"
+
+    def _loop(self) -> None:
+        socks = [self._client_sock, self._vehicle_sock]
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select(socks, [], [], 0.1)
+            except (OSError, ValueError):
+                return
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:  # ECONNREFUSED from a vehicle that went away, or closed
+                    continue
+                if s is self._client_sock:
+                    self._client_addr = addr
+                    try:
+                        self._vehicle_sock.sendto(data, self.vehicle)
+                    except OSError:
+                        pass
+                else:
+                    self._record(data)
+                    if self._client_addr is not None:
+                        try:
+                            self._client_sock.sendto(data, self._client_addr)
+                        except OSError:
+                            pass
+
+    def _record(self, data: bytes) -> None:
+        try:
+            messages = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a corrupt datagram is skipped, like any GCS does
+            return
+        for msg in messages:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.last_message_time = time.monotonic()
+            self.messages_received += 1
+            for listener in self.listeners:
+                listener(msg)
+
+    def seconds_since_last_message(self) -> float:
+        if self.last_message_time is None:
+            return float("inf")
+        return time.monotonic() - self.last_message_time
+
+    def close(self) -> None:
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._client_sock.close()
+        self._vehicle_sock.close()
+
+
+# ------------------------------------------------------------------------------------------- reading
+@dataclass
+class Series:
+    """A time series on the vehicle clock: ``t_s`` (n,) and ``value`` (n,)."""
+
+    t_s: np.ndarray
+    value: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def at(self, t: float | np.ndarray) -> np.ndarray:
+        """Linear interpolation (held constant outside the samples)."""
+        if len(self.t_s) == 0:
+            return np.full(np.shape(t), np.nan)
+        return np.interp(t, self.t_s, self.value)
+
+
+@dataclass
+class FlightLog:
+    """What a tlog says about one flight, on the vehicle's clock (seconds since boot)."""
+
+    path: Path
+    system_id: int
+    t_s: np.ndarray                  #: track sample times (GLOBAL_POSITION_INT)
+    east_m: np.ndarray
+    north_m: np.ndarray
+    up_m: np.ndarray                 #: height above home (relative_alt)
+    speed_mps: np.ndarray            #: ground speed from vx, vy
+    energy: Series                   #: BATTERY_STATUS energy_consumed [J]
+    named: dict[str, Series]         #: NAMED_VALUE_FLOAT streams by name
+    items_reached: list[tuple[float, int]]  #: (t_s, seq) of MISSION_ITEM_REACHED, first time each seq
+    armed: Series                    #: 1 armed / 0 disarmed, from HEARTBEAT base_mode
+    landed_state: Series             #: MAV_LANDED_STATE from EXTENDED_SYS_STATE
+    message_count: int
+    message_types: dict[str, int] = field(default_factory=dict)
+    wall_span_s: float = 0.0         #: tlog timestamps last - first [s]
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.column_stack([self.east_m, self.north_m])
+
+    @property
+    def last_time_s(self) -> float:
+        return float(self.t_s[-1]) if len(self.t_s) else 0.0
+
+    def position_at(self, t: float | np.ndarray) -> np.ndarray:
+        """Interpolated east/north at time(s) ``t``."""
+        return np.stack([np.interp(t, self.t_s, self.east_m), np.interp(t, self.t_s, self.north_m)], axis=-1)
+
+
+def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None) -> FlightLog:
+    """Read a tlog with pymavlink's reader and extract the track and streams of one vehicle.
+
+    ``origin`` (lat, lon, alt_m) is the scenario origin; positions come back in its east/north frame.
+    ``system_id`` picks one vehicle (default: the system of the first autopilot HEARTBEAT).
+    """
+    from .geodesy import geodetic_to_horizontal
+
+    path = Path(path)
+    if not path.exists():
+        raise TelemetryError(f"{path}: no such tlog")
+    try:
+        mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on unreadable files
+        raise TelemetryError(f"{path}: cannot open as a tlog: {exc}") from None
+    pos_t, lat, lon, up, spd = [], [], [], [], []
+    en_t, en = [], []
+    named_raw: dict[str, tuple[list, list]] = {}
+    reached: dict[int, float] = {}
+    arm_t, arm_v, land_t, land_v = [], [], [], []
+    types: dict[str, int] = {}
+    clock = 0.0
+    count = 0
+    wall_first = wall_last = None
+    try:
+        while True:
+            msg = mlog.recv_match()
+            if msg is None:
+                break
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                continue
+            if system_id is None:
+                if mtype == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+                    system_id = msg.get_srcSystem()
+                else:
+                    continue
+            if msg.get_srcSystem() != system_id:
+                continue
+            count += 1
+            types[mtype] = types.get(mtype, 0) + 1
+            stamp = getattr(msg, "_timestamp", None)
+            if stamp is not None:
+                wall_first = stamp if wall_first is None else wall_first
+                wall_last = stamp
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            if boot_ms is not None and mtype != "BATTERY_STATUS":
+                clock = boot_ms / 1000.0
+            if mtype == "GLOBAL_POSITION_INT":
+                pos_t.append(clock)
+                lat.append(msg.lat / 1e7)
+                lon.append(msg.lon / 1e7)
+                up.append(msg.relative_alt / 1000.0)
+                spd.append(float(np.hypot(msg.vx, msg.vy)) / 100.0)
+            elif mtype == "BATTERY_STATUS":
+                if msg.energy_consumed >= 0:
+                    en_t.append(clock)
+                    en.append(msg.energy_consumed * HJ)
+            elif mtype == "NAMED_VALUE_FLOAT":
+                name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode().rstrip("\x00")
+                ts, vs = named_raw.setdefault(name, ([], []))
+                ts.append(clock)
+                vs.append(float(msg.value))
+            elif mtype == "MISSION_ITEM_REACHED":
+                reached.setdefault(int(msg.seq), clock)
+            elif mtype == "HEARTBEAT":
+                arm_t.append(clock)
+                arm_v.append(1.0 if msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED else 0.0)
+            elif mtype == "EXTENDED_SYS_STATE":
+                land_t.append(clock)
+                land_v.append(float(msg.landed_state))
+    except Exception as exc:  # noqa: BLE001
+        raise TelemetryError(f"{path}: unreadable after {count} messages: {exc}") from None
+    finally:
+        mlog.close()
+    if system_id is None:
+        raise TelemetryError(f"{path}: no autopilot HEARTBEAT in the log")
+    if pos_t:
+        xy = geodetic_to_horizontal(np.array(lat), np.array(lon), origin)
+    else:
+        xy = np.zeros((0, 2))
+    arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+    return FlightLog(path=path, system_id=int(system_id), t_s=arr(pos_t), east_m=xy[:, 0], north_m=xy[:, 1],
+                     up_m=arr(up), speed_mps=arr(spd), energy=Series(arr(en_t), arr(en)),
+                     named={k: Series(arr(t), arr(v)) for k, (t, v) in named_raw.items()},
+                     items_reached=sorted((t, s) for s, t in reached.items()),
+                     armed=Series(arr(arm_t), arr(arm_v)), landed_state=Series(arr(land_t), arr(land_v)),
+                     message_count=count, message_types=types,
+                     wall_span_s=float(wall_last - wall_first) if wall_first is not None else 0.0)
+
+
+def link_loss(path: str | Path) -> dict[tuple[int, int], tuple[int, int]]:
+    """Frames received and lost per (system, component), from MAVLink sequence numbers (as ``mavloss.py``)."""
+    mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    last: dict[tuple[int, int], int] = {}
+    stats: dict[tuple[int, int], list[int]] = {}
+    try:
+        while True:
+            msg = mlog.recv_match()
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                continue
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            st = stats.setdefault(src, [0, 0])
+            seq = msg.get_seq()
+            if src in last:
+                st[1] += (seq - (last[src] + 1)) % 256
+            last[src] = seq
+            st[0] += 1
+    finally:
+        mlog.close()
+    return {k: (v[0], v[1]) for k, v in stats.items()}
