@@ -1,0 +1,201 @@
+"""Fleet plan -> one MAVLink mission per UAV, and the files (issue 7).
+
+``build_missions(plan, options)`` runs, for every UAV: :func:`~.timing.timed_path_from_plan` ->
+:func:`~.timing.simplify_path` (cross-track ``tolerance_m``) -> :func:`~.timing.command_speeds` ->
+:func:`~.items.build_items`; ``export_plan(plan, out_dir, formats)`` writes ``uav-<id>.waypoints``,
+``uav-<id>.plan``, ``uav-<id>.geojson`` and ``uav-<id>.csv`` atomically.
+
+Item budget: ArduPilot stores at most 700 mission items on many boards.  A mission above ``item_budget`` gets a
+:class:`MissionBudgetWarning` (also listed in ``Mission.warnings``); with ``fit_budget`` the simplification is
+tightened first — the cross-track tolerance and the speed threshold are multiplied by 1.5 until the mission fits
+(the leg-time tolerance still holds) or only the route nodes are left.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ExportError
+from .geodesy import horizontal_to_geodetic
+from .items import ItemOptions, MissionItem, build_items
+from .timing import (SpeedOptions, TimedPath, command_speeds, mission_timing, simplify_path,
+                     timed_path_from_plan)
+
+FORMATS = ("waypoints", "plan", "geojson", "csv")
+END_ACTIONS = ("land", "rtl")
+TIGHTEN_FACTOR = 1.5
+MAX_TIGHTEN_STEPS = 40
+
+
+class MissionBudgetWarning(UserWarning):
+    """A mission has more items than the autopilot's budget."""
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """How plans become missions.  Every field is validated (``ExportError`` names it and the value)."""
+
+    tolerance_m: float = 2.0              #: cross-track tolerance of the simplification [m]
+    speed_threshold_mps: float = 0.5      #: smallest speed change worth a DO_CHANGE_SPEED [m/s]
+    leg_time_tolerance: float = 0.02      #: largest relative error of a leg's time
+    min_speed_mps: float = 1.0            #: slowest commanded speed; slower planned stretches become holds [m/s]
+    whole_second_holds: bool = True       #: ArduPilot: NAV_WAYPOINT hold time in whole seconds (rounded up)
+    cruise_acceptance_m: float = 2.0      #: NAV_WAYPOINT acceptance radius at route nodes (WPNAV_RADIUS) [m]
+    shape_acceptance_m: float = 5.0       #: acceptance radius at intermediate shape points [m]
+    end_action: str = "land"              #: "land" or "rtl"
+    item_budget: int = 700                #: warn above this many items (ArduPilot's limit on many boards)
+    fit_budget: bool = False              #: tighten the simplification until the mission fits the budget
+    firmware: str = "ardupilot"           #: .plan firmwareType: "ardupilot" or "px4"
+    fence_margin_m: float | None = 100.0  #: inclusion geofence: the path's bounding box grown by this [m]; None: none
+    default_speed_mps: float = 10.0       #: speed before any DO_CHANGE_SPEED when timing foreign files (WPNAV_SPEED)
+
+    def __post_init__(self):
+        positive = ("tolerance_m", "min_speed_mps", "cruise_acceptance_m", "shape_acceptance_m", "default_speed_mps")
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ExportError(f"export option {name}: must be a positive number, got {v!r}")
+        for name in ("speed_threshold_mps", "leg_time_tolerance"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v >= 0):
+                raise ExportError(f"export option {name}: must be a number >= 0, got {v!r}")
+        if self.end_action not in END_ACTIONS:
+            raise ExportError(f"export option end_action: {self.end_action!r}, choose {' or '.join(END_ACTIONS)}")
+        if self.firmware not in ("ardupilot", "px4"):
+            raise ExportError(f"export option firmware: {self.firmware!r}, choose ardupilot or px4")
+        if not isinstance(self.item_budget, int) or self.item_budget < 4:
+            raise ExportError(f"export option item_budget: must be an integer >= 4, got {self.item_budget!r}")
+        if self.fence_margin_m is not None and not (self.fence_margin_m >= 0):
+            raise ExportError(f"export option fence_margin_m: must be >= 0 or None, got {self.fence_margin_m!r}")
+
+    def speed_options(self, scale: float = 1.0) -> SpeedOptions:
+        return SpeedOptions(self.speed_threshold_mps * scale, self.leg_time_tolerance, self.min_speed_mps,
+                            self.whole_second_holds)
+
+    def item_options(self) -> ItemOptions:
+        return ItemOptions(self.cruise_acceptance_m, self.shape_acceptance_m, self.end_action)
+
+
+@dataclass(frozen=True)
+class Mission:
+    """One UAV's mission: the items (seq 0 = home), home (lat, lon, alt AMSL), the timed path it flies."""
+
+    uav_id: str
+    items: list[MissionItem]
+    home: tuple[float, float, float]
+    timed_path: TimedPath
+    planned_time_s: float
+    altitude_m: float
+    origin: object
+    tolerance_m: float
+    warnings: tuple[str, ...] = ()
+    fence_polygon: list[tuple[float, float]] = field(default_factory=list)
+    rally_points: list[tuple[float, float, float]] = field(default_factory=list)
+
+    @property
+    def flight_time_s(self) -> float:
+        """Kinematic flight time of the items at their commanded speeds (:func:`~.timing.mission_timing`)."""
+        return mission_timing(self.items).flight_time_s
+
+    @property
+    def cruise_speed_mps(self) -> float:
+        """The most-flown commanded speed (distance-weighted), for the ``.plan`` header."""
+        p = self.timed_path
+        speeds, inverse = np.unique(p.speed_mps, return_inverse=True)
+        return float(speeds[np.argmax(np.bincount(inverse, weights=p.lengths_m))])
+
+
+def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
+    params = plan.params
+    scenario = plan.scenario
+    uav = scenario.uav(uav_plan.id)
+    full = timed_path_from_plan(uav_plan)
+    tolerance, scale = options.tolerance_m, 1.0
+    notes: list[str] = []
+    for step in range(MAX_TIGHTEN_STEPS + 1):
+        simplified = simplify_path(full, tolerance)
+        flown = command_speeds(simplified, params.v_max_mps, options.speed_options(scale))
+        items = build_items(flown, np.array(uav.start, float), params.h_uav_m, plan.origin, options.item_options())
+        bare = len(simplified.xy) == len(simplified.route_vertex_indices)
+        if len(items) <= options.item_budget or not options.fit_budget or bare:
+            break
+        tolerance *= TIGHTEN_FACTOR
+        scale *= TIGHTEN_FACTOR
+    if tolerance != options.tolerance_m:
+        notes.append(f"UAV {uav_plan.id!r}: simplification tightened to fit {options.item_budget} items: tolerance "
+                     f"{tolerance:.3g} m, speed threshold {options.speed_threshold_mps * scale:.3g} m/s")
+    if len(items) > options.item_budget:
+        message = (f"UAV {uav_plan.id!r}: mission has {len(items)} items, above the budget of "
+                   f"{options.item_budget} (ArduPilot's limit on many boards); use fit_budget (--fit-budget) or a "
+                   f"larger tolerance")
+        warnings.warn(message, MissionBudgetWarning, stacklevel=3)
+        notes.append(message)
+    home = items[0]
+    fence = _fence_polygon(flown, uav, plan.origin, options.fence_margin_m)
+    end_lat, end_lon = horizontal_to_geodetic(np.array(uav.end, float), plan.origin)
+    rally = [(float(end_lat[0]), float(end_lon[0]), float(params.h_uav_m))]
+    return Mission(uav_plan.id, items, (home.x, home.y, home.z), flown, float(full.flight_time_s),
+                   float(params.h_uav_m), plan.origin, tolerance, tuple(notes), fence, rally)
+
+
+def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list[tuple[float, float]]:
+    """An inclusion rectangle: the bounding box of the path, start and end, grown by ``margin_m``."""
+    if margin_m is None:
+        return []
+    xy = np.vstack([path.xy, np.array([uav.start, uav.end], float)])
+    lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
+    corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    lat, lon = horizontal_to_geodetic(corners, origin)
+    return [(float(a), float(b)) for a, b in zip(lat, lon)]
+
+
+def build_missions(plan, options: ExportOptions | None = None) -> dict[str, Mission]:
+    """One :class:`Mission` per UAV of ``plan`` (an :class:`ebtas_mav.plan.FleetPlan`), keyed by UAV id."""
+    options = options or ExportOptions()
+    return {u.id: _mission_for(plan, u, options) for u in plan.uavs}
+
+
+def mission_file_name(uav_id: str, fmt: str) -> str:
+    return f"uav-{uav_id}.{fmt}"
+
+
+def write_mission(mission: Mission, out_dir: Path, fmt: str, options: ExportOptions) -> Path:
+    from .qgc_plan import write_plan_file
+    from .qgc_wpl import write_waypoints
+    from .track_files import write_track_csv, write_track_geojson
+
+    target = out_dir / mission_file_name(mission.uav_id, fmt)
+    if fmt == "waypoints":
+        return write_waypoints(mission.items, target)
+    if fmt == "plan":
+        speed = mission.cruise_speed_mps
+        return write_plan_file(mission.items, target, fence_polygons=[mission.fence_polygon] if
+                               mission.fence_polygon else [], rally_points=mission.rally_points,
+                               cruise_speed_mps=speed, hover_speed_mps=speed, firmware=options.firmware)
+    if fmt == "geojson":
+        return write_track_geojson(mission.timed_path, mission.origin, mission.altitude_m, mission.uav_id, target)
+    if fmt == "csv":
+        return write_track_csv(mission.timed_path, mission.origin, mission.altitude_m, target)
+    raise ExportError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
+
+
+def export_plan(plan, out_dir: str | Path, formats: Sequence[str] = ("waypoints", "plan"),
+                options: ExportOptions | None = None) -> list[Path]:
+    """Write every UAV's mission in each of ``formats`` to ``out_dir`` (created if needed) as
+    ``uav-<id>.<ext>``; each file is written atomically.  Returns the paths in (UAV, format) order."""
+    options = options or ExportOptions()
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown:
+        raise ExportError(f"unknown export format {unknown[0]!r}; choose from {', '.join(FORMATS)}")
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"{out}: cannot create the output folder: {exc}") from None
+    missions = build_missions(plan, options)
+    return [write_mission(m, out, fmt, options) for m in missions.values() for fmt in formats]
