@@ -61,8 +61,9 @@ def _inner_nodes(n: int, start: int, end: int) -> np.ndarray:
 
 
 def _no_path(w: np.ndarray, path: list[int]) -> ValueError:
+    bad = [(a, b) for a, b in zip(path[:-1], path[1:]) if not np.isfinite(w[a, b])]
     return ValueError(f"no open path of finite weight exists through all {len(w)} nodes "
-                      f"(best found {path_cost(w, path)})")
+                      f"(the best path found uses forbidden edges {bad[:5]})")
 
 
 # ------------------------------------------------------------------------------------------ exact
@@ -81,7 +82,8 @@ def held_karp_open_path(weights: np.ndarray, start: int = 0, end: int = -1) -> l
     else:
         if m > 20:
             raise ValueError(f"Held–Karp with {m} inner nodes would need {2 ** m * m:,} states; use the heuristic")
-        inner_w = w[np.ix_(inner, inner)]
+        inner_w = w[np.ix_(inner, inner)].copy()
+        np.fill_diagonal(inner_w, np.inf)
         full = 1 << m
         cost = np.full((full, m), np.inf)
         parent = np.full((full, m), -1, dtype=np.int8)
@@ -99,6 +101,8 @@ def held_karp_open_path(weights: np.ndarray, start: int = 0, end: int = -1) -> l
                 parent[sel, j] = best
         total = cost[full - 1] + w[inner, end]
         j = int(np.argmin(total))
+        if not np.isfinite(total[j]):
+            raise ValueError(f"no open path of finite weight exists through all {len(w)} nodes")
         order = []
         mask = full - 1
         while j >= 0:
