@@ -58,6 +58,7 @@ class SystemParams:
     rotor_area_m2: float = 0.5      #: rotor disc area A [m^2]
     u_tip_mps: float = 120.0        #: blade tip speed [m/s]
     v_max_mps: float = 20.0         #: speed limit V_max [m/s] (ArduCopter's WPNAV_SPEED maximum)
+    uav_weight_newtons: float = 20.0  #: aircraft weight W [N] (Zeng 2019); climb power W*v_z of the mock vehicle
     # --- fleet objective P0 ---
     phi_time_weight: float = 0.0    #: phi, weight of T_i in P0 [J/s]
     lambda_balance: float = 1.0     #: lambda, weight of |T_i - T_avg| in P0 [J/s]
@@ -67,6 +68,7 @@ class SystemParams:
     weight_w: float = 1.0           #: w, weight of the R difference in P1
     weight_m: float = 1.0           #: m, weight of the volume variance in the modified distance (eq. 17)
     weight_n: float = 1.0           #: n, weight of the rate variance in the modified distance (eq. 17)
+    neighbour_d_factor: float = 2.0  #: D feature: half side of the search square d = factor * L / sqrt(K)
     # --- trajectory discretisation ---
     delta_max_m: float = 20.0       #: largest slot length Delta_max [m]
     gbs_per_slot: int = 3           #: GBSs considered per slot (nearest ones)
@@ -140,7 +142,7 @@ class SystemParams:
         """Reject physically meaningless values with a message naming the field."""
         positive = ["h_uav_m", "bandwidth_hz", "tx_power_w", "path_loss_exp", "cycles_per_bit", "f_uav_max_hz",
                     "f_gbs_max_hz", "kappa_uav", "p0_w", "pi_w", "v0_mps", "rho_kgm3", "u_tip_mps", "v_max_mps",
-                    "delta_max_m"]
+                    "delta_max_m", "uav_weight_newtons"]
         non_negative = ["h_gbs_m", "d0", "solidity", "rotor_area_m2", "phi_time_weight", "lambda_balance",
                         "weight_psi", "weight_v", "weight_w", "weight_m", "weight_n", "chi3", "chi4"]
         for name in positive:

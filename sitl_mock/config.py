@@ -1,0 +1,94 @@
+"""Configuration of one mock vehicle."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ebtas_mav.params import SystemParams
+from ebtas_mav.scenario import Scenario
+
+#: Home without a scenario: the PX4/ArduPilot SITL default location (Zurich), ground altitude AMSL [m].
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Everything one :class:`~sitl_mock.vehicle.MockVehicle` needs.
+
+    Link: ``transport`` ``"udp"`` (bind ``host:port``, answer the last sender, also push to ``gcs`` if set) or
+    ``"tcp"`` (server).  ``port=0`` picks a free port (see ``MockVehicle.address``).
+    Flavour: ``autopilot`` ``"ardupilot"`` (item 0 is home and is not flown, ArduCopter mode numbers) or ``"px4"``
+    (every item is flown, PX4 main/sub modes).
+    Time: ``speedup`` simulated seconds per wall-clock second; the simulation step is ``dt_s`` simulated seconds,
+    so the flight is the same at any speed-up.  Telemetry rates are per wall-clock second.
+    World: with a ``scenario`` the vehicle is UAV ``uav_id`` (default: ``scenario.uavs[(system_id - 1) % N]``),
+    parked at its start point, home = the scenario origin shifted there, and it simulates the data; without one,
+    home is ``home`` (lat, lon, ground AMSL) and there is no data model.
+    Faults (``loss``, ``latency_s``, ``duplicate``, ``link_cut`` in simulated seconds since boot, ``seed``) act on
+    the link both ways; with ``signing_key`` (32 bytes) unsigned or wrongly signed input is rejected.
+    """
+
+    system_id: int = 1
+    port: int = 14550
+    host: str = "127.0.0.1"
+    transport: str = "udp"
+    autopilot: str = "ardupilot"
+    speedup: float = 1.0
+    scenario: Scenario | None = None
+    uav_id: str | None = None
+    home: tuple[float, float, float] | None = None
+    gcs: tuple[str, int] | None = None
+    # faults and security
+    loss: float = 0.0
+    latency_s: float = 0.0
+    duplicate: float = 0.0
+    link_cut: tuple[float, float] | None = None
+    signing_key: bytes | None = None
+    seed: int = 0
+    # telemetry [Hz of wall-clock time]
+    telemetry_hz: float = 10.0        #: position, attitude, VFR_HUD
+    status_hz: float = 4.0            #: SYS_STATUS, BATTERY_STATUS, GPS_RAW_INT, EXTENDED_SYS_STATE, MISSION_CURRENT
+    named_value_hz: float = 2.0       #: the NAMED_VALUE_FLOAT groups (energy and data)
+    heartbeat_hz: float = 1.0
+    # flight
+    default_speed_mps: float = 10.0   #: cruise speed until a DO_CHANGE_SPEED (ArduCopter WPNAV_SPEED default)
+    max_speed_mps: float | None = None  #: cap of commanded speeds; default ``params.v_max_mps``
+    accel_mps2: float = 2.5
+    climb_mps: float = 2.5
+    descent_mps: float = 1.5
+    vertical_accel_mps2: float = 2.5
+    acceptance_radius_m: float = 2.0  #: when an item's P2 is 0 (ArduCopter WPNAV_RADIUS)
+    takeoff_alt_m: float = 10.0       #: PX4 TAKEOFF mode / NAV_TAKEOFF without an altitude
+    dt_s: float = 0.05
+    # battery
+    battery_capacity_j: float = 360_000.0
+    battery_voltage_v: float = 22.2
+    # mission protocol (spec defaults)
+    mission_first_timeout_s: float = 1.5
+    mission_item_timeout_s: float = 0.25
+    mission_retries: int = 5
+    params: SystemParams | None = None  #: default: the scenario's, else SystemParams()
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.system_id <= 254:
+            raise ValueError(f"system_id: 1..254, got {self.system_id!r}")
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port: 0..65535, got {self.port!r}")
+        if self.transport not in ("udp", "tcp"):
+            raise ValueError(f"transport: 'udp' or 'tcp', got {self.transport!r}")
+        if self.autopilot not in ("ardupilot", "px4"):
+            raise ValueError(f"autopilot: 'ardupilot' or 'px4', got {self.autopilot!r}")
+        if not self.speedup > 0:
+            raise ValueError(f"speedup: must be > 0, got {self.speedup!r}")
+        for name in ("telemetry_hz", "status_hz", "named_value_hz", "heartbeat_hz"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError(f"signing_key: MAVLink 2 keys are 32 bytes, got {len(self.signing_key)}")
+
+    @property
+    def system_params(self) -> SystemParams:
+        if self.params is not None:
+            return self.params
+        if self.scenario is not None:
+            return self.scenario.params
+        return SystemParams()

@@ -1,0 +1,67 @@
+"""Several mock vehicles, one thread each, on consecutive ports."""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+from ebtas_mav.scenario import Scenario
+
+from .config import VehicleConfig
+from .vehicle import MockVehicle
+
+
+class MockFleet:
+    """``n`` vehicles; vehicle ``i`` (1-based) has system id ``i`` and port ``base_port + i - 1``.
+
+    Every keyword of :class:`~sitl_mock.config.VehicleConfig` may be given (``speedup``, ``loss``, ``transport``,
+    ``autopilot``, ``signing_key``, ...); ``seed`` is offset by the vehicle index so that their faults differ.
+    ``base_port=0`` gives each vehicle a free port of its own (read :attr:`addresses`).
+
+    Connecting: vehicles answer whoever sent to them last (ArduPilot SITL style).  pymavlink:
+    ``mavutil.mavlink_connection("udpout:127.0.0.1:14550", source_system=255)`` and send something (a
+    HEARTBEAT) first; MAVSDK 4.x: ``await sdk.add_any_connection("udpout://127.0.0.1:14550")`` (MAVSDK sends its
+    own heartbeats, so the vehicle learns its address); TCP (``transport="tcp"``): ``tcp:127.0.0.1:PORT`` /
+    ``tcpout://127.0.0.1:PORT``.
+
+    Use as a context manager (starts on enter, stops on exit) or call :meth:`start` / :meth:`stop`.
+    """
+
+    def __init__(self, n: int, base_port: int = 14550, scenario: Scenario | None = None, **config: Any):
+        if n < 1:
+            raise ValueError(f"fleet size n: at least 1, got {n!r}")
+        if base_port and base_port + n - 1 > 65535:
+            raise ValueError(f"base_port {base_port} + {n} vehicles exceeds port 65535")
+        seed = config.pop("seed", 0)
+        template = VehicleConfig(scenario=scenario, **config)
+        self.vehicles: list[MockVehicle] = []
+        try:
+            for i in range(1, n + 1):
+                cfg = replace(template, system_id=i, port=base_port + i - 1 if base_port else 0, seed=seed + i - 1)
+                self.vehicles.append(MockVehicle(cfg))
+        except BaseException:
+            for v in self.vehicles:
+                v.link.close()
+            raise
+
+    @property
+    def addresses(self) -> list[str]:
+        """``transport:host:port`` of each vehicle, in system-id order."""
+        return [v.address for v in self.vehicles]
+
+    def start(self) -> "MockFleet":
+        for v in self.vehicles:
+            v.start()
+        return self
+
+    def stop(self) -> None:
+        for v in self.vehicles:
+            v.stop()
+
+    def __enter__(self) -> "MockFleet":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def __len__(self) -> int:
+        return len(self.vehicles)

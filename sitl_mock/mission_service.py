@@ -1,0 +1,290 @@
+"""The mission microservice, vehicle side (MAVLINK.md, "Mission protocol"; mavlink.io mission protocol).
+
+* Upload: ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT(0)`` -> ``MISSION_ITEM_INT(0)`` -> ... -> ``MISSION_ACK``.  An
+  item that is not the expected one (duplicate, out of order) triggers an immediate re-request of the expected
+  seq.  Silence re-requests after ``item_timeout_s`` (250 ms per item, 1500 ms for the first request, as the spec
+  says); after ``retries`` (5) consecutive silent timeouts the upload is abandoned with
+  ``MAV_MISSION_OPERATION_CANCELLED``.  The new mission replaces the old one only once every item has arrived
+  (atomic replace): a failed, cancelled or abandoned upload leaves the previous mission in place.  A repeated last
+  item after completion (the GCS missed our ACK) is answered with the ACK again.
+* Items are checked on arrival: an unsupported command gets ``MAV_MISSION_UNSUPPORTED``, a frame outside
+  :data:`GLOBAL_FRAMES` / :data:`NON_POSITION_FRAMES` ``MAV_MISSION_UNSUPPORTED_FRAME``, a missing position on a
+  navigation item ``MAV_MISSION_INVALID_PARAM5_X`` / ``..._Y``; the error ACK ends the upload.
+* Download: ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT``; each ``MISSION_REQUEST_INT`` (or legacy
+  ``MISSION_REQUEST``) is answered with ``MISSION_ITEM_INT`` (or ``MISSION_ITEM``).  Items are stored exactly as
+  uploaded, so a download returns them bit for bit.
+* ``MISSION_CLEAR_ALL`` empties the list (``MAV_MISSION_TYPE_ALL`` clears all three lists) and ACKs.
+* ``MISSION_SET_CURRENT`` is forwarded to the vehicle (it answers with ``MISSION_CURRENT``).
+Mission, fence and rally lists are stored alike; only the mission list is flown.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from ._mavlink import mavlink
+
+#: Commands the vehicle can fly (NAV_WAYPOINT, LOITER_TIME, RETURN_TO_LAUNCH, LAND, TAKEOFF, DELAY, CHANGE_SPEED).
+SUPPORTED_COMMANDS = frozenset({16, 19, 20, 21, 22, 93, 178})
+#: Commands that need a position (x = lat, y = lon); LAND may leave it 0 (land where it is).
+POSITION_COMMANDS = frozenset({16, 19})
+#: Global frames: 0 GLOBAL (AMSL), 3 GLOBAL_RELATIVE_ALT, 5/6 their _INT forms, 10/11 terrain (flat ground here).
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+#: Frames accepted for items without a position (DO_CHANGE_SPEED, NAV_DELAY, RTL): MAV_FRAME_MISSION too.
+NON_POSITION_FRAMES = GLOBAL_FRAMES | {2}
+#: Frames whose altitude is above home (the others, 0 and 5, are AMSL).
+RELATIVE_ALT_FRAMES = frozenset({3, 6, 10, 11})
+MISSION_TYPES = (0, 1, 2)  # MISSION, FENCE, RALLY
+MISSION_TYPE_ALL = 255
+#: Largest list the vehicle stores (MAV_MISSION_NO_SPACE beyond).
+MAX_ITEMS = 10_000
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One stored item, with the fields of ``MISSION_ITEM_INT`` (x, y are degrees * 1e7 for global frames)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y / 1e7
+
+    @classmethod
+    def from_message(cls, msg) -> "MissionItem":
+        """From ``MISSION_ITEM_INT`` (exact) or legacy ``MISSION_ITEM`` (float degrees, scaled to 1e-7)."""
+        if msg.get_type() == "MISSION_ITEM_INT":
+            x, y = int(msg.x), int(msg.y)
+        elif msg.frame in GLOBAL_FRAMES:
+            x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+        else:
+            x, y = int(round(msg.x)), int(round(msg.y))
+        return cls(seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
+                   autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2, param3=msg.param3,
+                   param4=msg.param4, x=x, y=y, z=msg.z, mission_type=getattr(msg, "mission_type", 0))
+
+    def to_int_message(self, target_system: int, target_component: int):
+        return mavlink.MAVLink_mission_item_int_message(
+            target_system, target_component, self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y, self.z,
+            self.mission_type)
+
+    def to_float_message(self, target_system: int, target_component: int):
+        scale = 1e7 if self.frame in GLOBAL_FRAMES else 1.0
+        return mavlink.MAVLink_mission_item_message(
+            target_system, target_component, self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x / scale, self.y / scale,
+            self.z, self.mission_type)
+
+
+def check_item(item: MissionItem) -> int:
+    """``MAV_MISSION_RESULT`` for one item: 0 if the vehicle can store and fly it, else the error code."""
+    if item.mission_type != 0:
+        return mavlink.MAV_MISSION_ACCEPTED  # fence / rally items are stored, not interpreted
+    if item.command not in SUPPORTED_COMMANDS:
+        return mavlink.MAV_MISSION_UNSUPPORTED
+    frames = GLOBAL_FRAMES if item.command in POSITION_COMMANDS | {21, 22} else NON_POSITION_FRAMES
+    if item.frame not in frames:
+        return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+    if item.command in POSITION_COMMANDS:
+        if item.x == 0 or not -90e7 <= item.x <= 90e7:
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X
+        if not -180e7 <= item.y <= 180e7:
+            return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+    if item.command == 178 and item.param2 < 0 and item.param2 != -1:
+        return mavlink.MAV_MISSION_INVALID_PARAM2
+    return mavlink.MAV_MISSION_ACCEPTED
+
+
+@dataclass
+class _Upload:
+    mission_type: int
+    count: int
+    items: list
+    peer: tuple[int, int]
+    last_activity: float
+    retries: int = 0
+
+
+@dataclass(frozen=True)
+class MissionTiming:
+    """Protocol timeouts (the spec's defaults) and the retry limit."""
+
+    first_timeout_s: float = 1.5
+    item_timeout_s: float = 0.25
+    retries: int = 5
+
+
+class MissionService:
+    """Stores the lists and runs the upload / download state machines.
+
+    ``send(msg)`` transmits; ``on_change(mission_type)`` is called after a list was replaced or cleared;
+    ``on_set_current(seq)`` after a valid ``MISSION_SET_CURRENT``.
+    """
+
+    HANDLED = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
+                         "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_ACK",
+                         "MISSION_SET_CURRENT"})
+
+    def __init__(self, send: Callable, timing: MissionTiming = MissionTiming(),
+                 on_change: Callable[[int], None] | None = None,
+                 on_set_current: Callable[[int], bool] | None = None):
+        self._send = send
+        self.timing = timing
+        self.on_change = on_change or (lambda _t: None)
+        self.on_set_current = on_set_current or (lambda _s: False)
+        self.lists: dict[int, tuple[MissionItem, ...]] = {t: () for t in MISSION_TYPES}
+        self._upload: _Upload | None = None
+        self._completed: tuple[int, int, tuple[int, int]] | None = None  # (type, last seq, peer) of last upload
+        self.stats = {"uploads_accepted": 0, "uploads_failed": 0, "uploads_abandoned": 0, "re_requests": 0,
+                      "items_sent": 0}
+
+    @property
+    def mission(self) -> tuple[MissionItem, ...]:
+        return self.lists[0]
+
+    @property
+    def upload_in_progress(self) -> bool:
+        return self._upload is not None
+
+    # --------------------------------------------------------------- dispatch
+    def handle(self, msg, now: float) -> None:
+        kind = msg.get_type()
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "MISSION_COUNT":
+            self._on_count(msg, peer, now)
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self._on_item(msg, peer, now)
+        elif kind == "MISSION_REQUEST_LIST":
+            mtype = getattr(msg, "mission_type", 0)
+            if mtype not in MISSION_TYPES:
+                self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+                return
+            self._send(mavlink.MAVLink_mission_count_message(peer[0], peer[1], len(self.lists[mtype]), mtype))
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self._on_request(msg, peer, as_int=kind == "MISSION_REQUEST_INT")
+        elif kind == "MISSION_CLEAR_ALL":
+            mtype = getattr(msg, "mission_type", 0)
+            types = MISSION_TYPES if mtype == MISSION_TYPE_ALL else (mtype,)
+            if any(t not in MISSION_TYPES for t in types):
+                self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+                return
+            for t in types:
+                self.lists[t] = ()
+                self.on_change(t)
+            self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        elif kind == "MISSION_SET_CURRENT":
+            self.on_set_current(msg.seq)
+        # MISSION_ACK from the GCS ends a download: nothing to do.
+
+    # --------------------------------------------------------------- upload
+    def _on_count(self, msg, peer, now: float) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype not in MISSION_TYPES:
+            self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if msg.count > MAX_ITEMS:
+            self._ack(peer, mavlink.MAV_MISSION_NO_SPACE, mtype)
+            return
+        if msg.count == 0:
+            self._upload = None
+            self.lists[mtype] = ()
+            self.on_change(mtype)
+            self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            return
+        up = self._upload
+        if up is not None and up.mission_type == mtype and up.count == msg.count and up.peer == peer \
+                and not up.items:
+            self._request(up, now)  # the GCS resent the count: our first request was lost
+            return
+        self._upload = _Upload(mtype, msg.count, [], peer, now)
+        self._completed = None
+        self._request(self._upload, now)
+
+    def _request(self, up: _Upload, now: float) -> None:
+        up.last_activity = now
+        self._send(mavlink.MAVLink_mission_request_int_message(up.peer[0], up.peer[1], len(up.items),
+                                                               up.mission_type))
+
+    def _on_item(self, msg, peer, now: float) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        up = self._upload
+        if up is None or up.mission_type != mtype or up.peer != peer:
+            done = self._completed
+            if done is not None and done[0] == mtype and done[2] == peer and msg.seq == done[1]:
+                self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mtype)  # our ACK was lost; say it again
+            elif up is None:
+                self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        if msg.seq != len(up.items):
+            self.stats["re_requests"] += 1
+            self._request(up, now)
+            return
+        item = MissionItem.from_message(msg)
+        result = check_item(item)
+        if result != mavlink.MAV_MISSION_ACCEPTED:
+            self._upload = None
+            self.stats["uploads_failed"] += 1
+            self._ack(peer, result, mtype)
+            return
+        up.items.append(item)
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request(up, now)
+            return
+        self.lists[mtype] = tuple(up.items)
+        self._upload = None
+        self._completed = (mtype, up.count - 1, peer)
+        self.stats["uploads_accepted"] += 1
+        self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mtype)
+        self.on_change(mtype)
+
+    def tick(self, now: float) -> None:
+        """Re-request on timeout; abandon after the retry limit (the old list stays)."""
+        up = self._upload
+        if up is None:
+            return
+        timeout = self.timing.first_timeout_s if not up.items else self.timing.item_timeout_s
+        if now - up.last_activity < timeout:
+            return
+        if up.retries >= self.timing.retries:
+            self._upload = None
+            self.stats["uploads_abandoned"] += 1
+            self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+            return
+        up.retries += 1
+        self.stats["re_requests"] += 1
+        self._request(up, now)
+
+    # --------------------------------------------------------------- download
+    def _on_request(self, msg, peer, as_int: bool) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        items = self.lists.get(mtype)
+        if items is None:
+            self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return
+        if not 0 <= msg.seq < len(items):
+            self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return
+        item = items[msg.seq]
+        self.stats["items_sent"] += 1
+        self._send(item.to_int_message(*peer) if as_int else item.to_float_message(*peer))
+
+    def _ack(self, peer, result: int, mtype: int) -> None:
+        self._send(mavlink.MAVLink_mission_ack_message(peer[0], peer[1], result, mtype))
