@@ -118,7 +118,7 @@ def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
     tolerance, scale = options.tolerance_m, 1.0
     notes: list[str] = []
     for step in range(MAX_TIGHTEN_STEPS + 1):
-        simplified = simplify_path(full, tolerance)
+        simplified = simplify_path(full, tolerance, options.speed_threshold_mps * scale)
         flown = command_speeds(simplified, params.v_max_mps, options.speed_options(scale))
         items = build_items(flown, np.array(uav.start, float), params.h_uav_m, plan.origin, options.item_options())
         bare = len(simplified.xy) == len(simplified.route_vertex_indices)

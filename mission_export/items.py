@@ -154,7 +154,7 @@ def build_items(path: "TimedPath", home_xy: np.ndarray, altitude_m: float, origi
     for i in range(len(path.xy)):
         if i > 0:
             is_route_node = path.node_ids[i] is not None
-            if i == last_index and options.end_action == "land":
+            if i == last_index and options.end_action == "land" and path.hold_s[i] <= 0:
                 add(FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND, x=lat[i], y=lon[i], z=0.0)
                 break
             radius = options.cruise_acceptance_m if is_route_node else options.shape_acceptance_m
@@ -167,4 +167,6 @@ def build_items(path: "TimedPath", home_xy: np.ndarray, altitude_m: float, origi
             add(FRAME_MISSION, DO_CHANGE_SPEED, p1=SPEED_TYPE_GROUND, p2=speeds[i], p3=-1.0)
     if options.end_action == "rtl":
         add(FRAME_MISSION, NAV_RETURN_TO_LAUNCH)
+    elif items[-1].command != NAV_LAND:  # the plan waits over the end point: that waypoint, then land there
+        add(FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND, x=lat[last_index], y=lon[last_index], z=0.0)
     return items

@@ -90,8 +90,9 @@ class TimedPath:
 
     @property
     def flight_time_s(self) -> float:
-        """Time from the first vertex to the arrival at the last one, holds included [s]."""
-        return float(self.arrival_s[-1]) if len(self.xy) else 0.0
+        """Time from the first vertex until the hold at the last one ends, holds included [s] (the plan's
+        ``time_s``)."""
+        return float(self.arrival_s[-1] + self.hold_s[-1]) if len(self.xy) else 0.0
 
     @property
     def route_vertex_indices(self) -> np.ndarray:
@@ -166,7 +167,7 @@ def timed_path_from_plan(uav_plan) -> TimedPath:
                 hold[-1] += float(du[i])
                 continue
             if du[i] <= 0:
-                raise ExportError(f"{where}: piece {i} is {lengths[i]:.3f} m long but has duration {du[i]!r}")
+                raise ExportError(f"{where}: piece {i} is {lengths[i]:.3f} m long but has duration {float(du[i])!r}")
             xy.append(wp[i + 1])
             hold.append(0.0)
             durations.append(float(du[i]))
@@ -205,18 +206,39 @@ def _kept_indices(xy: np.ndarray, tolerance_m: float) -> np.ndarray:
     return np.array(kept, dtype=int)
 
 
-def simplify_path(path: TimedPath, tolerance_m: float) -> TimedPath:
-    """Merge nearly collinear vertices leg by leg (step 2).  Every original vertex stays within ``tolerance_m``
-    of the kept piece that replaces it; kept vertices keep their planned arrival times; holds at removed
-    vertices are folded into the time of the piece that replaces them."""
-    r = path.route_vertex_indices
+def speed_breakpoints(path: TimedPath, speed_threshold_mps: float | None) -> np.ndarray:
+    """Vertices the simplification must keep besides the route nodes: those with a hold, and those where the
+    planned speed leaves the running mean speed (length / time) of the stretch since the last breakpoint by more
+    than ``speed_threshold_mps`` — so merging collinear points never averages a slow-down away."""
+    keep = set(np.nonzero(path.hold_s > 0)[0].tolist())
+    if speed_threshold_mps is not None:
+        lengths, durations, speeds = path.lengths_m, path.durations_s, path.speed_mps
+        length = time = 0.0
+        for k in range(len(speeds)):
+            starts_leg = k == 0 or path.leg_index[k] != path.leg_index[k - 1]
+            if not starts_leg and time > 0 and abs(speeds[k] - length / time) > speed_threshold_mps:
+                keep.add(k)
+                length = time = 0.0
+            elif starts_leg:
+                length = time = 0.0
+            length += lengths[k]
+            time += durations[k]
+    return np.array(sorted(keep), dtype=int)
+
+
+def simplify_path(path: TimedPath, tolerance_m: float, speed_threshold_mps: float | None = None) -> TimedPath:
+    """Merge nearly collinear vertices (step 2).  Route nodes and :func:`speed_breakpoints` split the path into
+    stretches, each simplified on its own with shapely's Douglas–Peucker at ``tolerance_m``.  Every original vertex
+    stays within ``tolerance_m`` of the kept piece that replaces it; kept vertices keep their planned arrival
+    times; holds at removed vertices (none, with breakpoints) are folded into the replacing piece's time."""
+    anchors = sorted(set(path.route_vertex_indices.tolist())
+                     | set(speed_breakpoints(path, speed_threshold_mps).tolist()))
     keep: list[int] = []
-    for a, b in zip(r[:-1], r[1:]):
+    for a, b in zip(anchors[:-1], anchors[1:]):
         idx = _kept_indices(path.xy[a:b + 1], tolerance_m) + a
         keep.extend(idx[:-1].tolist())
-    keep.append(int(r[-1]))
-    keep_a = np.array(keep, dtype=int)
-    return _restrict(path, keep_a)
+    keep.append(int(anchors[-1]))
+    return _restrict(path, np.array(keep, dtype=int))
 
 
 def _restrict(path: TimedPath, keep: np.ndarray) -> TimedPath:
@@ -287,9 +309,15 @@ def command_speeds(path: TimedPath, v_max_mps: float, options: SpeedOptions = Sp
     lengths = path.lengths_m
     if np.any(lengths <= 0):
         raise ExportError("a mission path cannot have zero-length pieces (simplify first)")
-    extra_hold, durations = _slow_piece_holds(lengths, path.durations_s.copy(), options.min_speed_mps, v_max_mps,
-                                              options.whole_second_holds)
     hold = path.hold_s.copy()
+    durations = path.durations_s.copy()
+    if options.whole_second_holds:  # a fractional hold at a shape point: its fraction is flown, not held
+        shape = np.array([nid is None for nid in path.node_ids[:-1]])
+        fraction = np.where(shape, hold[:-1] - np.floor(hold[:-1]), 0.0)
+        hold[:-1] -= fraction
+        durations += fraction
+    extra_hold, durations = _slow_piece_holds(lengths, durations, options.min_speed_mps, v_max_mps,
+                                              options.whole_second_holds)
     hold[:-1] += extra_hold
     n = len(lengths)
     legs = path.leg_index
@@ -343,7 +371,7 @@ def command_speeds(path: TimedPath, v_max_mps: float, options: SpeedOptions = Sp
 
     if options.whole_second_holds:
         is_node = np.array([nid is not None for nid in path.node_ids])
-        hold[is_node] = np.ceil(hold[is_node] - 1e-9)
+        hold[is_node] = np.maximum(np.ceil(hold[is_node] - 1e-9), 0.0)
     return TimedPath(path.xy.copy(), hold, lengths / commanded, commanded, path.node_ids,
                      path.planned_arrival_s.copy(), legs.copy())
 
