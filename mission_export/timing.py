@@ -20,8 +20,9 @@ From plan to mission path, in three steps:
    flown at that speed or more, and the time left over becomes a hold at the piece's start.
 
 Holds for ArduPilot are whole seconds (NAV_WAYPOINT param 1): with ``whole_second_holds`` the cruise-point holds
-are **rounded up**, which can only lengthen the mission by under 1 s per cruise point; holds made in step 3 are
-whole seconds with the piece's speed adjusted so its time is unchanged.
+are **rounded up**, which can only lengthen the mission by under 1 s per cruise point; a fractional hold at a
+shape point (a wait in place inside a leg) keeps its whole seconds and flies the fraction on the next piece, and
+the holds made in step 3 are whole seconds with the piece's speed adjusted — both leave the time unchanged.
 
 :func:`mission_timing` computes the kinematic flight time of mission items at their commanded speeds (piecewise
 constant speed, no acceleration): from the top of the take-off climb to the arrival over the end point, holds

@@ -42,7 +42,22 @@ def test_properties_on_random_plans(seed, points, uavs, tolerance, threshold, en
     uavs = min(uavs, points)
     plan = synthetic_plan(seed, points=points, uavs=uavs)
     options = ExportOptions(tolerance_m=tolerance, speed_threshold_mps=threshold, end_action=end)
-    missions = build_missions(plan, options)
+    check_mission_properties(plan, build_missions(plan, options), tolerance)
+
+
+@pytest.mark.slow
+def test_properties_on_a_plan_from_the_real_planner():
+    from ebtas_mav.generate import random_scenario
+    from ebtas_mav.planner import plan_fleet
+
+    plan = plan_fleet(random_scenario(4, 1, 0, map_m=800.0), workers=1)
+    for tolerance in (0.5, 2.0):
+        check_mission_properties(plan, build_missions(plan, ExportOptions(tolerance_m=tolerance)), tolerance)
+
+
+def check_mission_properties(plan, missions, tolerance):
+    """The issue's properties: cruise points in plan order, speeds in (0, V_max], kinematic time within 2 % of
+    the plan (overall and per leg), the mission path within ``tolerance`` of the optimised one."""
     v_max = plan.params.v_max_mps
     for u in plan.uavs:
         m = missions[u.id]
