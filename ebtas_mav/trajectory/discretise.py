@@ -1,0 +1,121 @@
+"""Path discretisation of a leg (MODEL.md, "Trajectory per segment"; ref27 Section IV).
+
+A leg from ``start`` to ``end`` becomes ``n`` slots: waypoints ``q[0..n]`` with both ends fixed and slot
+durations ``delta[n]``, each slot no longer than ``Delta_max``.  The slot count grows with the leg's length and,
+when the straight flight cannot process the leg's data, with the detour it may need.  The initial path is the
+straight line at the reference speed ``min(V_mr, V_max)``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import SystemParams
+from ..physics.channel import rate_per_gbs
+from ..physics.propulsion import reference_speed
+from .options import TrajectoryOptions
+
+#: Slot counts a leg is rounded up to when ``quantise_slots`` is set (legs of one size share a compiled problem).
+SLOT_LADDER = (4, 5, 6, 8, 10, 12, 14, 16, 20, 24, 28, 32, 40, 48, 56, 64, 80, 96, 112, 128, 160, 192, 256)
+
+
+@dataclass(frozen=True, eq=False)
+class Discretisation:
+    """The slots of one leg and its starting point: the straight line at ``speed_mps``."""
+
+    start_xy: np.ndarray
+    end_xy: np.ndarray
+    n_slots: int
+    delta_max_m: float
+    gbs_indices: np.ndarray       #: (G,) indices into the scenario's GBS array, nearest to the leg first
+    waypoints: np.ndarray         #: (n+1, 2) initial path
+    durations: np.ndarray         #: (n,) initial durations [s]
+    speed_mps: float
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(self.end_xy - self.start_xy))
+
+
+def point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Horizontal distance [m] from each of ``points`` (P, 2) to the segment ``a``-``b``."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    ab = b - a
+    denom = float(ab @ ab)
+    t = np.zeros(len(points)) if denom == 0 else np.clip((points - a) @ ab / denom, 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+
+
+def nearest_gbs(start_xy: np.ndarray, end_xy: np.ndarray, gbs_xy: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the ``count`` GBSs nearest to the segment (ties broken by index), nearest first."""
+    gbs_xy = np.asarray(gbs_xy, dtype=float).reshape(-1, 2)
+    if len(gbs_xy) == 0:
+        return np.zeros(0, dtype=int)
+    dist = point_segment_distance(gbs_xy, start_xy, end_xy)
+    return np.argsort(dist, kind="stable")[:count].astype(int)
+
+
+def straight_line_capacity_bits(waypoints: np.ndarray, durations: np.ndarray, gbs_xy: np.ndarray,
+                                params: SystemParams) -> float:
+    """Bits a path can process with every slot's time used: on board at ``f_U/C_U`` plus the best GBS per slot.
+
+    The offload per slot is ``delta * min(best rate at the slot's worse end, f_g/C_U)`` — the estimate of
+    MODEL.md's ``Qhat`` used to decide whether a leg needs room for a detour.
+    """
+    total_time = float(np.sum(durations))
+    onboard = params.uav_bits_per_s_max * total_time
+    if len(gbs_xy) == 0:
+        return onboard
+    rates = rate_per_gbs(waypoints, gbs_xy, params)                 # (n+1, G)
+    slot_rate = np.minimum(rates[:-1], rates[1:]).max(axis=1)      # best GBS, worse end of the slot
+    offload = np.minimum(slot_rate, params.gbs_bits_per_s_max) @ durations
+    return float(onboard + offload)
+
+
+def slot_count(path_budget_m: float, delta_max_m: float, options: TrajectoryOptions) -> int:
+    """Slots for a path of up to ``path_budget_m``: ``ceil(budget / (slot_fill * Delta_max))``, clamped, laddered."""
+    n = math.ceil(path_budget_m / (options.slot_fill * delta_max_m) - 1e-9)
+    n = min(max(n, options.min_slots), options.max_slots)
+    if options.quantise_slots:
+        n = next((k for k in SLOT_LADDER if k >= n), n)
+        n = min(n, max(options.max_slots, options.min_slots))
+    return int(n)
+
+
+def straight_path(start_xy: np.ndarray, end_xy: np.ndarray, n_slots: int) -> np.ndarray:
+    """``n_slots + 1`` equally spaced waypoints from ``start`` to ``end`` (ends exact)."""
+    t = np.linspace(0.0, 1.0, n_slots + 1)[:, None]
+    path = (1.0 - t) * start_xy + t * end_xy
+    path[0], path[-1] = start_xy, end_xy
+    return path
+
+
+def discretise(start_xy: np.ndarray, end_xy: np.ndarray, q_bits: float, gbs_xy: np.ndarray,
+               params: SystemParams, options: TrajectoryOptions) -> Discretisation:
+    """Slots, GBS subset and the straight-line start of one leg (see the module docstring)."""
+    start_xy = np.asarray(start_xy, dtype=float).reshape(2)
+    end_xy = np.asarray(end_xy, dtype=float).reshape(2)
+    gbs_xy = np.asarray(gbs_xy, dtype=float).reshape(-1, 2)
+    delta_max = options.delta_max_m if options.delta_max_m is not None else params.delta_max_m
+    count = options.max_gbs if options.max_gbs is not None else params.gbs_per_slot
+    indices = nearest_gbs(start_xy, end_xy, gbs_xy, count)
+    length = float(np.linalg.norm(end_xy - start_xy))
+    speed = reference_speed(params)
+
+    def initial(n: int) -> tuple[np.ndarray, np.ndarray]:
+        path = straight_path(start_xy, end_xy, n)
+        return path, np.full(n, length / n / speed)
+
+    budget = length
+    n = slot_count(budget, delta_max, options)
+    path, durations = initial(n)
+    if options.detour and q_bits > 0 and len(indices):
+        if straight_line_capacity_bits(path, durations, gbs_xy[indices], params) < q_bits:
+            closest = float(point_segment_distance(gbs_xy[indices[:1]], start_xy, end_xy)[0])
+            budget = length + 2.0 * closest
+            n = slot_count(budget, delta_max, options)
+            path, durations = initial(n)
+    return Discretisation(start_xy=start_xy, end_xy=end_xy, n_slots=n, delta_max_m=delta_max,
+                          gbs_indices=indices, waypoints=path, durations=durations, speed_mps=speed)

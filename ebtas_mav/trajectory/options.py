@@ -1,0 +1,54 @@
+"""Solver knobs of the leg optimiser (the physics stays in :class:`~ebtas_mav.params.SystemParams`)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import ScenarioError
+
+
+@dataclass(frozen=True)
+class TrajectoryOptions:
+    """How a leg is discretised and solved (MODEL.md, "Trajectory per segment").
+
+    ``max_gbs``: GBSs considered on a leg (the nearest to it); ``None`` takes ``params.gbs_per_slot``.
+    ``delta_max_m``: largest slot length; ``None`` takes ``params.delta_max_m``.
+    ``slot_fill``: the straight line uses slots of ``slot_fill * Delta_max`` so that the path may lengthen by
+    ``1/slot_fill`` without more slots; legs whose straight flight cannot process Q also get slots for a detour
+    of twice their distance to the nearest considered GBS (``detour=True``).
+    ``quantise_slots``: round the slot count up to a short ladder of sizes, so that legs share compiled problems.
+    ``rel_tol`` / ``max_iterations``: BCD stops when the true objective changes by less than ``rel_tol``
+    (relative) between iterations, or after ``max_iterations``.
+    ``time_budget_s``: optional upper bound on the leg's flight time (a leg that cannot process Q within it is
+    infeasible and raises).
+    ``shortcut_zero_data``: a leg with Q = 0 is the straight line at ``min(V_mr, V_max)`` without a solve.
+    """
+
+    max_gbs: int | None = None
+    delta_max_m: float | None = None
+    slot_fill: float = 0.8
+    min_slots: int = 4
+    max_slots: int = 160
+    quantise_slots: bool = True
+    detour: bool = True
+    max_iterations: int = 30
+    rel_tol: float = 1e-3
+    solver: str = "CLARABEL"
+    time_budget_s: float | None = None
+    shortcut_zero_data: bool = True
+
+    def __post_init__(self) -> None:
+        if self.max_gbs is not None and self.max_gbs < 1:
+            raise ScenarioError(f"TrajectoryOptions.max_gbs: must be >= 1, got {self.max_gbs!r}")
+        if self.delta_max_m is not None and not self.delta_max_m > 0:
+            raise ScenarioError(f"TrajectoryOptions.delta_max_m: must be > 0, got {self.delta_max_m!r}")
+        if not 0 < self.slot_fill <= 1:
+            raise ScenarioError(f"TrajectoryOptions.slot_fill: must be in (0, 1], got {self.slot_fill!r}")
+        if not 1 <= self.min_slots <= self.max_slots:
+            raise ScenarioError(f"TrajectoryOptions: need 1 <= min_slots <= max_slots, got "
+                                f"{self.min_slots!r}, {self.max_slots!r}")
+        if self.max_iterations < 1:
+            raise ScenarioError(f"TrajectoryOptions.max_iterations: must be >= 1, got {self.max_iterations!r}")
+        if not self.rel_tol > 0:
+            raise ScenarioError(f"TrajectoryOptions.rel_tol: must be > 0, got {self.rel_tol!r}")
+        if self.time_budget_s is not None and not self.time_budget_s > 0:
+            raise ScenarioError(f"TrajectoryOptions.time_budget_s: must be > 0, got {self.time_budget_s!r}")

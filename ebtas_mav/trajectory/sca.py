@@ -1,0 +1,540 @@
+"""Leg trajectory optimisation, problem (P3): block coordinate descent with SCA, solved by cvxpy (DPP).
+
+MODEL.md, "Trajectory per segment" (ref27 Section IV; Zeng 2019 for the propulsion).  Over the slots of
+:mod:`.discretise`, minimise flight + transmission + computing energy (+ ``phi * T``) subject to
+
+* speed and slot length: ``||q[n+1]-q[n]|| <= min(V_max delta[n], Delta_max)``;
+* TDMA: ``sum_g phi_g[n] <= delta[n]``;
+* link: ``L_g[n] <= phi_g[n] * min(R_g(q[n]), R_g(q[n+1]))`` — the rate along a straight slot is smallest at an
+  end (the distance to a point is convex along a line and the rate falls with distance), so the bound holds at
+  every instant of the slot;
+* GBS computing: ``O_g[n] <= f_g/C_U delta[n]``; information causality (eq. 4): ``cumsum O_g <= cumsum L_g``
+  (with constant-rate reception and processing inside a slot this holds at every instant);
+* on-board computing: ``I[n] <= f_U/C_U delta[n]``, energy ``kappa_U C_U^3 I^3 / delta^2`` (a power cone);
+* latency: ``sum I + sum O >= Q``, and no more bits handled than captured: ``sum I + sum L <= Q``.
+
+Block (a) optimises ``{delta, phi, L, O, I, slacks}`` with the path fixed, block (b) ``{q, L, O, I, slacks}``
+with ``delta`` and ``phi`` fixed.  Each is convexified by SCA at the current iterate — the induced-power slack
+and the rate lower bound of :mod:`.bounds` — so every block solve is feasible at the current iterate and its
+optimum is no worse: the true objective never increases.  Each block is a cvxpy problem built once per shape
+(slots, GBSs, units) with ``cp.Parameter``s and cached in this process; iterations only update values.
+Variables are scaled (length unit ``Delta_max``, time unit ``Delta_max / V_ref``, rate unit ``f_g / C_U``,
+energy unit hover power times the time unit) so that Clarabel solves accurately.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from ..errors import SegmentInfeasibleError
+from ..params import SystemParams
+from ..physics.channel import rate_per_gbs
+from ..physics.computing import computing_energy, transmission_energy
+from ..physics.propulsion import hover_power, propulsion_power, reference_speed
+from .bounds import induced_slack, rate_bound_slopes, rate_is_convex_in_squared_distance
+from .discretise import Discretisation, discretise
+from .options import TrajectoryOptions
+from .result import SegmentTrajectory
+
+#: Smallest slot duration in time units (keeps ``1/delta`` terms finite for slots of zero length).
+_MIN_DURATION_UNITS = 1e-4
+#: Airtime below this (in time units) is solver noise; the path block treats it as zero.
+_AIRTIME_FLOOR_UNITS = 1e-6
+#: Solver settings tried in turn until one solves to optimality.  Clarabel's own equilibration sometimes stalls
+#: on the path block ("InsufficientProgress"); our variables are already scaled, so without it is the fallback.
+_RETRY_SETTINGS: dict[str, tuple[dict[str, Any], ...]] = {
+    "CLARABEL": ({}, {"direct_solve_method": "faer"}, {"equilibrate_enable": False})}
+#: Statuses accepted from the solver.
+_OK = ("optimal",)
+_OK_INACCURATE = ("optimal_inaccurate",)
+
+
+# ---------------------------------------------------------------------------------------------- units
+@dataclass(frozen=True)
+class ScaledUnits:
+    """Units of the scaled problem and the objective's coefficients in them (see the module docstring)."""
+
+    length_m: float
+    time_s: float
+    rate_bps: float
+    bits: float
+    energy_j: float
+    blade_time: float       #: P0 * delta
+    blade_speed: float      #: 3 P0 / Utip^2 * l^2 / delta
+    induced: float          #: Pi * w
+    parasite: float         #: 1/2 d0 rho s A * l^3 / delta^2
+    transmit: float         #: P * phi
+    computing: float        #: kappa C^3 I^3 / delta^2
+    time_weight: float      #: phi_T * delta
+    speed_ratio_sq: float   #: (V_ref / v0)^2, the l^2/v0^2 term of the slack constraint
+    v_max: float            #: V_max in length/time units
+    uav_rate: float         #: f_U / C_U in rate units
+    gbs_rate: float         #: f_g / C_U in rate units
+
+    @classmethod
+    def of(cls, params: SystemParams, delta_max_m: float) -> "ScaledUnits":
+        p = params
+        length = delta_max_m
+        v_ref = reference_speed(params)
+        t = length / v_ref
+        rate = p.gbs_bits_per_s_max
+        energy = hover_power(params) * t
+        return cls(
+            length_m=length, time_s=t, rate_bps=rate, bits=rate * t, energy_j=energy,
+            blade_time=p.p0_w * t / energy,
+            blade_speed=3.0 * p.p0_w * length ** 2 / (p.u_tip_mps ** 2 * t) / energy,
+            induced=p.pi_w * t / energy,
+            parasite=0.5 * p.d0 * p.rho_kgm3 * p.solidity * p.rotor_area_m2 * length ** 3 / t ** 2 / energy,
+            transmit=p.tx_power_w * t / energy,
+            computing=p.kappa_uav * p.cycles_per_bit ** 3 * (rate * t) ** 3 / t ** 2 / energy,
+            time_weight=p.phi_time_weight * t / energy,
+            speed_ratio_sq=(v_ref / p.v0_mps) ** 2,
+            v_max=p.v_max_mps / v_ref,
+            uav_rate=p.uav_bits_per_s_max / rate,
+            gbs_rate=p.gbs_bits_per_s_max / rate,
+        )
+
+
+# ---------------------------------------------------------------------------------------------- problems
+class _Block:
+    """A DPP-compiled cvxpy problem with named parameters and variables."""
+
+    def __init__(self, problem: cp.Problem, params: dict[str, cp.Parameter], variables: dict[str, cp.Variable]):
+        if not problem.is_dcp(dpp=True):  # pragma: no cover - a construction bug
+            raise AssertionError("trajectory block is not DPP")
+        self.problem = problem
+        self.params = params
+        self.vars = variables
+        self.solves = 0
+
+    def solve(self, values: dict[str, Any], solver: str) -> tuple[str, float, float]:
+        """Set parameter values and solve; returns ``(status, wall time, solver time)``."""
+        for name, value in values.items():
+            self.params[name].value = value
+        t0 = time.perf_counter()
+        status = "not solved"
+        for settings in _RETRY_SETTINGS.get(solver, ({},)):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)   # "solution may be inaccurate": we check
+                    self.problem.solve(solver=solver, **settings)
+                status = self.problem.status
+            except cp.SolverError as exc:
+                status = f"solver_error: {exc}"
+            if status in _OK:
+                break
+        wall = time.perf_counter() - t0
+        stats = self.problem.solver_stats
+        solver_time = float(stats.solve_time) if stats is not None and stats.solve_time is not None else 0.0
+        self.solves += 1
+        return status, wall, solver_time
+
+
+def _column(vec: cp.Expression, n: int, g: int) -> cp.Expression:
+    """Repeat a length-``n`` expression as ``g`` columns, shape (n, g)."""
+    return cp.reshape(vec, (n, 1), order="C") @ np.ones((1, g))
+
+
+def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with_budget: bool = False) -> _Block:
+    """One BCD block as a DPP problem over ``n`` slots and ``g`` GBSs.
+
+    ``kind == "schedule"`` (block a): the path is fixed (slot lengths are parameters); variables are durations,
+    airtime, bits and slacks, and the link bound uses the exact rates at the slot ends (parameters).
+    ``kind == "path"`` (block b): the airtime is fixed (a parameter); variables are the waypoints, durations,
+    bits and slacks.  The durations stay free in (b) because the path's gain — better rates near a GBS — is only
+    worth anything if the time it saves can be cut in the same solve; with durations fixed the path block has no
+    reason to leave the straight line (measured: it moved < 1 m).  The link bound is the concave surrogate of
+    :mod:`.bounds` with ``pieces`` affine pieces (1 where it is the tangent).
+    """
+    d = cp.Variable(n, pos=True, name="delta")
+    w = cp.Variable(n, nonneg=True, name="w")             # induced-power slack, w = delta * y
+    z = cp.Variable(n, nonneg=True, name="z")             # >= delta^2 / w
+    t_blade = cp.Variable(n, nonneg=True, name="t_blade")  # >= l^2 / delta
+    t_drag = cp.Variable(n, nonneg=True, name="t_drag")    # >= l^3 / delta^2
+    t_cpu = cp.Variable(n, nonneg=True, name="t_cpu")      # >= I^3 / delta^2
+    L = cp.Variable((n, g), nonneg=True, name="L")
+    O = cp.Variable((n, g), nonneg=True, name="O")
+    I = cp.Variable(n, nonneg=True, name="I")
+    P: dict[str, cp.Parameter] = {"q": cp.Parameter(nonneg=True, name="q"),
+                                  "w_k": cp.Parameter(n, nonneg=True, name="w_k")}
+    V: dict[str, cp.Variable] = {"d": d, "w": w, "L": L, "O": O, "I": I}
+    cons = []
+    if kind == "schedule":
+        ell = P["ell"] = cp.Parameter(n, nonneg=True, name="ell")
+        phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
+        P["rhs_const"] = cp.Parameter(n, name="rhs_const")     # -w_k^2 + (V/v0)^2 l^2
+        P["rate"] = cp.Parameter((n, g), nonneg=True, name="rate")
+        slack_rhs = 2 * cp.multiply(P["w_k"], w) + P["rhs_const"]
+        cons += [d >= ell / u.v_max, L <= cp.multiply(P["rate"], phi)]
+    elif kind == "path":
+        q = V["q"] = cp.Variable((n + 1, 2), name="q")
+        ell = cp.Variable(n, nonneg=True, name="ell")          # >= ||q[n+1] - q[n]||
+        sq = cp.Variable(n + 1, nonneg=True, name="sq")         # >= ||q[j]||^2 (enters with a factor <= 0)
+        phi = P["phi"] = cp.Parameter((n, g), nonneg=True, name="phi")
+        for name, shape in (("start", 2), ("end", 2), ("D_k", (n, 2))):
+            P[name] = cp.Parameter(shape, name=name)
+        P["w_k2"] = cp.Parameter(n, nonneg=True, name="w_k2")
+        P["D_k2"] = cp.Parameter(n, nonneg=True, name="D_k2")
+        D = q[1:] - q[:-1]
+        lin_l2 = 2 * cp.sum(cp.multiply(P["D_k"], D), axis=1) - P["D_k2"]   # first-order lower bound of l^2
+        slack_rhs = 2 * cp.multiply(P["w_k"], w) - P["w_k2"] + u.speed_ratio_sq * lin_l2
+        cons += [q[0] == P["start"], q[n] == P["end"], cp.SOC(ell, D, axis=1), ell <= 1.0, ell <= u.v_max * d,
+                 cp.sum(cp.square(q), axis=1) <= sq]
+        # The offload goes through an effective rate rho <= the concave surrogate of R at both slot ends:
+        # L = phi * rho (phi fixed), so slots without airtime carry no degenerate "0 <= L <= 0" rows.
+        # a - c s with s = ||q - w_g||^2 = ||q||^2 - 2 w_g.q + ||w_g||^2 is written pa - pc ||q||^2 + 2 (pcx qx +
+        # pcy qy): pa = a - c ||w_g||^2, pc = c, (pcx, pcy) = c w_g (products of parameters folded, for DPP).
+        rho = cp.Variable((n, g), nonneg=True, name="rho")
+        cons.append(L == cp.multiply(phi, rho))
+        for end, rows in (("a", slice(0, n)), ("b", slice(1, n + 1))):
+            sq_col = _column(sq[rows], n, g)
+            x_col, y_col = _column(q[rows, 0], n, g), _column(q[rows, 1], n, g)
+            for piece in range(pieces):
+                k = f"{end}_{piece}"
+                for name in ("pa", "pcx", "pcy"):
+                    P[f"{name}_{k}"] = cp.Parameter((n, g), name=f"{name}_{k}")
+                P[f"pc_{k}"] = cp.Parameter((n, g), nonneg=True, name=f"pc_{k}")
+                cons.append(rho <= P[f"pa_{k}"] - cp.multiply(P[f"pc_{k}"], sq_col)
+                            + 2 * (cp.multiply(P[f"pcx_{k}"], x_col) + cp.multiply(P[f"pcy_{k}"], y_col)))
+    else:  # pragma: no cover
+        raise ValueError(kind)
+    objective = ((u.blade_time + u.time_weight) * cp.sum(d) + u.blade_speed * cp.sum(t_blade)
+                 + u.induced * cp.sum(w) + u.parasite * cp.sum(t_drag)
+                 + u.transmit * cp.sum(phi) + u.computing * cp.sum(t_cpu))
+    cons += [
+        d >= _MIN_DURATION_UNITS,
+        cp.SOC(d + t_blade, cp.vstack([2 * ell, d - t_blade]), axis=0),   # l^2 / delta <= t_blade
+        cp.PowCone3D(t_drag, d, ell, 1.0 / 3.0),                           # l^3 / delta^2 <= t_drag
+        cp.SOC(w + z, cp.vstack([2 * d, w - z]), axis=0),                  # delta^2 / w <= z
+        cp.square(z) <= slack_rhs,                                         # delta^4/w^2 <= lin(w^2 + l^2/v0^2)
+        cp.sum(phi, axis=1) <= d,                                          # TDMA
+        O <= u.gbs_rate * _column(d, n, g),
+        I <= u.uav_rate * d,
+        cp.PowCone3D(t_cpu, d, I, 1.0 / 3.0),                              # I^3 / delta^2 <= t_cpu
+        cp.cumsum(O, axis=0) <= cp.cumsum(L, axis=0),                      # causality, eq. 4
+        cp.sum(I) + cp.sum(O) >= P["q"],                                   # latency rule
+        cp.sum(I) + cp.sum(L) <= P["q"],                                   # no more than captured
+    ]
+    if with_budget:
+        P["budget"] = cp.Parameter(nonneg=True, name="budget")
+        cons.append(cp.sum(d) <= P["budget"])
+    return _Block(cp.Problem(cp.Minimize(objective), cons), P, V)
+
+
+_CACHE: dict[tuple, _Block] = {}
+
+
+def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
+                 with_budget: bool = False) -> tuple[_Block, bool]:
+    """The compiled block of this shape, built on first use; returns ``(block, newly_built)``."""
+    key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget)
+    block = _CACHE.get(key)
+    if block is not None:
+        return block, False
+    block = build_block(n, g, units, kind, pieces, with_budget)
+    _CACHE[key] = block
+    return block, True
+
+
+def clear_cache() -> None:
+    """Forget every compiled problem (benchmarks use it to measure compile time)."""
+    _CACHE.clear()
+
+
+# ---------------------------------------------------------------------------------------------- objective
+def leg_energy(waypoints: np.ndarray, durations: np.ndarray, airtime: np.ndarray, bits_onboard: np.ndarray,
+               params: SystemParams) -> dict[str, float]:
+    """True energy split of an iterate [J] from the physics (eq. 7 per slot at constant speed, ``P*phi``, DVFS)."""
+    lengths = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.where(durations > 0, lengths / durations, 0.0)
+    flight = float(np.sum(durations * propulsion_power(speed, params)))
+    transmission = float(np.sum(transmission_energy(airtime, params)))
+    computing = float(np.sum(computing_energy(bits_onboard, durations, params)))
+    time_s = float(np.sum(durations))
+    return {"flight": flight, "transmission": transmission, "computing": computing,
+            "energy": flight + transmission + computing, "time": time_s,
+            "objective": flight + transmission + computing + params.phi_time_weight * time_s}
+
+
+# ---------------------------------------------------------------------------------------------- BCD
+@dataclass
+class _Iterate:
+    q: np.ndarray          # (n+1, 2) [m]
+    d: np.ndarray          # (n,) [s]
+    phi: np.ndarray        # (n, G) [s]
+    L: np.ndarray          # (n, G) [bit]
+    O: np.ndarray          # (n, G) [bit]
+    I: np.ndarray          # (n,) [bit]
+
+
+class _LegSolver:
+    """One leg's BCD run (holds the leg's data, units and the two cached blocks)."""
+
+    def __init__(self, disc: Discretisation, q_bits: float, gbs_xy: np.ndarray, params: SystemParams,
+                 options: TrajectoryOptions, leg: str):
+        self.disc, self.q_bits, self.params, self.options, self.leg = disc, float(q_bits), params, options, leg
+        self.n = disc.n_slots
+        self.gbs = np.asarray(gbs_xy, dtype=float).reshape(-1, 2)[disc.gbs_indices]
+        self.g_real = len(self.gbs)
+        self.g = max(self.g_real, 1)                       # a GBS-less leg keeps one column with zero rate
+        self.u = ScaledUnits.of(params, disc.delta_max_m)
+        self.origin = disc.start_xy
+        self.with_budget = options.time_budget_s is not None
+        self.pieces = 1 if rate_is_convex_in_squared_distance(params) else 2
+        self.compile_time = 0.0
+        self.solver_time = 0.0
+        self.wall_solve_time = 0.0
+        self.blocks = {}
+        for kind in ("schedule", "path"):
+            t0 = time.perf_counter()
+            block, new = cached_block(kind, self.n, self.g, self.u, self.pieces, self.with_budget)
+            self.blocks[kind] = (block, new)
+            if new:
+                self.compile_time += time.perf_counter() - t0
+
+    # ---- helpers in SI
+    def rates(self, q: np.ndarray) -> np.ndarray:
+        """(n+1, G) true rates at the waypoints [bit/s] (zeros for a GBS-less leg)."""
+        if self.g_real == 0:
+            return np.zeros((len(q), 1))
+        return rate_per_gbs(q, self.gbs, self.params)
+
+    def _run(self, kind: str, values: dict[str, Any]) -> str:
+        block, new = self.blocks[kind]
+        status, wall, solver_time = block.solve(values, self.options.solver)
+        if new and block.solves == 1:      # first solve of a fresh problem: cvxpy compiles it (DPP)
+            self.compile_time += max(wall - solver_time, 0.0)
+        self.wall_solve_time += wall
+        self.solver_time += solver_time
+        return status
+
+    def schedule_step(self, it: _Iterate, d_lin: np.ndarray) -> tuple[str, _Iterate | None, float]:
+        """Block (a) at path ``it.q``, slack linearised at durations ``d_lin``."""
+        u, n = self.u, self.n
+        lengths = np.linalg.norm(np.diff(it.q, axis=0), axis=1)
+        ls = lengths / u.length_m
+        w_k = induced_slack(lengths, d_lin, self.params) / u.time_s
+        r = self.rates(it.q)
+        values = {
+            "ell": ls, "w_k": w_k, "rhs_const": -w_k ** 2 + u.speed_ratio_sq * ls ** 2,
+            "rate": np.minimum(r[:-1], r[1:]) / u.rate_bps, "q": self.q_bits / u.bits,
+        }
+        if self.with_budget:
+            values["budget"] = self.options.time_budget_s / u.time_s
+        status = self._run("schedule", values)
+        if status not in _OK + _OK_INACCURATE:
+            return status, None, np.nan
+        v = self.blocks["schedule"][0].vars
+        new = _Iterate(q=it.q, d=np.maximum(v["d"].value, 0) * u.time_s,
+                       phi=np.maximum(v["phi"].value, 0) * u.time_s,
+                       L=np.maximum(v["L"].value, 0) * u.bits, O=np.maximum(v["O"].value, 0) * u.bits,
+                       I=np.maximum(v["I"].value, 0) * u.bits)
+        surrogate = self.blocks["schedule"][0].problem.value * u.energy_j
+        return status, new, surrogate
+
+    def path_step(self, it: _Iterate) -> tuple[str, _Iterate | None, float]:
+        """Block (b) at durations and airtime of ``it``, convexified at its path."""
+        u, n, p = self.u, self.n, self.params
+        qs = (it.q - self.origin) / u.length_m
+        ds = it.d / u.time_s
+        D_k = np.diff(qs, axis=0)
+        lengths = np.linalg.norm(np.diff(it.q, axis=0), axis=1)
+        w_k = induced_slack(lengths, it.d, p) / u.time_s
+        # solver noise in unused airtime (1e-9 of a slot) only makes the block badly scaled: drop it
+        phis = np.where(it.phi / u.time_s > _AIRTIME_FLOOR_UNITS, it.phi / u.time_s, 0.0)
+        values: dict[str, Any] = {
+            "start": qs[0], "end": qs[-1], "phi": phis, "w_k": w_k, "w_k2": w_k ** 2,
+            "D_k": D_k, "D_k2": np.sum(D_k ** 2, axis=1), "q": self.q_bits / u.bits,
+        }
+        if self.with_budget:
+            values["budget"] = self.options.time_budget_s / u.time_s
+        if self.g_real:
+            gbs_s = (self.gbs - self.origin) / u.length_m                               # (G, 2) scaled
+            s_k = np.sum((it.q[:, None, :] - self.gbs[None, :, :]) ** 2, axis=-1)      # (n+1, G) [m^2]
+            r_k, c_left, c_right = rate_bound_slopes(s_k, p)
+            slopes = [c_right] if self.pieces == 1 else [c_left, c_right]
+            for end, rows in (("a", slice(0, n)), ("b", slice(1, n + 1))):
+                for piece, c in enumerate(slopes):
+                    a = (r_k[rows] + c[rows] * s_k[rows]) / u.rate_bps                  # R_lb = a - cs * s_s
+                    cs = c[rows] * u.length_m ** 2 / u.rate_bps
+                    k = f"{end}_{piece}"
+                    values[f"pa_{k}"] = a - cs * np.sum(gbs_s ** 2, axis=1)
+                    values[f"pc_{k}"] = cs
+                    values[f"pcx_{k}"] = cs * gbs_s[:, 0]
+                    values[f"pcy_{k}"] = cs * gbs_s[:, 1]
+        else:
+            for end in ("a", "b"):
+                for piece in range(self.pieces):
+                    for name in ("pa", "pc", "pcx", "pcy"):
+                        values[f"{name}_{end}_{piece}"] = np.zeros((n, 1))
+        status = self._run("path", values)
+        if status not in _OK + _OK_INACCURATE:
+            return status, None, np.nan
+        v = self.blocks["path"][0].vars
+        q = v["q"].value * u.length_m + self.origin
+        q[0], q[-1] = self.disc.start_xy, self.disc.end_xy
+        new = _Iterate(q=q, d=np.maximum(v["d"].value, 0) * u.time_s, phi=it.phi,
+                       L=np.maximum(v["L"].value, 0) * u.bits, O=np.maximum(v["O"].value, 0) * u.bits,
+                       I=np.maximum(v["I"].value, 0) * u.bits)
+        surrogate = self.blocks["path"][0].problem.value * u.energy_j
+        return status, new, surrogate
+
+    def objective(self, it: _Iterate) -> float:
+        return leg_energy(it.q, it.d, it.phi, it.I, self.params)["objective"]
+
+    def initial_linearisation(self) -> np.ndarray:
+        """Durations at which block (a) first linearises the slack: the straight flight, or longer if the data
+        needs it (Q over the best processing rate on the straight line)."""
+        d0 = self.disc.durations
+        r = self.rates(self.disc.waypoints)
+        best = float(np.minimum(r[:-1], r[1:]).max(initial=0.0))
+        rate = self.params.uav_bits_per_s_max + min(best, self.params.gbs_bits_per_s_max)
+        t_need = self.q_bits / rate
+        return np.maximum(d0, t_need / self.n)
+
+    def infeasible(self, status: str) -> SegmentInfeasibleError:
+        p = self.params
+        straight_t = self.disc.length_m / reference_speed(p)
+        onboard_t = self.q_bits / p.uav_bits_per_s_max
+        r = self.rates(self.disc.waypoints)
+        best = float(r.max(initial=0.0))
+        if self.with_budget:
+            bound = (f"time budget {self.options.time_budget_s:.1f} s (straight flight at V_max needs "
+                     f"{self.disc.length_m / p.v_max_mps:.1f} s; on board alone needs {onboard_t:.1f} s at "
+                     f"f_U/C_U = {p.uav_bits_per_s_max / 1e6:.2f} Mbit/s; best GBS rate on the straight line "
+                     f"{best / 1e6:.2f} Mbit/s)")
+        else:
+            bound = (f"solver status {status!r} (straight flight {straight_t:.1f} s, on board alone "
+                     f"{onboard_t:.1f} s, best GBS rate {best / 1e6:.2f} Mbit/s)")
+        return SegmentInfeasibleError(f"leg {self.leg}: Q = {self.q_bits / 1e6:.3f} Mbit cannot be processed "
+                                      f"under the limits: {bound}")
+
+    def solve(self) -> tuple[_Iterate, dict[str, Any]]:
+        n, g = self.n, self.g
+        it = _Iterate(q=self.disc.waypoints.copy(), d=self.disc.durations.copy(), phi=np.zeros((n, g)),
+                      L=np.zeros((n, g)), O=np.zeros((n, g)), I=np.zeros(n))
+        history: list[float] = []
+        surrogate: list[float] = []
+        statuses: list[str] = []
+        d_lin = self.initial_linearisation()
+        converged = False
+        for k in range(self.options.max_iterations):
+            status, after_a, s_a = self.schedule_step(it, d_lin)
+            statuses.append(status)
+            if after_a is None:
+                if k == 0:
+                    raise self.infeasible(status)
+                break
+            if k > 0 and self.objective(after_a) > history[-1] * (1 + 1e-6):
+                break          # an inaccurate solve that made things worse: keep the previous iterate
+            it = after_a
+            surrogate.append(s_a)
+            status, after_b, s_b = self.path_step(it)
+            statuses.append(status)
+            if after_b is not None and self.objective(after_b) <= self.objective(it) * (1 + 1e-6):
+                it = after_b
+                surrogate.append(s_b)
+            history.append(self.objective(it))
+            d_lin = it.d
+            if k >= 1 and abs(history[-2] - history[-1]) <= self.options.rel_tol * abs(history[-1]):
+                converged = True
+                break
+        model_energy = surrogate[-1] - self.params.phi_time_weight * float(it.d.sum())
+        stats = {"iterations": len(history), "objective_history_j": history, "surrogate_history_j": surrogate,
+                 "model_energy_j": model_energy, "statuses": statuses,
+                 "status": "converged" if converged else "iteration_cap" if len(history) ==
+                 self.options.max_iterations else "stopped", "n_slots": n}
+        return it, stats
+
+
+def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: SystemParams) -> _Iterate:
+    """Remove the solver's tolerance-level violations (1e-8 relative) so the schedule is exactly feasible.
+
+    In order: durations up to ``l / V_max``; airtime rows scaled into their slot (TDMA); offloaded bits clipped to
+    ``airtime x`` the true rate at the slot's worse end; bits scaled so that no more than Q is handled; on-board
+    and GBS bits clipped to their CPU caps and, slot by slot, to what each GBS has received (causality).  The
+    latency rule then holds to the same tolerance (the evaluator checks it with a relative slack of 1e-4).
+    """
+    lengths = np.linalg.norm(np.diff(it.q, axis=0), axis=1)
+    d = np.maximum(it.d, lengths / params.v_max_mps)
+    phi = np.maximum(it.phi, 0.0)
+    row = phi.sum(axis=1)
+    over = row > d
+    phi[over] *= (d[over] / row[over])[:, None]
+    L = np.minimum(np.maximum(it.L, 0.0), phi * np.minimum(rates[:-1], rates[1:]))
+    I = np.minimum(np.maximum(it.I, 0.0), params.uav_bits_per_s_max * d)
+    handled = I.sum() + L.sum()
+    if handled > q_bits:
+        scale = q_bits / handled if handled > 0 else 0.0
+        L, I = L * scale, I * scale
+    O = np.minimum(np.maximum(it.O, 0.0), params.gbs_bits_per_s_max * d[:, None])
+    received = np.cumsum(L, axis=0)
+    done = np.zeros(O.shape[1])
+    for k in range(len(d)):
+        O[k] = np.clip(np.minimum(O[k], received[k] - done), 0.0, None)
+        done = done + O[k]
+    return _Iterate(q=it.q, d=d, phi=phi, L=L, O=O, I=I)
+
+
+def _straight_result(disc: Discretisation, q_bits: float, params: SystemParams, from_id: str, to_id: str,
+                     g: int, elapsed: float) -> SegmentTrajectory:
+    n = disc.n_slots
+    zeros_g = np.zeros((n, g))
+    e = leg_energy(disc.waypoints, disc.durations, zeros_g, np.zeros(n), params)
+    stats = {"iterations": 0, "objective_history_j": [e["objective"]], "surrogate_history_j": [],
+             "model_energy_j": e["energy"], "statuses": [], "status": "shortcut", "shortcut": True,
+             "n_slots": n, "solve_time_s": elapsed, "compile_time_s": 0.0, "solver_time_s": 0.0}
+    return SegmentTrajectory(from_id=from_id, to_id=to_id, q_bits=float(q_bits), waypoints=disc.waypoints,
+                             durations=disc.durations, gbs_indices=disc.gbs_indices, airtime=zeros_g,
+                             bits_onboard=np.zeros(n), bits_offloaded=zeros_g, bits_gbs_processed=zeros_g.copy(),
+                             processed_bits=0.0, energy_flight_j=e["flight"], energy_transmission_j=0.0,
+                             energy_computing_j=0.0, energy_j=e["energy"], time_s=e["time"], stats=stats)
+
+
+def optimise_segment(start_xy, end_xy, q_bits: float, gbs_xy, params: SystemParams, *, from_id: str = "start",
+                     to_id: str = "end", options: TrajectoryOptions | None = None) -> SegmentTrajectory:
+    """Solve one leg (P3) from ``start_xy`` to ``end_xy`` carrying ``q_bits`` bits (MODEL.md).
+
+    ``gbs_xy`` is the scenario's full (M, 2) GBS array; the ``options.max_gbs`` (default
+    ``params.gbs_per_slot``) nearest to the leg are used.  A leg with ``q_bits == 0`` is the straight line at
+    ``min(V_mr, V_max)`` without a solve (unless ``options.shortcut_zero_data`` is off).
+
+    Raises :class:`~ebtas_mav.errors.SegmentInfeasibleError` naming the leg, Q and the bound if the data cannot
+    be processed (only possible with a time budget) or the solver fails on the first block.
+    """
+    options = options or TrajectoryOptions()
+    leg = f"{from_id} -> {to_id}"
+    q_bits = float(q_bits)
+    if not np.isfinite(q_bits) or q_bits < 0:
+        raise SegmentInfeasibleError(f"leg {leg}: Q must be a finite number >= 0 bits, got {q_bits!r}")
+    start = np.asarray(start_xy, dtype=float).reshape(2)
+    end = np.asarray(end_xy, dtype=float).reshape(2)
+    if not (np.all(np.isfinite(start)) and np.all(np.isfinite(end))):
+        raise SegmentInfeasibleError(f"leg {leg}: non-finite end points {start.tolist()} -> {end.tolist()}")
+    t0 = time.perf_counter()
+    disc = discretise(start, end, q_bits, gbs_xy, params, options)
+    g_real = len(disc.gbs_indices)
+    budget_ok = options.time_budget_s is None or float(disc.durations.sum()) <= options.time_budget_s
+    if q_bits == 0 and options.shortcut_zero_data and budget_ok:
+        return _straight_result(disc, q_bits, params, from_id, to_id, g_real, time.perf_counter() - t0)
+    solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg)
+    it, stats = solver.solve()
+    it = repair_schedule(it, solver.rates(it.q), q_bits, params)
+    cols = slice(0, g_real)
+    e = leg_energy(it.q, it.d, it.phi[:, cols], it.I, params)
+    stats.update({"shortcut": False, "solve_time_s": time.perf_counter() - t0,
+                  "compile_time_s": solver.compile_time, "solver_time_s": solver.solver_time,
+                  "cvxpy_time_s": solver.wall_solve_time - solver.solver_time})
+    processed = float(it.I.sum() + it.O[:, cols].sum())
+    return SegmentTrajectory(
+        from_id=from_id, to_id=to_id, q_bits=q_bits, waypoints=it.q, durations=it.d,
+        gbs_indices=disc.gbs_indices, airtime=it.phi[:, cols].copy(), bits_onboard=it.I,
+        bits_offloaded=it.L[:, cols].copy(), bits_gbs_processed=it.O[:, cols].copy(), processed_bits=processed,
+        energy_flight_j=e["flight"], energy_transmission_j=e["transmission"], energy_computing_j=e["computing"],
+        energy_j=e["energy"], time_s=e["time"], stats=stats)
