@@ -467,15 +467,17 @@ class MockVehicle:
             self.mission_running = False
             return self._hold_step()
         item = mission[self.current_seq]
+        while item.command == _CMD_SPEED:  # DO items take no time: apply, then fly the next item this step
+            if item.param2 > 0:
+                self.cruise_speed = min(float(item.param2), self.limits.max_speed_mps)
+            self._item_done(item)
+            if not self.mission_running or self.current_seq >= len(mission):
+                return self._hold_step()
+            item = mission[self.current_seq]
         cmd = item.command
         if self._phase is None:
             self._phase = self._begin_item(item)
         ph = self._phase
-        if cmd == _CMD_SPEED:
-            if item.param2 > 0:
-                self.cruise_speed = min(float(item.param2), self.limits.max_speed_mps)
-            self._item_done(item)
-            return self._hold_step()
         if cmd == _CMD_TAKEOFF:
             target = ph["up"]
             if self.body.up >= target - 1e-9 and not self.landed:
@@ -580,7 +582,7 @@ class MockVehicle:
         if item.command == _CMD_TAKEOFF:
             self.energy.mission_open = True
         if advance:
-            self._advance(announce=False)
+            self._advance()
 
     def _reached_point(self, item: MissionItem, ph: dict) -> None:
         """Arrival at a waypoint: announce it, run the data model's capture / leg check, close the window."""
@@ -612,7 +614,7 @@ class MockVehicle:
                             f"leg {report.point_id}->{report.arrived_at}: {report.waiting_bits / 1e6:.2f} of "
                             f"{report.q_bits / 1e6:.1f} Mbit wait")
 
-    def _advance(self, announce: bool = True) -> None:
+    def _advance(self) -> None:
         self.current_seq += 1
         self._phase = None
         if self.current_seq >= len(self.missions.mission):
