@@ -5,15 +5,17 @@
 every node once with the least total weight it can find:
 
 * **exact** Held–Karp dynamic programming (:func:`held_karp_open_path`) when at most
-  :data:`EXACT_MAX_INNER` nodes lie between the ends — vectorised over subsets, ~0.1 s at 13;
-* beyond that, **LKH-3** through ``elkai`` (:func:`lkh_open_path`) on an integer-scaled copy of ``W`` with the
-  open path turned into a tour (edge end -> start free, every other edge out of the end or into the start
-  penalised), then polished on the exact float weights by asymmetric-aware Or-opt and 2-opt
+  :data:`EXACT_MAX_INNER` nodes lie between the ends — vectorised over subsets, under 0.01 s at 13, 0.1 s at 16;
+* beyond that, **LKH-3** through ``elkai`` (:func:`lkh_open_path`, one run) on an integer-scaled copy of ``W``
+  with the open path turned into a tour (edge end -> start free, every other edge out of the end or into the
+  start penalised), then polished on the exact float weights by asymmetric-aware Or-opt and 2-opt
   (:func:`improve_open_path`).
 
-The choice is by measurement (``benchmarks/routing.py``; SOLVERS.md): LKH-3 is optimal or within 0.1 % at
-n = 50..200 in well under a second, while a plain Or-opt/2-opt descent is 1–5 % worse and OR-Tools' guided local
-search needs its whole time limit to come within 0.3–5 %.
+The choice is by measurement (``benchmarks/routing.py``, paper-like W, median of 5 seeds): this pipeline was the
+best of itself, elkai with 10 runs and OR-Tools guided local search (2 s) at n = 10, 20, 50 and 200 (worst seed
++0.002 % at 200) in 0.04 s at n = 50 and 0.7 s at n = 200; our plain Or-opt/2-opt descent alone is +0.5 to +0.9 %
+(worst +1.4 %), OR-Tools +0.3 % at 50 and +1.0 % at 200 after its full 2 s, elkai with 10 runs ties but takes
+0.2 s at 50 and 6 s at 200.
 """
 from __future__ import annotations
 
@@ -226,8 +228,8 @@ def lkh_open_path(weights: np.ndarray, start: int = 0, end: int = -1, runs: int 
     """Open path by LKH-3 (``elkai``), then (``polish``) Or-opt/2-opt on the float weights.
 
     The open path is the tour of an ATSP in which ``end -> start`` costs 0 and every other edge out of ``end``
-    or into ``start`` — and every forbidden edge — costs ``C``, more than a known valid path (so any tour that
-    pays ``C`` is worse than the best path).  LKH reads integers: weights are scaled so that ``C`` maps to
+    or into ``start`` — and every forbidden edge — costs ``C``, 1.5 times the nearest-neighbour path (so any tour
+    that pays ``C`` is worse than the best path); should LKH still return one, the plain descent's path is used.  LKH reads integers: weights are scaled so that ``C`` maps to
     :data:`LKH_WEIGHT_LIMIT` (see SOLVERS.md on elkai's integer input and overflow).
     """
     import elkai
@@ -236,11 +238,11 @@ def lkh_open_path(weights: np.ndarray, start: int = 0, end: int = -1, runs: int 
     n = len(w)
     if n - 2 <= 1:
         return held_karp_open_path(w, start, end)
-    fallback = improve_open_path(w, nearest_neighbour_path(w, start, end))
-    upper = path_cost(w, fallback)
-    off = ~np.eye(n, dtype=bool)
-    finite = w[off & np.isfinite(w)]
+    greedy = nearest_neighbour_path(w, start, end)
+    upper = path_cost(w, greedy)
     if not np.isfinite(upper):
+        off = ~np.eye(n, dtype=bool)
+        finite = w[off & np.isfinite(w)]
         upper = float(finite.max()) * n if finite.size else 1.0
     penalty = 1.5 * upper if upper > 0 else 1.0
     tour_w = np.where(np.isfinite(w), w, penalty)
@@ -253,12 +255,10 @@ def lkh_open_path(weights: np.ndarray, start: int = 0, end: int = -1, runs: int 
     tour = elkai.DistanceMatrix(matrix).solve_tsp(runs=runs)[:-1]
     pos = tour.index(start)
     path = tour[pos:] + tour[:pos]
-    if path[-1] != end or len(path) != n:
-        path = fallback            # LKH paid a penalty edge: keep the descent's path
-    if polish:
+    if path[-1] != end or len(path) != n or not np.isfinite(path_cost(w, path)):
+        path = improve_open_path(w, greedy)     # LKH paid a penalty edge: fall back on the plain descent
+    elif polish:
         path = improve_open_path(w, path)
-    if path_cost(w, path) > path_cost(w, fallback):
-        path = fallback
     if not np.isfinite(path_cost(w, path)):
         raise _no_path(w, path)
     return [int(x) for x in path]
