@@ -52,10 +52,9 @@ class ExportOptions:
     fit_budget: bool = False              #: tighten the simplification until the mission fits the budget
     firmware: str = "ardupilot"           #: .plan firmwareType: "ardupilot" or "px4"
     fence_margin_m: float | None = 100.0  #: inclusion geofence: the path's bounding box grown by this [m]; None: none
-    default_speed_mps: float = 10.0       #: speed before any DO_CHANGE_SPEED when timing foreign files (WPNAV_SPEED)
 
     def __post_init__(self):
-        positive = ("tolerance_m", "min_speed_mps", "cruise_acceptance_m", "shape_acceptance_m", "default_speed_mps")
+        positive = ("tolerance_m", "min_speed_mps", "cruise_acceptance_m", "shape_acceptance_m")
         for name in positive:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
