@@ -7,8 +7,10 @@ sends the GCS heartbeat at 1 Hz, which also tells a vehicle that answers "whoeve
 
 The mission protocol follows the MAVLink guide (MAVLINK.md, "Mission protocol"): ``MISSION_COUNT`` ->
 ``MISSION_REQUEST_INT(seq)`` -> ``MISSION_ITEM_INT(seq)`` ... -> ``MISSION_ACK``.  The GCS restarts a timeout
-after every message it sends (1500 ms for the first answer, 250 ms between items) and resends the last message at
-most 5 times; a timeout is not an error until the retries are spent, an error ``MISSION_ACK`` is final and raises
+after every message it sends (1500 ms for the first answer, 250 ms between items) and resends the last message
+when it expires, doubling the wait up to 1500 ms; it gives up after at least 5 resends *and* 5 x 1500 ms of silence, because some vehicles (MAVSDK's
+mission server) ignore a repeated item and only re-request on their own, slower timer.  A timeout is not an
+error until then, an error ``MISSION_ACK`` is final and raises
 :class:`MissionUploadError` naming the vehicle, the item and the ``MAV_MISSION_RESULT``.  After an upload,
 :meth:`VehicleLink.verify_mission` downloads the mission and compares it field by field.
 
@@ -107,7 +109,9 @@ def result_name(enum: str, value: int) -> str:
 
 def encode_xy(frame: int, value: float) -> int:
     """x or y of a ``MISSION_ITEM_INT``: degrees * 1e7 for global frames, metres * 1e4 for local ones, else the
-    value itself (e.g. ``MAV_FRAME_MISSION`` params 5/6)."""
+    value itself (e.g. ``MAV_FRAME_MISSION`` params 5/6).  NaN (an unused x/y in QGC files) travels as 0."""
+    if value != value:
+        return 0
     if frame in GLOBAL_FRAMES:
         return int(round(float(value) * 1e7))
     if frame in LOCAL_FRAMES:
@@ -366,6 +370,8 @@ class VehicleLink:
         resend: Callable[[], None] = send_count
         resend()
         timeout = first_timeout_s
+        patience = first_timeout_s * retries  # silence tolerated before giving up (resending meanwhile)
+        silent_since = time.monotonic()
         tries = 0
         last_sent: int | None = None  # the seq of the last item we sent (None: only the count so far)
         sent_any = set()
@@ -373,15 +379,18 @@ class VehicleLink:
             msg = self._await(answer, timeout)
             if msg is None:
                 tries += 1
-                if tries > retries:
+                if tries > retries and time.monotonic() - silent_since >= patience:
                     if len(sent_any) == len(wire):
                         return False
                     what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
                     raise MissionUploadError(
                         f"vehicle {self.name}: upload of {len(wire)} items timed out after {what} "
-                        f"({retries} retries, no answer from {self.address})")
+                        f"({tries - 1} resends in {time.monotonic() - silent_since:.1f} s, no answer from "
+                        f"{self.address})")
                 resend()
-                continue
+                timeout = min(2.0 * timeout, first_timeout_s)  # back off: a vehicle may restart its timer on
+                continue                                       # every repeat and never re-request while flooded
+            silent_since = time.monotonic()
             tries = 0
             if msg.get_type() == "MISSION_ACK":
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED:

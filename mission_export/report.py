@@ -1,0 +1,530 @@
+"""The flight report: each UAV and each leg, flown against planned, with a pass/fail per check.
+
+Everything flown is measured from the tlog (:func:`mission_export.telemetry.read_flight_log`), on the vehicle's
+clock, independently of what the vehicle says about itself where possible:
+
+* **Mission window** (DESIGN.md notes; the plan's ``time_s``): from reaching the flight altitude over the start
+  point (height above home >= ``h_uav_m - altitude_tol_m``) to arriving over the end point.  Take-off (arming to
+  the window) and landing (window to touchdown) are reported separately.
+* **Arrival at a route node**: the first pass of the flown track (linearly interpolated between telemetry samples)
+  within ``reach_m`` of the node, at its closest approach.  Cruise points are searched in the planned order, so
+  ``points_reached`` counts the points visited in order.
+* **Energy**: ``BATTERY_STATUS.energy_consumed`` (100 J resolution) interpolated at the window ends; the vehicle's
+  exact ``E_mission`` (``NAMED_VALUE_FLOAT``) is a cross-check.
+* **Data per leg**: ``q_bits`` captured at ``from`` must be processed before ``to`` is reached (MODEL.md, latency
+  rule).  The amount comes from the vehicle's ``leg_proc`` event (or, if that frame was lost, from ``bits_wait``
+  just before the arrival), cross-checked by recomputing eq. 3 along the flown track: the vehicle's ``link_mbps``
+  must match the rate to its serving GBS at the flown position, and no leg may process more than the most the
+  channel and CPUs allow along that track, ``int (f_U/C_U + min(R_best(q(t)), f_g/C_U)) dt``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ebtas_mav.physics.channel import best_gbs_rate, rate_per_gbs
+from ebtas_mav.plan import FleetPlan, UavPlan
+
+from .telemetry import FlightLog, Series, TelemetryError, read_flight_log
+
+MBIT = 1.0e6
+REPORT_FILE = "report.json"
+PLOT_FILE = "report.png"
+#: MAV_LANDED_STATE_ON_GROUND
+ON_GROUND = 1
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Pass/fail limits of the report's checks (the issue's: 5 % time and energy)."""
+
+    time_rel: float = 0.05          #: |flown - planned| / planned mission time
+    energy_rel: float = 0.05        #: |flown - planned| / planned mission energy
+    reach_m: float = 5.0            #: a node counts as reached within this horizontal distance [m]
+    altitude_tol_m: float = 1.0     #: "at flight altitude" = height >= h_uav_m - this [m]
+    data_rel: float = 1e-4          #: processed >= q (1 - data_rel) (float32 telemetry of Mbit values)
+    rate_rel: float = 0.02          #: median |reported - recomputed| / recomputed link rate
+    energy_telemetry_j: float = 150.0  #: battery (hJ) vs exact E_mission agreement [J], plus 0.5 %
+
+
+@dataclass
+class Check:
+    name: str
+    ok: bool
+    value: float | None = None
+    limit: float | None = None
+    detail: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "ok": self.ok, "value": self.value, "limit": self.limit, "detail": self.detail}
+
+
+@dataclass
+class LegReport:
+    from_id: str
+    to_id: str
+    q_bits: float
+    processed_bits: float | None
+    planned_time_s: float
+    flown_time_s: float | None
+    planned_energy_j: float
+    flown_energy_j: float | None
+    reached: bool
+    data_source: str = ""               #: "leg_proc", "bits_wait", "none" or "" (no data on this leg)
+    capacity_bits: float | None = None  #: most the flown track allowed (recomputed eq. 3 + CPU caps)
+    rate_error_rel: float | None = None  #: median relative error of the reported link rate
+    rate_samples: int = 0
+    ok: bool = False
+    status: str = "not flown"           #: "ok", "data late", "inconsistent", "not flown"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"from": self.from_id, "to": self.to_id, "q_bits": self.q_bits, "processed_bits": self.processed_bits,
+                "ok": self.ok, "status": self.status, "reached": self.reached,
+                "planned_time_s": self.planned_time_s, "flown_time_s": self.flown_time_s,
+                "planned_energy_j": self.planned_energy_j, "flown_energy_j": self.flown_energy_j,
+                "data_source": self.data_source, "capacity_bits": self.capacity_bits,
+                "rate_error_rel": self.rate_error_rel, "rate_samples": self.rate_samples}
+
+
+@dataclass
+class UavReport:
+    id: str
+    status: str
+    planned_time_s: float
+    planned_energy_j: float
+    points_planned: int
+    flown_time_s: float | None = None
+    flown_energy_j: float | None = None
+    points_reached: int = 0
+    vehicle_time_s: float | None = None     #: the vehicle's own T_mission
+    vehicle_energy_j: float | None = None   #: the vehicle's own exact E_mission
+    takeoff: dict[str, float | None] = field(default_factory=dict)
+    landing: dict[str, float | None] = field(default_factory=dict)
+    legs: list[LegReport] = field(default_factory=list)
+    checks: list[Check] = field(default_factory=list)
+    error: str | None = None
+    tlog: str = ""
+    messages: int = 0
+    link_loss: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.checks) and all(c.ok for c in self.checks)
+
+    @property
+    def failed_checks(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "status": self.status, "ok": self.ok, "error": self.error,
+                "planned_time_s": self.planned_time_s, "flown_time_s": self.flown_time_s,
+                "planned_energy_j": self.planned_energy_j, "flown_energy_j": self.flown_energy_j,
+                "vehicle_time_s": self.vehicle_time_s, "vehicle_energy_j": self.vehicle_energy_j,
+                "points_reached": self.points_reached, "points_planned": self.points_planned,
+                "takeoff": self.takeoff, "landing": self.landing, "tlog": self.tlog, "messages": self.messages,
+                "link_loss": self.link_loss,
+                "checks": [c.to_dict() for c in self.checks], "legs": [leg.to_dict() for leg in self.legs]}
+
+
+@dataclass
+class FlightReport:
+    plan_strategy: str
+    uavs: list[UavReport]
+    tolerances: Tolerances
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.uavs) and all(u.ok for u in self.uavs)
+
+    def to_dict(self) -> dict[str, Any]:
+        from dataclasses import asdict
+
+        return {"ok": self.ok, "strategy": self.plan_strategy, "tolerances": asdict(self.tolerances),
+                "uavs": [u.to_dict() for u in self.uavs]}
+
+    def uav(self, uav_id: str) -> UavReport:
+        for u in self.uavs:
+            if u.id == uav_id:
+                return u
+        raise KeyError(uav_id)
+
+
+# ------------------------------------------------------------------------------------------- geometry
+def _closest_on_segments(xy: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each track segment i -> i+1: (closest distance to ``target``, parameter u in [0, 1])."""
+    a, b = xy[:-1], xy[1:]
+    ab = b - a
+    den = np.einsum("ij,ij->i", ab, ab)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.where(den > 0, np.einsum("ij,ij->i", target - a, ab) / np.where(den > 0, den, 1.0), 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    d = np.linalg.norm(a + u[:, None] * ab - target, axis=1)
+    return d, u
+
+
+def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: float,
+                 eps_m: float = 0.05) -> float | None:
+    """Time of the first pass within ``reach_m`` of ``target`` after ``after_s``, at its closest approach.
+
+    The track is linear between samples; the pass ends where the distance stops falling by more than ``eps_m``.
+    """
+    t, xy = log.t_s, log.xy
+    if len(t) < 2:
+        return None
+    d, u = _closest_on_segments(xy, np.asarray(target, float))
+    seg_t = t[:-1] + u * (t[1:] - t[:-1])
+    candidates = np.nonzero((d <= reach_m) & (t[1:] >= after_s))[0]
+    if len(candidates) == 0:
+        return None
+    s = int(candidates[0])
+    while s + 1 < len(d) and d[s + 1] < d[s] - eps_m:
+        s += 1
+    return float(max(seg_t[s], after_s))
+
+
+def altitude_time(log: FlightLog, height_m: float) -> float | None:
+    """First time the height above home reaches ``height_m`` (interpolated between samples)."""
+    up = log.up_m
+    idx = np.nonzero(up >= height_m)[0]
+    if len(idx) == 0:
+        return None
+    i = int(idx[0])
+    if i == 0:
+        return float(log.t_s[0])
+    t0, t1, h0, h1 = log.t_s[i - 1], log.t_s[i], up[i - 1], up[i]
+    return float(t0 + (height_m - h0) / (h1 - h0) * (t1 - t0)) if h1 != h0 else float(t1)
+
+
+def _energy_between(energy: Series, t0: float | None, t1: float | None) -> float | None:
+    if t0 is None or t1 is None or len(energy) == 0:
+        return None
+    return float(energy.at(t1) - energy.at(t0))
+
+
+def _landing_time(log: FlightLog, after_s: float) -> float | None:
+    ls = log.landed_state
+    idx = np.nonzero((ls.t_s > after_s) & (ls.value == ON_GROUND))[0]
+    if len(idx):
+        return float(ls.t_s[idx[0]])
+    arm = log.armed
+    idx = np.nonzero((arm.t_s > after_s) & (arm.value == 0))[0]
+    return float(arm.t_s[idx[0]]) if len(idx) else None
+
+
+# ------------------------------------------------------------------------------------------- data checks
+def _leg_events(log: FlightLog) -> dict[int, float]:
+    """``leg_idx`` -> ``leg_proc`` [bit] pairs of the vehicle's leg events (paired by time)."""
+    idx, proc = log.named.get("leg_idx"), log.named.get("leg_proc")
+    out: dict[int, float] = {}
+    if idx is None or proc is None or len(proc) == 0:
+        return out
+    for t, k in zip(idx.t_s, idx.value):
+        j = int(np.argmin(np.abs(proc.t_s - t)))
+        if abs(proc.t_s[j] - t) <= 1e-6 + 0.5:
+            out.setdefault(int(round(k)), float(proc.value[j]) * MBIT)
+    return out
+
+
+def _processed_from_wait(log: FlightLog, q_bits: float, t_arrive: float) -> float | None:
+    wait = log.named.get("bits_wait")
+    if wait is None or len(wait) == 0:
+        return None
+    before = np.nonzero(wait.t_s <= t_arrive)[0]
+    if len(before) == 0:
+        return None
+    return max(0.0, q_bits - float(wait.value[before[-1]]) * MBIT)
+
+
+def _rate_check(plan: FleetPlan, log: FlightLog, t0: float, t1: float) -> tuple[float | None, int]:
+    """Median relative difference between the reported link rate and eq. 3 recomputed at the flown position."""
+    rate, gbs = log.named.get("link_mbps"), log.named.get("gbs_id")
+    if rate is None or gbs is None or len(rate) == 0:
+        return None, 0
+    sel = np.nonzero((rate.t_s >= t0) & (rate.t_s <= t1) & (rate.value > 0))[0]
+    if len(sel) == 0:
+        return None, 0
+    ts = rate.t_s[sel]
+    g = np.array([gbs.value[int(np.argmin(np.abs(gbs.t_s - t)))] for t in ts]).round().astype(int)
+    keep = (g >= 0) & (g < len(plan.scenario.gbs))
+    if not np.any(keep):
+        return None, 0
+    ts, g, reported = ts[keep], g[keep], rate.value[sel][keep] * MBIT
+    pos = log.position_at(ts)
+    per_gbs = rate_per_gbs(pos, plan.scenario.gbs_xy, plan.params)
+    expected = per_gbs[np.arange(len(ts)), g]
+    err = np.abs(reported - expected) / np.maximum(expected, 1.0)
+    return float(np.median(err)), int(len(ts))
+
+
+def processing_capacity_bits(plan: FleetPlan, log: FlightLog, t0: float, t1: float, samples: int = 400) -> float:
+    """Most bits the flown track allowed between t0 and t1: ``int (f_U/C_U + min(R_best, f_g/C_U)) dt``
+    (eq. 3 at the flown positions, on-board and GBS CPU caps; TDMA means one GBS at a time)."""
+    if t1 <= t0:
+        return 0.0
+    p = plan.params
+    ts = np.linspace(t0, t1, samples)
+    r_best, _ = best_gbs_rate(log.position_at(ts), plan.scenario.gbs_xy, p)
+    rate = p.uav_bits_per_s_max + np.minimum(r_best, p.gbs_bits_per_s_max)
+    return float(np.trapezoid(rate, ts))
+
+
+# ------------------------------------------------------------------------------------------- per UAV
+def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: Tolerances,
+               status: str | None = None, error: str | None = None) -> UavReport:
+    """Compare one UAV's flown log with its plan (see the module docstring for every definition)."""
+    scenario = plan.scenario
+    uav = scenario.uav(uav_plan.id)
+    rep = UavReport(id=uav_plan.id, status=status or "incomplete", planned_time_s=uav_plan.time_s,
+                    planned_energy_j=uav_plan.energy_j, points_planned=len(uav_plan.points), error=error)
+    legs = [LegReport(s.from_id, s.to_id, s.q_bits, None, s.hover_s + s.duration_s, None, s.energy_j, None, False)
+            for s in uav_plan.segments]
+    rep.legs = legs
+    if log is None or len(log.t_s) < 2:
+        rep.checks.append(Check("telemetry", False, detail=error or "no position telemetry in the tlog"))
+        _mark_unflown(rep, 0)
+        return rep
+    rep.tlog, rep.messages = str(log.path), log.message_count
+
+    t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
+    times: list[float | None] = [t_alt]
+    after = t_alt
+    for node in uav_plan.route[1:]:
+        if after is None:
+            times.append(None)
+            continue
+        t = arrival_time(log, scenario.node_xy(uav, node), after, tol.reach_m)
+        times.append(t)
+        after = t
+    reached_nodes = sum(t is not None for t in times[1:])
+    rep.points_reached = min(reached_nodes, len(uav_plan.points))
+    t_start, t_end = times[0], times[-1]
+    if t_start is not None and t_end is not None:
+        rep.flown_time_s = t_end - t_start
+        rep.flown_energy_j = _energy_between(log.energy, t_start, t_end)
+    if "T_mission" in log.named and len(log.named["T_mission"]):
+        rep.vehicle_time_s = float(log.named["T_mission"].value[-1])
+    if "E_mission" in log.named and len(log.named["E_mission"]):
+        rep.vehicle_energy_j = float(log.named["E_mission"].value[-1])
+    t_arm = _first(log.armed, 1.0)
+    rep.takeoff = {"time_s": None if t_arm is None or t_start is None else t_start - t_arm,
+                   "energy_j": _energy_between(log.energy, t_arm, t_start)}
+    t_land = _landing_time(log, t_end) if t_end is not None else None
+    rep.landing = {"time_s": None if t_land is None else t_land - t_end,
+                   "energy_j": _energy_between(log.energy, t_end, t_land)}
+
+    events = _leg_events(log)
+    for k, (leg, seg) in enumerate(zip(legs, uav_plan.segments)):
+        t0, t1 = times[k], times[k + 1]
+        if t0 is None or t1 is None:
+            _mark_unflown(rep, k)
+            break
+        leg.reached = True
+        leg.flown_time_s = t1 - t0
+        leg.flown_energy_j = _energy_between(log.energy, t0, t1)
+        if seg.q_bits <= 0:
+            leg.processed_bits, leg.data_source = 0.0, ""
+        else:
+            idx = scenario.point_index(seg.from_id) if seg.from_id in scenario.point_ids else None
+            if idx is not None and idx in events:
+                leg.processed_bits, leg.data_source = events[idx], "leg_proc"
+            else:
+                leg.processed_bits = _processed_from_wait(log, seg.q_bits, t1)
+                leg.data_source = "bits_wait" if leg.processed_bits is not None else "none"
+            leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
+            leg.rate_error_rel, leg.rate_samples = _rate_check(plan, log, t0, t1)
+        data_ok = leg.processed_bits is not None and leg.processed_bits >= seg.q_bits * (1 - tol.data_rel)
+        consistent = (leg.capacity_bits is None or leg.processed_bits is None
+                      or leg.processed_bits <= leg.capacity_bits * (1 + tol.data_rel) + 1.0)
+        consistent &= leg.rate_error_rel is None or leg.rate_error_rel <= tol.rate_rel
+        leg.ok = data_ok and consistent
+        leg.status = "ok" if leg.ok else ("inconsistent" if data_ok else "data late")
+
+    rep.checks = _uav_checks(rep, tol)
+    return rep
+
+
+def _first(series: Series, value: float) -> float | None:
+    idx = np.nonzero(series.value == value)[0]
+    return float(series.t_s[idx[0]]) if len(idx) else None
+
+
+def _mark_unflown(rep: UavReport, first_leg: int) -> None:
+    for leg in rep.legs[first_leg:]:
+        leg.reached, leg.ok, leg.status = False, False, "not flown"
+
+
+def _rel(flown: float | None, planned: float) -> float | None:
+    if flown is None:
+        return None
+    return abs(flown - planned) / planned if planned > 0 else (0.0 if flown == 0 else float("inf"))
+
+
+def _uav_checks(rep: UavReport, tol: Tolerances) -> list[Check]:
+    checks = [Check("flight completed", rep.status == "completed", detail=rep.error or rep.status)]
+    checks.append(Check("cruise points reached", rep.points_reached == rep.points_planned
+                        and all(leg.reached for leg in rep.legs),
+                        rep.points_reached, rep.points_planned,
+                        "" if all(leg.reached for leg in rep.legs) else
+                        "not flown: " + ", ".join(f"{l.from_id}->{l.to_id}" for l in rep.legs if not l.reached)))
+    dt = _rel(rep.flown_time_s, rep.planned_time_s)
+    checks.append(Check("mission time within tolerance", dt is not None and dt <= tol.time_rel, dt, tol.time_rel,
+                        f"flown {rep.flown_time_s} s, planned {rep.planned_time_s:.1f} s"))
+    de = _rel(rep.flown_energy_j, rep.planned_energy_j)
+    checks.append(Check("mission energy within tolerance", de is not None and de <= tol.energy_rel, de,
+                        tol.energy_rel, f"flown {rep.flown_energy_j} J, planned {rep.planned_energy_j:.0f} J"))
+    late = [l for l in rep.legs if l.reached and not l.ok]
+    checks.append(Check("data processed before the next point", not late and all(l.reached for l in rep.legs),
+                        detail=", ".join(f"{l.from_id}->{l.to_id}: {l.status}" for l in late)))
+    if rep.vehicle_energy_j is not None and rep.flown_energy_j is not None:
+        diff = abs(rep.flown_energy_j - rep.vehicle_energy_j)
+        limit = tol.energy_telemetry_j + 0.005 * abs(rep.vehicle_energy_j)
+        checks.append(Check("battery agrees with the vehicle's exact energy", diff <= limit, diff, limit,
+                            f"battery {rep.flown_energy_j:.0f} J, E_mission {rep.vehicle_energy_j:.0f} J"))
+    return checks
+
+
+# ------------------------------------------------------------------------------------------- fleet
+def infer_status(log: FlightLog | None) -> str:
+    """Status of a flight seen from its log alone: completed when it flew (armed, in the air) and landed/disarmed."""
+    if log is None or len(log.armed) == 0:
+        return "no telemetry"
+    armed_idx = np.nonzero(log.armed.value == 1)[0]
+    if len(armed_idx) == 0:
+        return "never armed"
+    t_arm = log.armed.t_s[armed_idx[0]]
+    if _landing_time(log, t_arm) is not None and len(log.up_m) and log.up_m.max() > 1.0:
+        return "completed"
+    return "incomplete"
+
+
+def build_report(plan: FleetPlan, flight_dir: str | Path, outcomes: Sequence[Any] | None = None,
+                 tol: Tolerances = Tolerances()) -> tuple[FlightReport, dict[str, FlightLog]]:
+    """Read every ``flight_dir/uav-<id>.tlog`` and compare with ``plan``; ``outcomes`` (from
+    :func:`mission_export.flight.fly_fleet`) supply each flight's status, else it is inferred from the log."""
+    from .flight import tlog_path
+    from .telemetry import link_loss
+
+    by_id = {o.uav_id: o for o in outcomes or ()}
+    reports, logs = [], {}
+    for up in plan.uavs:
+        path = tlog_path(flight_dir, up.id)
+        outcome = by_id.get(up.id)
+        log, error = None, None
+        try:
+            log = read_flight_log(path, plan.origin)
+            logs[up.id] = log
+        except TelemetryError as exc:
+            error = str(exc)
+        if outcome is not None:
+            status, error = outcome.status, outcome.error or error
+        else:
+            status = infer_status(log)
+        rep = uav_report(plan, up, log, tol, status=status, error=error)
+        if log is not None:
+            counts = link_loss(path).get((log.system_id, 1))
+            if counts is not None and sum(counts) > 0:
+                rep.link_loss = counts[1] / (counts[0] + counts[1])
+        if rep.status != "completed" and rep.error is None:
+            first = next((l for l in rep.legs if not l.reached), None)
+            rep.error = f"UAV {up.id}: {rep.status}" + (f" at leg {first.from_id} -> {first.to_id}" if first else "")
+        reports.append(rep)
+    return FlightReport(plan.strategy, reports, tol), logs
+
+
+def write_report(report: FlightReport, flight_dir: str | Path) -> Path:
+    path = Path(flight_dir) / REPORT_FILE
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(report.to_dict(), indent=1) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def format_report(report: FlightReport) -> str:
+    """The readable tables: one line per UAV, then each UAV's legs, then the failed checks."""
+    import io
+
+    from ebtas_mav.cli.common import print_table
+
+    out = io.StringIO()
+    rows = []
+    for u in report.uavs:
+        rows.append([u.id, u.status, f"{u.points_reached}/{u.points_planned}", u.planned_time_s,
+                     _num(u.flown_time_s), _pct(u.flown_time_s, u.planned_time_s), u.planned_energy_j / 1e3,
+                     _num(u.flown_energy_j, 1e-3), _pct(u.flown_energy_j, u.planned_energy_j),
+                     f"{sum(l.ok for l in u.legs)}/{len(u.legs)}", _num(u.takeoff.get("time_s")),
+                     _num(u.landing.get("time_s")), "PASS" if u.ok else "FAIL"])
+    print_table(["uav", "status", "points", "plan_s", "flown_s", "dt", "plan_kJ", "flown_kJ", "dE", "legs_ok",
+                 "takeoff_s", "landing_s", "result"], rows, out=out)
+    for u in report.uavs:
+        print(f"\nUAV {u.id} legs:", file=out)
+        print_table(["leg", "q_Mbit", "processed_Mbit", "capacity_Mbit", "plan_s", "flown_s", "plan_kJ",
+                     "flown_kJ", "status"],
+                    [[f"{l.from_id}->{l.to_id}", l.q_bits / MBIT, _num(l.processed_bits, 1 / MBIT),
+                      _num(l.capacity_bits, 1 / MBIT), l.planned_time_s, _num(l.flown_time_s),
+                      l.planned_energy_j / 1e3, _num(l.flown_energy_j, 1e-3), l.status] for l in u.legs], out=out)
+        for c in u.failed_checks:
+            print(f"  FAIL {c.name}: {c.detail}", file=out)
+    print(f"\nresult: {'PASS' if report.ok else 'FAIL'} "
+          f"({sum(u.ok for u in report.uavs)}/{len(report.uavs)} UAVs pass every check)", file=out)
+    return out.getvalue()
+
+
+def _num(v: float | None, scale: float = 1.0) -> Any:
+    return "-" if v is None else float(v) * scale
+
+
+def _pct(flown: float | None, planned: float) -> str:
+    if flown is None or planned == 0:
+        return "-"
+    return f"{100.0 * (flown - planned) / planned:+.1f}%"
+
+
+def plot_report(plan: FleetPlan, logs: Mapping[str, FlightLog], report: FlightReport, path: str | Path) -> Path:
+    """Planned versus flown tracks (left) and energy over the mission time, planned and flown (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_map, ax_e) = plt.subplots(1, 2, figsize=(13, 6))
+    sc = plan.scenario
+    ax_map.scatter(sc.gbs_xy[:, 0], sc.gbs_xy[:, 1], marker="^", c="grey", s=30, label="GBS")
+    ax_map.scatter(sc.point_xy[:, 0], sc.point_xy[:, 1], marker="o", facecolors="none", edgecolors="k", s=40,
+                   label="cruise point")
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, up in enumerate(plan.uavs):
+        c = colours[i % len(colours)]
+        planned = np.vstack([s.waypoints for s in up.segments]) if up.segments else np.zeros((0, 2))
+        ax_map.plot(planned[:, 0], planned[:, 1], "--", color=c, lw=1.2, label=f"UAV {up.id} planned")
+        log = logs.get(up.id)
+        rep = report.uav(up.id)
+        if log is not None and len(log.t_s):
+            ax_map.plot(log.east_m, log.north_m, "-", color=c, lw=2, alpha=0.6, label=f"UAV {up.id} flown")
+            t0 = altitude_time(log, plan.params.h_uav_m - report.tolerances.altitude_tol_m) or 0.0
+            if len(log.energy):
+                ax_e.plot(log.energy.t_s - t0, (log.energy.value - log.energy.at(t0)) / 1e3, "-", color=c,
+                          label=f"UAV {up.id} flown (BATTERY_STATUS)")
+        t_plan = np.cumsum([0.0] + [s.hover_s + s.duration_s for s in up.segments])
+        e_plan = np.cumsum([0.0] + [s.energy_j for s in up.segments]) / 1e3
+        ax_e.plot(t_plan, e_plan, "--", color=c, label=f"UAV {up.id} planned")
+        if not rep.ok:
+            ax_map.annotate(f"{up.id}: {rep.status}", xy=(0.02, 0.97 - 0.04 * i), xycoords="axes fraction",
+                            color=c)
+    ax_map.set_xlabel("east [m]")
+    ax_map.set_ylabel("north [m]")
+    ax_map.set_aspect("equal", adjustable="datalim")
+    ax_map.legend(fontsize=7, loc="lower right")
+    ax_map.set_title("planned vs flown tracks")
+    ax_e.set_xlabel("mission time [s] (0 = at altitude over the start)")
+    ax_e.set_ylabel("energy [kJ]")
+    ax_e.set_title("energy over time")
+    ax_e.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
