@@ -457,7 +457,7 @@ def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: Syst
     """Remove the solver's tolerance-level violations (1e-8 relative) so the schedule is exactly feasible.
 
     In order: durations up to ``l / V_max``; airtime rows scaled into their slot (TDMA); offloaded bits clipped to
-    ``airtime x`` the true rate at the slot's worse end; bits scaled so that no more than Q is handled; on-board
+    ``airtime x`` the true rate at the slot's worse end, and airtime cut to what those bits need; bits scaled so that no more than Q is handled; on-board
     and GBS bits clipped to their CPU caps and, slot by slot, to what each GBS has received (causality).  The
     latency rule then holds to the same tolerance (the evaluator checks it with a relative slack of 1e-4).
     """
@@ -467,7 +467,11 @@ def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: Syst
     row = phi.sum(axis=1)
     over = row > d
     phi[over] *= (d[over] / row[over])[:, None]
-    L = np.minimum(np.maximum(it.L, 0.0), phi * np.minimum(rates[:-1], rates[1:]))
+    slot_rate = np.minimum(rates[:-1], rates[1:])
+    L = np.minimum(np.maximum(it.L, 0.0), phi * slot_rate)
+    with np.errstate(divide="ignore", invalid="ignore"):            # airtime carrying no bits is pure cost
+        needed = np.where(slot_rate > 0, L / slot_rate, 0.0)
+    phi = np.minimum(phi, needed)
     I = np.minimum(np.maximum(it.I, 0.0), params.uav_bits_per_s_max * d)
     handled = I.sum() + L.sum()
     if handled > q_bits:
