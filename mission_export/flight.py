@@ -18,12 +18,29 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ebtas_mav.errors import EbtasError
 
-from .link import MissionItemLike, VehicleLink, mavlink
+from .link import MissionItemLike, VehicleCommandError, VehicleLink, mavlink
 from .telemetry import TlogRecorder
 
 CLIENTS = ("pymavlink", "mavsdk")
 #: Status of a vehicle's flight, in the order of severity.
 STATUS_COMPLETED, STATUS_LOST, STATUS_TIMEOUT, STATUS_FAILED = "completed", "lost", "timeout", "failed"
+
+
+#: Telemetry sample spacing wanted on the vehicle's clock [s] (a mock at a speedup streams per wall second, so the
+#: wall interval asked for is spacing / speedup, never faster than MAX_STREAM_HZ).
+STREAM_SPACING_S: dict[int, float] = {
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,
+}
+MAX_STREAM_HZ = 200.0
+
+
+def stream_intervals(speedup: float) -> dict[int, float]:
+    """Wall-clock interval [s] to request per message id so the log has the :data:`STREAM_SPACING_S` spacing."""
+    return {mid: max(1.0 / MAX_STREAM_HZ, spacing / speedup) for mid, spacing in STREAM_SPACING_S.items()}
 
 
 @dataclass
@@ -36,6 +53,7 @@ class FlightOptions:
     heartbeat_timeout_s: float = 15.0  #: wall seconds to wait for the first heartbeat
     deadline_factor: float = 3.0       #: wall deadline = factor * expected mission seconds / speedup + margin
     deadline_margin_s: float = 60.0
+    tail_s: float = 1.0                #: wall seconds of telemetry still recorded after touch-down
 
     def __post_init__(self) -> None:
         if self.client not in CLIENTS:
@@ -182,6 +200,11 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
             report("connecting")
             ident = session.wait_heartbeat(options.heartbeat_timeout_s)
             outcome.system_id = ident.system_id
+            for message_id, interval in stream_intervals(options.speedup).items():
+                try:
+                    session.set_message_interval(message_id, interval)
+                except VehicleCommandError:  # a vehicle that cannot stream faster: fly with its own rates
+                    pass
             report("uploading")
             session.upload_mission(items)
             session.verify_mission(items)
@@ -212,6 +235,7 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
 def _watch(session: Any, monitor: MissionMonitor, options: FlightOptions, deadline: float) -> str:
     while True:
         if monitor.finished.wait(0.1):
+            time.sleep(options.tail_s)  # a few samples on the ground: the final energy, the landed state
             return STATUS_COMPLETED
         if session.seconds_since_last_message() > options.link_timeout_s:
             return STATUS_LOST

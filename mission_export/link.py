@@ -189,11 +189,12 @@ class VehicleIdentity:
 def pymavlink_url(address: str) -> str:
     """Turn a vehicle address into a pymavlink connection string.
 
-    ``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` mean "the vehicle listens on HOST:PORT" and become
-    ``udpout:HOST:PORT``; other pymavlink strings (``udpin:``, ``tcp:``, serial devices) pass unchanged.
+    ``udp:HOST:PORT`` (how the mock names itself), ``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT``
+    mean "the vehicle listens on HOST:PORT" and become ``udpout:HOST:PORT``; other pymavlink strings (``udpin:``
+    = we listen, ``tcp:``, serial devices) pass unchanged.
     """
     text = address.strip()
-    for prefix in ("udp://", "udpout://", "udpout:"):
+    for prefix in ("udp://", "udpout://", "udpout:", "udp:"):
         if text.startswith(prefix):
             return "udpout:" + text[len(prefix):]
     if ":" in text and not text.startswith(("udpin:", "udp:", "tcp:", "tcpin:", "/", "COM")):
@@ -512,6 +513,10 @@ class VehicleLink:
                 return int(ack.result)
             raise VehicleCommandError(f"vehicle {self.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}")
         raise VehicleCommandError(f"vehicle {self.name}: {name} not acknowledged ({retries} retries)")
+
+    def set_message_interval(self, message_id: int, interval_s: float) -> None:
+        """``MAV_CMD_SET_MESSAGE_INTERVAL`` (511): stream ``message_id`` every ``interval_s`` wall seconds."""
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
 
     def arm(self) -> None:
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)

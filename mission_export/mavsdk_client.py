@@ -114,6 +114,16 @@ class MavsdkVehicle:
         if self._mission is None:
             self.wait_heartbeat()
 
+    # ------------------------------------------------------------------ streams
+    def set_message_interval(self, message_id: int, interval_s: float) -> None:
+        """``MAV_CMD_SET_MESSAGE_INTERVAL`` sent by the relay as its own component (MAVSDK has no call for every
+        stream, e.g. ``NAMED_VALUE_FLOAT``); fire and forget, sent twice against loss."""
+        ident = self.identity or self.wait_heartbeat()
+        for _ in range(2):
+            self._relay.send_to_vehicle("command_long_send", ident.system_id, ident.component_id,
+                                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, message_id, interval_s * 1e6,
+                                        0, 0, 0, 0, 0)
+
     # ------------------------------------------------------------------ mission
     @staticmethod
     def _to_mavsdk(item: MissionItemLike) -> Any:

@@ -12,10 +12,13 @@ clock, independently of what the vehicle says about itself where possible:
 * **Energy**: ``BATTERY_STATUS.energy_consumed`` (100 J resolution) interpolated at the window ends; the vehicle's
   exact ``E_mission`` (``NAMED_VALUE_FLOAT``) is a cross-check.
 * **Data per leg**: ``q_bits`` captured at ``from`` must be processed before ``to`` is reached (MODEL.md, latency
-  rule).  The amount comes from the vehicle's ``leg_proc`` event (or, if that frame was lost, from ``bits_wait``
-  just before the arrival), cross-checked by recomputing eq. 3 along the flown track: the vehicle's ``link_mbps``
-  must match the rate to its serving GBS at the flown position, and no leg may process more than the most the
-  channel and CPUs allow along that track, ``int (f_U/C_U + min(R_best(q(t)), f_g/C_U)) dt``.
+  rule).  The amount comes from the vehicle's ``leg_proc`` event at the arrival (or, if that frame was lost or
+  the vehicle's arrival differs from ours, from the cumulative ``proc_mbit`` at our arrival time, oldest point
+  first), cross-checked by recomputing eq. 3 along the flown track: the vehicle's ``link_mbps``
+  must match the rate to its serving GBS at the flown position, and no leg may process more than the on-board CPU
+  plus the channel can carry along that track, ``int (f_U/C_U + R_best(q(t))) dt`` (TDMA: one GBS at a time;
+  causality, eq. 4: a GBS processes only what it received — several GBSs may work in parallel, so the GBS CPU cap
+  does not bound the sum).
 """
 from __future__ import annotations
 
@@ -45,10 +48,12 @@ class Tolerances:
     time_rel: float = 0.05          #: |flown - planned| / planned mission time
     energy_rel: float = 0.05        #: |flown - planned| / planned mission energy
     reach_m: float = 5.0            #: a node counts as reached within this horizontal distance [m]
-    altitude_tol_m: float = 1.0     #: "at flight altitude" = height >= h_uav_m - this [m]
+    altitude_tol_m: float = 0.5     #: "at flight altitude" = height >= h_uav_m - this [m]
     data_rel: float = 1e-4          #: processed >= q (1 - data_rel) (float32 telemetry of Mbit values)
     rate_rel: float = 0.02          #: median |reported - recomputed| / recomputed link rate
-    energy_telemetry_j: float = 150.0  #: battery (hJ) vs exact E_mission agreement [J], plus 0.5 %
+    capacity_rel: float = 0.01      #: processed <= recomputed capacity (1 + this): the integral of sampled telemetry
+    event_time_s: float = 0.5       #: a leg event counts if it is this close to our arrival time [s]
+    energy_telemetry_j: float = 100.0  #: last BATTERY_STATUS (hJ: 50 J rounding) vs exact E_total then [J]
 
 
 @dataclass
@@ -74,7 +79,7 @@ class LegReport:
     planned_energy_j: float
     flown_energy_j: float | None
     reached: bool
-    data_source: str = ""               #: "leg_proc", "bits_wait", "none" or "" (no data on this leg)
+    data_source: str = ""               #: "leg_proc", "proc_mbit", "none" or "" (no data on this leg)
     capacity_bits: float | None = None  #: most the flown track allowed (recomputed eq. 3 + CPU caps)
     rate_error_rel: float | None = None  #: median relative error of the reported link rate
     rate_samples: int = 0
@@ -102,6 +107,8 @@ class UavReport:
     points_reached: int = 0
     vehicle_time_s: float | None = None     #: the vehicle's own T_mission
     vehicle_energy_j: float | None = None   #: the vehicle's own exact E_mission
+    battery_final_j: float | None = None    #: last BATTERY_STATUS energy_consumed [J]
+    exact_final_j: float | None = None      #: the exact E_total stream at that sample's time [J]
     takeoff: dict[str, float | None] = field(default_factory=dict)
     landing: dict[str, float | None] = field(default_factory=dict)
     legs: list[LegReport] = field(default_factory=list)
@@ -124,6 +131,7 @@ class UavReport:
                 "planned_time_s": self.planned_time_s, "flown_time_s": self.flown_time_s,
                 "planned_energy_j": self.planned_energy_j, "flown_energy_j": self.flown_energy_j,
                 "vehicle_time_s": self.vehicle_time_s, "vehicle_energy_j": self.vehicle_energy_j,
+                "battery_final_j": self.battery_final_j, "exact_final_j": self.exact_final_j,
                 "points_reached": self.points_reached, "points_planned": self.points_planned,
                 "takeoff": self.takeoff, "landing": self.landing, "tlog": self.tlog, "messages": self.messages,
                 "link_loss": self.link_loss,
@@ -186,6 +194,15 @@ def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: fl
     return float(max(seg_t[s], after_s))
 
 
+def effective_reach_m(log: FlightLog, reach_m: float) -> float:
+    """The reach radius, widened when telemetry is sparse: a corner passed between two samples is cut by the
+    straight chord by up to a quarter of the distance flown between them, so the radius is at least that."""
+    if len(log.t_s) < 2:
+        return reach_m
+    step = np.linalg.norm(np.diff(log.xy, axis=0), axis=1)
+    return float(max(reach_m, 0.25 * np.percentile(step, 95)))
+
+
 def altitude_time(log: FlightLog, height_m: float) -> float | None:
     """First time the height above home reaches ``height_m`` (interpolated between samples)."""
     up = log.up_m
@@ -216,27 +233,28 @@ def _landing_time(log: FlightLog, after_s: float) -> float | None:
 
 
 # ------------------------------------------------------------------------------------------- data checks
-def _leg_events(log: FlightLog) -> dict[int, float]:
-    """``leg_idx`` -> ``leg_proc`` [bit] pairs of the vehicle's leg events (paired by time)."""
+def _leg_events(log: FlightLog) -> dict[int, tuple[float, float]]:
+    """``leg_idx`` -> (event time, ``leg_proc`` [bit]) of the vehicle's leg events (paired by time)."""
     idx, proc = log.named.get("leg_idx"), log.named.get("leg_proc")
-    out: dict[int, float] = {}
+    out: dict[int, tuple[float, float]] = {}
     if idx is None or proc is None or len(proc) == 0:
         return out
     for t, k in zip(idx.t_s, idx.value):
         j = int(np.argmin(np.abs(proc.t_s - t)))
-        if abs(proc.t_s[j] - t) <= 1e-6 + 0.5:
-            out.setdefault(int(round(k)), float(proc.value[j]) * MBIT)
+        if abs(proc.t_s[j] - t) <= 1e-6:
+            out.setdefault(int(round(k)), (float(t), float(proc.value[j]) * MBIT))
     return out
 
 
-def _processed_from_wait(log: FlightLog, q_bits: float, t_arrive: float) -> float | None:
-    wait = log.named.get("bits_wait")
-    if wait is None or len(wait) == 0:
+def _processed_from_total(log: FlightLog, q_bits: float, captured_before_bits: float,
+                          t_arrive: float) -> float | None:
+    """Bits of this point processed by ``t_arrive`` from the cumulative ``proc_mbit`` stream: the vehicle works
+    oldest point first, so this point's share is ``clamp(processed(t) - data captured before it, 0, Q)``."""
+    total = log.named.get("proc_mbit")
+    if total is None or len(total) == 0 or t_arrive > total.t_s[-1] + 1e-9:
         return None
-    before = np.nonzero(wait.t_s <= t_arrive)[0]
-    if len(before) == 0:
-        return None
-    return max(0.0, q_bits - float(wait.value[before[-1]]) * MBIT)
+    done = float(total.at(t_arrive)) * MBIT
+    return float(min(q_bits, max(0.0, done - captured_before_bits)))
 
 
 def _rate_check(plan: FleetPlan, log: FlightLog, t0: float, t1: float) -> tuple[float | None, int]:
@@ -261,14 +279,15 @@ def _rate_check(plan: FleetPlan, log: FlightLog, t0: float, t1: float) -> tuple[
 
 
 def processing_capacity_bits(plan: FleetPlan, log: FlightLog, t0: float, t1: float, samples: int = 400) -> float:
-    """Most bits the flown track allowed between t0 and t1: ``int (f_U/C_U + min(R_best, f_g/C_U)) dt``
-    (eq. 3 at the flown positions, on-board and GBS CPU caps; TDMA means one GBS at a time)."""
+    """Most bits the flown track allowed between t0 and t1: ``int (f_U/C_U + R_best(q(t))) dt`` — the on-board
+    CPU cap plus everything the channel (eq. 3 at the flown positions, one GBS at a time) can carry; GBSs never
+    process more than they received (eq. 4)."""
     if t1 <= t0:
         return 0.0
     p = plan.params
     ts = np.linspace(t0, t1, samples)
     r_best, _ = best_gbs_rate(log.position_at(ts), plan.scenario.gbs_xy, p)
-    rate = p.uav_bits_per_s_max + np.minimum(r_best, p.gbs_bits_per_s_max)
+    rate = p.uav_bits_per_s_max + r_best
     return float(np.trapezoid(rate, ts))
 
 
@@ -290,13 +309,14 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     rep.tlog, rep.messages = str(log.path), log.message_count
 
     t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
+    reach_m = effective_reach_m(log, tol.reach_m)
     times: list[float | None] = [t_alt]
     after = t_alt
     for node in uav_plan.route[1:]:
         if after is None:
             times.append(None)
             continue
-        t = arrival_time(log, scenario.node_xy(uav, node), after, tol.reach_m)
+        t = arrival_time(log, scenario.node_xy(uav, node), after, reach_m)
         times.append(t)
         after = t
     reached_nodes = sum(t is not None for t in times[1:])
@@ -309,7 +329,11 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
         rep.vehicle_time_s = float(log.named["T_mission"].value[-1])
     if "E_mission" in log.named and len(log.named["E_mission"]):
         rep.vehicle_energy_j = float(log.named["E_mission"].value[-1])
-    t_arm = _first(log.armed, 1.0)
+    if len(log.energy) and "E_total" in log.named and len(log.named["E_total"]):
+        # the last battery sample against the exact total at the same vehicle time
+        rep.battery_final_j = float(log.energy.value[-1])
+        rep.exact_final_j = float(log.named["E_total"].at(log.energy.t_s[-1]))
+    t_arm = _lift_off_time(log, t_start)
     rep.takeoff = {"time_s": None if t_arm is None or t_start is None else t_start - t_arm,
                    "energy_j": _energy_between(log.energy, t_arm, t_start)}
     t_land = _landing_time(log, t_end) if t_end is not None else None
@@ -317,6 +341,7 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
                    "energy_j": _energy_between(log.energy, t_end, t_land)}
 
     events = _leg_events(log)
+    captured_before = 0.0
     for k, (leg, seg) in enumerate(zip(legs, uav_plan.segments)):
         t0, t1 = times[k], times[k + 1]
         if t0 is None or t1 is None:
@@ -329,16 +354,18 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
             leg.processed_bits, leg.data_source = 0.0, ""
         else:
             idx = scenario.point_index(seg.from_id) if seg.from_id in scenario.point_ids else None
-            if idx is not None and idx in events:
-                leg.processed_bits, leg.data_source = events[idx], "leg_proc"
-            else:
-                leg.processed_bits = _processed_from_wait(log, seg.q_bits, t1)
-                leg.data_source = "bits_wait" if leg.processed_bits is not None else "none"
+            event = events.get(idx) if idx is not None else None
+            if event is not None and abs(event[0] - t1) <= tol.event_time_s:
+                leg.processed_bits, leg.data_source = event[1], "leg_proc"
+            else:  # no event, or the vehicle's arrival is not ours (its final waypoint short of the end point)
+                leg.processed_bits = _processed_from_total(log, seg.q_bits, captured_before, t1)
+                leg.data_source = "proc_mbit" if leg.processed_bits is not None else "none"
+            captured_before += seg.q_bits
             leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
             leg.rate_error_rel, leg.rate_samples = _rate_check(plan, log, t0, t1)
         data_ok = leg.processed_bits is not None and leg.processed_bits >= seg.q_bits * (1 - tol.data_rel)
         consistent = (leg.capacity_bits is None or leg.processed_bits is None
-                      or leg.processed_bits <= leg.capacity_bits * (1 + tol.data_rel) + 1.0)
+                      or leg.processed_bits <= leg.capacity_bits * (1 + tol.capacity_rel))
         consistent &= leg.rate_error_rel is None or leg.rate_error_rel <= tol.rate_rel
         leg.ok = data_ok and consistent
         leg.status = "ok" if leg.ok else ("inconsistent" if data_ok else "data late")
@@ -347,9 +374,12 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     return rep
 
 
-def _first(series: Series, value: float) -> float | None:
-    idx = np.nonzero(series.value == value)[0]
-    return float(series.t_s[idx[0]]) if len(idx) else None
+def _lift_off_time(log: FlightLog, before_s: float | None, ground_m: float = 0.1) -> float | None:
+    """Last time at or below ``ground_m`` height before ``before_s`` (the take-off climb starts there)."""
+    if before_s is None:
+        return None
+    idx = np.nonzero((log.t_s <= before_s) & (log.up_m <= ground_m))[0]
+    return float(log.t_s[idx[-1]]) if len(idx) else None
 
 
 def _mark_unflown(rep: UavReport, first_leg: int) -> None:
@@ -379,11 +409,11 @@ def _uav_checks(rep: UavReport, tol: Tolerances) -> list[Check]:
     late = [l for l in rep.legs if l.reached and not l.ok]
     checks.append(Check("data processed before the next point", not late and all(l.reached for l in rep.legs),
                         detail=", ".join(f"{l.from_id}->{l.to_id}: {l.status}" for l in late)))
-    if rep.vehicle_energy_j is not None and rep.flown_energy_j is not None:
-        diff = abs(rep.flown_energy_j - rep.vehicle_energy_j)
-        limit = tol.energy_telemetry_j + 0.005 * abs(rep.vehicle_energy_j)
-        checks.append(Check("battery agrees with the vehicle's exact energy", diff <= limit, diff, limit,
-                            f"battery {rep.flown_energy_j:.0f} J, E_mission {rep.vehicle_energy_j:.0f} J"))
+    if rep.battery_final_j is not None and rep.exact_final_j is not None:
+        diff = abs(rep.battery_final_j - rep.exact_final_j)
+        checks.append(Check("battery agrees with the vehicle's exact energy", diff <= tol.energy_telemetry_j, diff,
+                            tol.energy_telemetry_j, f"last BATTERY_STATUS {rep.battery_final_j:.0f} J, E_total "
+                                                    f"{rep.exact_final_j:.0f} J at that time"))
     return checks
 
 

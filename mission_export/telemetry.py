@@ -86,6 +86,24 @@ class TlogRecorder:
         self.close()
 
 
+RELAY_SYSTEM_ID = 255
+RELAY_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1
+
+
+class _Sink:
+    """File-like buffer for a pymavlink encoder."""
+
+    def __init__(self) -> None:
+        self.buf = b""
+
+    def write(self, data: bytes) -> None:
+        self.buf += bytes(data)
+
+    def take(self) -> bytes:
+        data, self.buf = self.buf, b""
+        return data
+
+
 class TlogRelay:
     """A recording UDP relay between a client that owns its own socket (MAVSDK) and one vehicle.
 
@@ -107,11 +125,22 @@ class TlogRelay:
         self._client_addr: tuple[str, int] | None = None
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
+        self._own: Any = None
         self.last_message_time: float | None = None
         self.messages_received = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name=f"relay-{self.name}", daemon=True)
         self._thread.start()
+
+    def send_to_vehicle(self, method: str, *args: Any) -> None:
+        """Send a message of the relay's own (system 255, component USER1) to the vehicle, e.g. a stream rate."""
+        if self._own is None:
+            self._own = mavlink.MAVLink(_Sink(), srcSystem=RELAY_SYSTEM_ID, srcComponent=RELAY_COMPONENT_ID)
+        getattr(self._own, method)(*args)
+        try:
+            self._vehicle_sock.sendto(self._own.file.take(), self.vehicle)
+        except OSError:
+            pass
 
     @property
     def client_url(self) -> str:

@@ -1,0 +1,183 @@
+"""``ebtas fly``, ``ebtas report`` and ``ebtas demo``: the tool's main job, plan -> export -> upload -> fly ->
+telemetry -> report.
+
+This module composes the three packages (planner, exporter, mock vehicle); it is the only one that does.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import EbtasError, PlanFileError
+from .common import progress_enabled
+
+FLIGHT_DIR = "flight"
+DEFAULT_MOCK_SPEEDUP = 50.0
+#: Exit status of a flight whose report has failed checks (a vehicle lost, data late, time off, ...).
+EXIT_CHECKS_FAILED = 6
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    f = sub.add_parser("fly", help="upload every UAV's mission, fly them at once, record tlogs, write the report",
+                       description="Fly a plan: upload each UAV's mission (verified by downloading it again), arm "
+                                   "and start all vehicles at once, record every message to "
+                                   "PLANDIR/flight/uav-<id>.tlog, then compare flown against planned and write "
+                                   "PLANDIR/flight/report.json and report.png.  Exit status 0 only if every "
+                                   f"check passes ({EXIT_CHECKS_FAILED} if some fail).")
+    f.add_argument("plandir", type=Path, help="directory with plan.json (and uav-<id>.waypoints from export)")
+    target = f.add_mutually_exclusive_group(required=True)
+    target.add_argument("--mock", action="store_true", help="start a mock vehicle per UAV on 127.0.0.1 and fly those")
+    target.add_argument("--connect", nargs="+", metavar="URL",
+                        help="vehicle addresses, one per UAV in plan order: udp:HOST:PORT (the vehicle listens "
+                             "there), udpin:HOST:PORT (it sends to us) or tcp:HOST:PORT")
+    _flight_options(f)
+    f.set_defaults(func=cmd_fly)
+
+    r = sub.add_parser("report", help="rebuild the flight report from PLANDIR/flight/*.tlog",
+                       description="Rebuild PLANDIR/flight/report.json and report.png from the recorded tlogs and "
+                                   "print the tables.")
+    r.add_argument("plandir", type=Path)
+    r.add_argument("--json", action="store_true", help="print report.json instead of the tables")
+    r.add_argument("--no-plot", action="store_true", help="skip report.png")
+    r.set_defaults(func=cmd_report)
+
+    d = sub.add_parser("demo", help="plan the paper's 2-UAV scenario, export, fly it on mock vehicles, report",
+                       description="The whole job on the paper's 2-UAV / 20-point scenario (Fig. 7's data "
+                                   "volumes): plan with EBTAS, export the missions, fly them on mock vehicles at a "
+                                   "high speed-up and print the flight report.")
+    d.add_argument("--out", type=Path, default=Path("ebtas-demo"), help="output directory (default ./ebtas-demo)")
+    d.add_argument("--workers", type=int, default=None, help="leg-solving processes (default: CPU count)")
+    _flight_options(d)
+    d.set_defaults(func=cmd_demo, mock=True, connect=None)
+
+
+def _flight_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speedup", type=float, default=None,
+                   help=f"simulated seconds per wall second of the mock (default {DEFAULT_MOCK_SPEEDUP:g} with "
+                        "--mock, 1 otherwise); sets the telemetry rates and deadlines")
+    p.add_argument("--client", choices=["pymavlink", "mavsdk"], default="pymavlink",
+                   help="mission client: our pymavlink implementation (default) or MAVSDK")
+    p.add_argument("--loss", type=float, default=0.0, help="mock only: packet loss to inject, both ways (0..1)")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
+                   help="mock only: the vehicle flavour (default ardupilot)")
+    p.add_argument("--link-timeout", type=float, default=5.0,
+                   help="wall seconds of silence after which a vehicle counts as lost (default 5)")
+    p.add_argument("--no-plot", action="store_true", help="skip report.png")
+
+
+# ------------------------------------------------------------------------------------------- commands
+def cmd_fly(args: argparse.Namespace) -> int:
+    from ..plan import load_plan
+
+    plan = load_plan(args.plandir)
+    return fly_plan(plan, args.plandir, args)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from mission_export.report import build_report, format_report, plot_report, write_report
+
+    from ..plan import load_plan
+
+    plan = load_plan(args.plandir)
+    flight_dir = args.plandir / FLIGHT_DIR
+    if not flight_dir.is_dir():
+        raise PlanFileError(f"{flight_dir}: no flight recorded (run `ebtas fly {args.plandir} --mock` first)")
+    report, logs = build_report(plan, flight_dir)
+    write_report(report, flight_dir)
+    if not args.no_plot:
+        plot_report(plan, logs, report, flight_dir / "report.png")
+    if args.json:
+        json.dump(report.to_dict(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print(format_report(report), end="")
+    return 0 if report.ok else EXIT_CHECKS_FAILED
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from mission_export.export import export_plan
+
+    from ..generate import preset_scenario
+    from ..plan import save_plan
+    from ..planner import plan_fleet
+
+    started = time.monotonic()
+    scenario = preset_scenario("paper-2uav-fig7")
+    print(f"demo: planning {scenario.name} ({scenario.n_points} cruise points, {scenario.n_uavs} UAVs) with EBTAS",
+          flush=True)
+    plan = plan_fleet(scenario, strategy="ebtas", seed=0, workers=args.workers)
+    args.out.mkdir(parents=True, exist_ok=True)
+    save_plan(plan, args.out / "plan.json")
+    export_plan(plan, args.out)
+    print(f"demo: planned in {time.monotonic() - started:.0f} s: " + ", ".join(
+        f"UAV {u.id} {len(u.points)} points {u.time_s:.0f} s {u.energy_j / 1e3:.1f} kJ" for u in plan.uavs)
+        + f"; missions in {args.out}", flush=True)
+    code = fly_plan(plan, args.out, args)
+    print(f"demo: finished in {time.monotonic() - started:.0f} s; report in {args.out / FLIGHT_DIR / 'report.json'}")
+    return code
+
+
+# ------------------------------------------------------------------------------------------- the flight
+def load_missions(plan, plandir: Path) -> dict[str, list]:
+    """Each UAV's items: the exported ``uav-<id>.waypoints`` if present (what `ebtas export` wrote), else built
+    from the plan with the default export options."""
+    from mission_export.export import build_missions, mission_file_name
+    from mission_export.qgc_wpl import read_waypoints
+
+    files = {u.id: plandir / mission_file_name(u.id, "waypoints") for u in plan.uavs}
+    if all(p.exists() for p in files.values()):
+        return {uid: read_waypoints(p) for uid, p in files.items()}
+    return {uid: m.items for uid, m in build_missions(plan).items()}
+
+
+def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
+    from mission_export.flight import FlightOptions, fly_fleet
+    from mission_export.report import build_report, format_report, plot_report, write_report
+
+    uav_ids = [u.id for u in plan.uavs]
+    speedup = args.speedup if args.speedup is not None else (DEFAULT_MOCK_SPEEDUP if args.mock else 1.0)
+    if not 0.0 <= args.loss < 1.0:
+        raise EbtasError(f"--loss: a probability in [0, 1), got {args.loss!r}")
+    if args.link_timeout <= 0:
+        raise EbtasError(f"--link-timeout: must be > 0, got {args.link_timeout!r}")
+    options = FlightOptions(client=args.client, speedup=speedup, link_timeout_s=args.link_timeout)
+    missions = load_missions(plan, plandir)
+    expected = {u.id: u.time_s + 2 * plan.params.h_uav_m for u in plan.uavs}  # + climb and descent, generously
+    flight_dir = plandir / FLIGHT_DIR
+    fleet = None
+    if args.mock:
+        from sitl_mock.fleet import MockFleet
+
+        order = [u.id for u in plan.scenario.uavs]
+        fleet = MockFleet(len(order), base_port=0, scenario=plan.scenario, speedup=speedup, loss=args.loss,
+                          autopilot=args.autopilot)
+        addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
+        fleet.start()
+    else:
+        if len(args.connect) != len(uav_ids):
+            raise EbtasError(f"--connect: {len(args.connect)} address(es) for {len(uav_ids)} UAVs "
+                             f"({', '.join(uav_ids)}); give one per UAV in plan order")
+        addresses = dict(zip(uav_ids, args.connect))
+    print(f"fly: {len(uav_ids)} UAVs ({args.client}, speedup {speedup:g}"
+          + (f", loss {args.loss:g}" if args.loss else "") + "): "
+          + ", ".join(f"{u} -> {addresses[u]} ({len(missions[u])} items)" for u in uav_ids), flush=True)
+    try:
+        outcomes = fly_fleet(missions, addresses, flight_dir, options, expected, show_progress=progress_enabled())
+    finally:
+        if fleet is not None:
+            fleet.stop()
+    (flight_dir / "outcomes.json").write_text(json.dumps([o.to_dict() for o in outcomes], indent=1) + "\n",
+                                              encoding="utf-8")
+    for o in outcomes:
+        line = f"fly: UAV {o.uav_id}: {o.status} after {o.wall_s:.1f} s wall, {o.messages} messages"
+        print(line + (f" - {o.error}" if o.error else ""), flush=True)
+    report, logs = build_report(plan, flight_dir, outcomes)
+    path = write_report(report, flight_dir)
+    if not args.no_plot:
+        plot_report(plan, logs, report, flight_dir / "report.png")
+    print(format_report(report), end="")
+    print(f"wrote {path}" + ("" if args.no_plot else f" and {flight_dir / 'report.png'}"))
+    return 0 if report.ok else EXIT_CHECKS_FAILED
