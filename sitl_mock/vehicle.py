@@ -201,8 +201,12 @@ class MockVehicle:
         cfg = self.config
         dt = self.limits.dt_s
         wait = min(MAX_WAIT_S, max(MIN_WAIT_S, dt / cfg.speedup))
+        peer = None
         while not self._stop.is_set():
             now = time.monotonic()
+            if self.link.peer != peer:  # a new GCS: introduce ourselves at once (MAVSDK reads the autopilot type)
+                peer = self.link.peer
+                self.send(self.heartbeat())
             target = (now - self._wall0) * cfg.speedup
             steps = 0
             while self.sim_time + dt <= target and steps < MAX_STEPS_PER_PASS:
