@@ -135,6 +135,20 @@ class _Block:
         return status, wall, solver_time
 
 
+def _hyperbolic(x: cp.Expression, y: cp.Expression, z: cp.Expression) -> cp.Constraint:
+    """``x^2 <= y z`` with ``y, z >= 0``, elementwise, as a second-order cone ``||(2x, y - z)|| <= y + z``."""
+    return cp.SOC(y + z, cp.vstack([2 * x, y - z]), axis=0)
+
+
+def _cube_over_square(x: cp.Expression, y: cp.Expression, t: cp.Expression, r: cp.Variable) -> list:
+    """``x^3 / y^2 <= t`` elementwise (x, y >= 0) with an auxiliary ``r``: ``x^2 <= r y`` and ``r^2 <= t x``.
+
+    (Given the pair, ``x^4 <= r^2 y^2 <= t x y^2``; conversely ``r = x^2/y`` works.)  Two second-order cones
+    instead of a power cone: Clarabel is faster and more robust on symmetric cones.
+    """
+    return [_hyperbolic(x, r, y), _hyperbolic(r, t, x)]
+
+
 def _column(vec: cp.Expression, n: int, g: int) -> cp.Expression:
     """Repeat a length-``n`` expression as ``g`` columns, shape (n, g)."""
     return cp.reshape(vec, (n, 1), order="C") @ np.ones((1, g))
@@ -169,12 +183,13 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
         P["rhs_const"] = cp.Parameter(n, name="rhs_const")     # -w_k^2 + (V/v0)^2 l^2
         P["rate"] = cp.Parameter((n, g), nonneg=True, name="rate")
+        P["ell3"] = cp.Parameter(n, nonneg=True, name="ell3")
         slack_rhs = 2 * cp.multiply(P["w_k"], w) + P["rhs_const"]
-        cons += [d >= ell / u.v_max, L <= cp.multiply(P["rate"], phi)]
+        cons += [d >= ell / u.v_max, L <= cp.multiply(P["rate"], phi),
+                 cp.multiply(P["ell3"], cp.power(d, -2)) <= t_drag]              # l^3 / delta^2 <= t_drag
     elif kind == "path":
         q = V["q"] = cp.Variable((n + 1, 2), name="q")
         ell = cp.Variable(n, nonneg=True, name="ell")          # >= ||q[n+1] - q[n]||
-        sq = cp.Variable(n + 1, nonneg=True, name="sq")         # >= ||q[j]||^2 (enters with a factor <= 0)
         phi = P["phi"] = cp.Parameter((n, g), nonneg=True, name="phi")
         for name, shape in (("start", 2), ("end", 2), ("D_k", (n, 2))):
             P[name] = cp.Parameter(shape, name=name)
@@ -184,23 +199,23 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         lin_l2 = 2 * cp.sum(cp.multiply(P["D_k"], D), axis=1) - P["D_k2"]   # first-order lower bound of l^2
         slack_rhs = 2 * cp.multiply(P["w_k"], w) - P["w_k2"] + u.speed_ratio_sq * lin_l2
         cons += [q[0] == P["start"], q[n] == P["end"], cp.SOC(ell, D, axis=1), ell <= 1.0, ell <= u.v_max * d,
-                 cp.sum(cp.square(q), axis=1) <= sq]
-        # The offload goes through an effective rate rho <= the concave surrogate of R at both slot ends:
-        # L = phi * rho (phi fixed), so slots without airtime carry no degenerate "0 <= L <= 0" rows.
-        # a - c s with s = ||q - w_g||^2 = ||q||^2 - 2 w_g.q + ||w_g||^2 is written pa - pc ||q||^2 + 2 (pcx qx +
-        # pcy qy): pa = a - c ||w_g||^2, pc = c, (pcx, pcy) = c w_g (products of parameters folded, for DPP).
+                 *_cube_over_square(ell, d, t_drag, cp.Variable(n, nonneg=True, name="r_drag"))]
+        # The offload goes through an effective rate rho <= the concave surrogate a - c s of R at both slot
+        # ends, s = ||q - w_g||^2 (epigraph variable per waypoint and GBS, so no large terms cancel), and
+        # L = phi * rho with phi fixed: slots without airtime carry no degenerate "0 <= L <= 0" rows.
+        P["gbs"] = cp.Parameter((g, 2), name="gbs")
+        S = cp.Variable((n + 1, g), nonneg=True, name="S")
+        ones = np.ones((n + 1, 1))
+        for j in range(g):
+            cons.append(cp.sum(cp.square(q - ones @ P["gbs"][j:j + 1, :]), axis=1) <= S[:, j])
         rho = cp.Variable((n, g), nonneg=True, name="rho")
         cons.append(L == cp.multiply(phi, rho))
         for end, rows in (("a", slice(0, n)), ("b", slice(1, n + 1))):
-            sq_col = _column(sq[rows], n, g)
-            x_col, y_col = _column(q[rows, 0], n, g), _column(q[rows, 1], n, g)
             for piece in range(pieces):
                 k = f"{end}_{piece}"
-                for name in ("pa", "pcx", "pcy"):
-                    P[f"{name}_{k}"] = cp.Parameter((n, g), name=f"{name}_{k}")
+                P[f"pa_{k}"] = cp.Parameter((n, g), name=f"pa_{k}")
                 P[f"pc_{k}"] = cp.Parameter((n, g), nonneg=True, name=f"pc_{k}")
-                cons.append(rho <= P[f"pa_{k}"] - cp.multiply(P[f"pc_{k}"], sq_col)
-                            + 2 * (cp.multiply(P[f"pcx_{k}"], x_col) + cp.multiply(P[f"pcy_{k}"], y_col)))
+                cons.append(rho <= P[f"pa_{k}"] - cp.multiply(P[f"pc_{k}"], S[rows, :]))
     else:  # pragma: no cover
         raise ValueError(kind)
     objective = ((u.blade_time + u.time_weight) * cp.sum(d) + u.blade_speed * cp.sum(t_blade)
@@ -208,14 +223,13 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
                  + u.transmit * cp.sum(phi) + u.computing * cp.sum(t_cpu))
     cons += [
         d >= _MIN_DURATION_UNITS,
-        cp.SOC(d + t_blade, cp.vstack([2 * ell, d - t_blade]), axis=0),   # l^2 / delta <= t_blade
-        cp.PowCone3D(t_drag, d, ell, 1.0 / 3.0),                           # l^3 / delta^2 <= t_drag
-        cp.SOC(w + z, cp.vstack([2 * d, w - z]), axis=0),                  # delta^2 / w <= z
+        _hyperbolic(ell, d, t_blade),                                      # l^2 / delta <= t_blade
+        _hyperbolic(d, w, z),                                              # delta^2 / w <= z
         cp.square(z) <= slack_rhs,                                         # delta^4/w^2 <= lin(w^2 + l^2/v0^2)
         cp.sum(phi, axis=1) <= d,                                          # TDMA
         O <= u.gbs_rate * _column(d, n, g),
         I <= u.uav_rate * d,
-        cp.PowCone3D(t_cpu, d, I, 1.0 / 3.0),                              # I^3 / delta^2 <= t_cpu
+        *_cube_over_square(I, d, t_cpu, cp.Variable(n, nonneg=True, name="r_cpu")),   # I^3/delta^2 <= t_cpu
         cp.cumsum(O, axis=0) <= cp.cumsum(L, axis=0),                      # causality, eq. 4
         cp.sum(I) + cp.sum(O) >= P["q"],                                   # latency rule
         cp.sum(I) + cp.sum(L) <= P["q"],                                   # no more than captured
@@ -322,7 +336,7 @@ class _LegSolver:
         w_k = induced_slack(lengths, d_lin, self.params) / u.time_s
         r = self.rates(it.q)
         values = {
-            "ell": ls, "w_k": w_k, "rhs_const": -w_k ** 2 + u.speed_ratio_sq * ls ** 2,
+            "ell": ls, "ell3": ls ** 3, "w_k": w_k, "rhs_const": -w_k ** 2 + u.speed_ratio_sq * ls ** 2,
             "rate": np.minimum(r[:-1], r[1:]) / u.rate_bps, "q": self.q_bits / u.bits,
         }
         if self.with_budget:
@@ -355,23 +369,20 @@ class _LegSolver:
         if self.with_budget:
             values["budget"] = self.options.time_budget_s / u.time_s
         if self.g_real:
-            gbs_s = (self.gbs - self.origin) / u.length_m                               # (G, 2) scaled
+            values["gbs"] = (self.gbs - self.origin) / u.length_m                      # (G, 2) scaled
             s_k = np.sum((it.q[:, None, :] - self.gbs[None, :, :]) ** 2, axis=-1)      # (n+1, G) [m^2]
             r_k, c_left, c_right = rate_bound_slopes(s_k, p)
             slopes = [c_right] if self.pieces == 1 else [c_left, c_right]
             for end, rows in (("a", slice(0, n)), ("b", slice(1, n + 1))):
                 for piece, c in enumerate(slopes):
-                    a = (r_k[rows] + c[rows] * s_k[rows]) / u.rate_bps                  # R_lb = a - cs * s_s
-                    cs = c[rows] * u.length_m ** 2 / u.rate_bps
-                    k = f"{end}_{piece}"
-                    values[f"pa_{k}"] = a - cs * np.sum(gbs_s ** 2, axis=1)
-                    values[f"pc_{k}"] = cs
-                    values[f"pcx_{k}"] = cs * gbs_s[:, 0]
-                    values[f"pcy_{k}"] = cs * gbs_s[:, 1]
+                    k = f"{end}_{piece}"                                                # R_lb = a - c s
+                    values[f"pa_{k}"] = (r_k[rows] + c[rows] * s_k[rows]) / u.rate_bps
+                    values[f"pc_{k}"] = c[rows] * u.length_m ** 2 / u.rate_bps
         else:
+            values["gbs"] = np.zeros((1, 2))
             for end in ("a", "b"):
                 for piece in range(self.pieces):
-                    for name in ("pa", "pc", "pcx", "pcy"):
+                    for name in ("pa", "pc"):
                         values[f"{name}_{end}_{piece}"] = np.zeros((n, 1))
         status = self._run("path", values)
         if status not in _OK + _OK_INACCURATE:
