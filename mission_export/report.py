@@ -178,29 +178,34 @@ def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: fl
                  eps_m: float = 0.05) -> float | None:
     """Time of the first pass within ``reach_m`` of ``target`` after ``after_s``, at its closest approach.
 
-    The track is linear between samples; the pass ends where the distance stops falling by more than ``eps_m``.
+    Between two samples ``a``, ``b`` (``dt`` apart) the track is the straight chord, and the pass ends where the
+    chord's distance stops falling by more than ``eps_m``.  A corner can hide between samples (a lost
+    ``GLOBAL_POSITION_INT``), so a segment also counts when the vehicle *could* have flown through the target in
+    ``dt``: ``|a - p| + |p - b| <= max(v_a, v_b) dt + reach_m`` (an ellipse with foci a and b); the arrival is
+    then interpolated by distance along ``a -> p -> b``.
     """
     t, xy = log.t_s, log.xy
     if len(t) < 2:
         return None
-    d, u = _closest_on_segments(xy, np.asarray(target, float))
-    seg_t = t[:-1] + u * (t[1:] - t[:-1])
-    candidates = np.nonzero((d <= reach_m) & (t[1:] >= after_s))[0]
+    p = np.asarray(target, float)
+    d, u = _closest_on_segments(xy, p)
+    da = np.linalg.norm(xy[:-1] - p, axis=1)
+    db = np.linalg.norm(xy[1:] - p, axis=1)
+    dt = np.diff(t)
+    v = np.maximum(log.speed_mps[:-1], log.speed_mps[1:]) if len(log.speed_mps) == len(t) else np.zeros(len(dt))
+    near = d <= reach_m
+    could = da + db <= v * dt + reach_m
+    candidates = np.nonzero((near | could) & (t[1:] >= after_s))[0]
     if len(candidates) == 0:
         return None
     s = int(candidates[0])
-    while s + 1 < len(d) and d[s + 1] < d[s] - eps_m:
+    while s + 1 < len(d) and near[s + 1] and d[s + 1] < d[s] - eps_m:
         s += 1
-    return float(max(seg_t[s], after_s))
-
-
-def effective_reach_m(log: FlightLog, reach_m: float) -> float:
-    """The reach radius, widened when telemetry is sparse: a corner passed between two samples is cut by the
-    straight chord by up to a quarter of the distance flown between them, so the radius is at least that."""
-    if len(log.t_s) < 2:
-        return reach_m
-    step = np.linalg.norm(np.diff(log.xy, axis=0), axis=1)
-    return float(max(reach_m, 0.25 * np.percentile(step, 95)))
+    if near[s]:
+        when = t[s] + u[s] * dt[s]
+    else:
+        when = t[s] + da[s] / max(da[s] + db[s], 1e-9) * dt[s]
+    return float(max(when, after_s))
 
 
 def altitude_time(log: FlightLog, height_m: float) -> float | None:
@@ -222,7 +227,12 @@ def _energy_between(energy: Series, t0: float | None, t1: float | None) -> float
     return float(energy.at(t1) - energy.at(t0))
 
 
-def _landing_time(log: FlightLog, after_s: float) -> float | None:
+def _landing_time(log: FlightLog, after_s: float, ground_m: float = 0.1) -> float | None:
+    """Touch-down after ``after_s``: the first track sample at or below ``ground_m`` height; without one, the first
+    ``ON_GROUND`` landed state or disarmed heartbeat (coarser streams)."""
+    idx = np.nonzero((log.t_s > after_s) & (log.up_m <= ground_m))[0]
+    if len(idx):
+        return float(log.t_s[idx[0]])
     ls = log.landed_state
     idx = np.nonzero((ls.t_s > after_s) & (ls.value == ON_GROUND))[0]
     if len(idx):
@@ -309,7 +319,7 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     rep.tlog, rep.messages = str(log.path), log.message_count
 
     t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
-    reach_m = effective_reach_m(log, tol.reach_m)
+    reach_m = tol.reach_m
     times: list[float | None] = [t_alt]
     after = t_alt
     for node in uav_plan.route[1:]:
