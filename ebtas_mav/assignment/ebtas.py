@@ -11,7 +11,8 @@ One restart (Algorithm 1):
    iterations, or when an iteration changes nothing (the loop is deterministic, so it would repeat).
 
 The restart keeps its best-P1 iteration.  Then (the project's addition, ``polish=True``) the best
-``polish_top`` restarts are refined by :class:`~ebtas_mav.assignment.local_search.P1LocalSearch`.  Restarts use
+``polish_top`` restarts are refined by :class:`~ebtas_mav.assignment.local_search.P1LocalSearch`, and the best
+of them by an iterated local search (random kicks, descent, keep if better).  Restarts use
 ``numpy.random.default_rng(seed)``, so a seed gives one result.
 
 Feature vector of eq. 17, ``S_i = (position, q_i, r_i)`` (:func:`clustering_features`): positions in units of
@@ -25,8 +26,14 @@ from ..errors import AssignmentError
 from ..scenario import Scenario
 from .base import Assignment, AssignmentStrategy, canonical_labels, check_assignable, register
 from .features import AssignmentFeatures
-from .local_search import P1LocalSearch
+from .local_search import P1LocalSearch, iterated_local_search
 from .objective import p1_of_labels
+
+
+#: Iterated-local-search kicks used by default on small instances (each costs a few milliseconds there).
+AUTO_KICKS = 30
+#: Largest K that gets the default kicks; above it a kick's descent is too slow for the benefit.
+AUTO_KICKS_MAX_POINTS = 100
 
 
 def clustering_features(features: AssignmentFeatures) -> np.ndarray:
@@ -138,12 +145,14 @@ class EbtasStrategy(AssignmentStrategy):
     Parameters: ``restarts`` (10), ``max_iter`` per restart (30), ``p1_threshold`` (stop a restart once P1 is
     below it; 0 = never early), ``polish`` (P1 local search after Algorithm 1, on by default), ``polish_top``
     (how many of the best distinct restarts to polish; ``None`` = all), ``polish_candidates`` (exactly scored
-    candidates per local-search step), ``neighbour_half_side_m`` (the ``d`` of the D feature; default MODEL.md).
+    candidates per local-search step), ``kicks`` (iterated local search on the best partition: random 3-swap
+    kicks followed by descent; ``None`` = :data:`AUTO_KICKS` when K <= :data:`AUTO_KICKS_MAX_POINTS`, else 0),
+    ``neighbour_half_side_m`` (the ``d`` of the D feature; default MODEL.md).
     """
 
     def __init__(self, seed: int = 0, restarts: int = 10, max_iter: int = 30, p1_threshold: float = 0.0,
                  polish: bool = True, polish_top: int | None = 3, polish_candidates: int = 128,
-                 neighbour_half_side_m: float | None = None):
+                 kicks: int | None = None, neighbour_half_side_m: float | None = None):
         super().__init__(seed, neighbour_half_side_m)
         for name, value in (("restarts", restarts), ("max_iter", max_iter), ("polish_candidates", polish_candidates)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -156,6 +165,9 @@ class EbtasStrategy(AssignmentStrategy):
         self.polish = bool(polish)
         self.polish_top = polish_top
         self.polish_candidates = int(polish_candidates)
+        if kicks is not None and (isinstance(kicks, bool) or not isinstance(kicks, (int, np.integer)) or kicks < 0):
+            raise AssignmentError(f"strategy 'ebtas': kicks must be a non-negative integer or None, got {kicks!r}")
+        self.kicks = kicks
 
     # ------------------------------------------------------------------ one restart
     def cluster_once(self, features: AssignmentFeatures, fw: np.ndarray, n_groups: int, c_max: int,
@@ -198,6 +210,12 @@ class EbtasStrategy(AssignmentStrategy):
             search = P1LocalSearch(features, n, c_max, candidates=self.polish_candidates)
             top = len(ranked) if self.polish_top is None else self.polish_top
             polished = [search.run(labels)[:2][::-1] for _, labels in ranked[:top]]
+            kicks = self.kicks if self.kicks is not None else (
+                AUTO_KICKS if scenario.n_points <= AUTO_KICKS_MAX_POINTS else 0)
+            if kicks:
+                best = min(range(len(polished)), key=lambda t: polished[t][0])
+                labels, p = iterated_local_search(search, polished[best][1], polished[best][0], rng, kicks)
+                polished.insert(0, (p, labels))
             merged: dict[bytes, tuple[float, np.ndarray]] = {}
             for p, labels in polished + ranked[top:]:
                 merged.setdefault(canonical_labels(labels).tobytes(), (p, labels))

@@ -17,9 +17,22 @@ from .features import AssignmentFeatures, neighbour_distance
 from .objective import group_sums, mean_pairwise_abs_difference, p1_from_sums, p1_of_labels
 
 #: Rank every swap when K is at most this; above it, swaps are the pairs among the points of the best moves.
-ALL_SWAPS_MAX_POINTS = 300
+ALL_SWAPS_MAX_POINTS = 80
 #: Size of that pool of points on large instances.
 SWAP_POOL_POINTS = 48
+
+
+def _sum_abs_distance(values: np.ndarray):
+    """``v -> sum_h |v - values[h]|`` for arrays of v, by sorting and prefix sums (O(log N) per v)."""
+    s = np.sort(values)
+    prefix = np.concatenate([[0.0], np.cumsum(s)])
+    total, n = prefix[-1], len(s)
+
+    def far(v: np.ndarray) -> np.ndarray:
+        below = np.searchsorted(s, v, side="right")
+        return v * (2 * below - n) - 2 * prefix[below] + total
+
+    return far
 
 
 class P1LocalSearch:
@@ -121,7 +134,7 @@ class P1LocalSearch:
 
         Q and R sums are exact; the moved points' D is their D in the new group (``d_self``), the other points'
         D is left as it is.  Only groups ``a = labels[i]`` and ``g`` change, so the pair gaps are updated in
-        O(N) per candidate: the pairs with a third group, plus the pair (a, g).
+        O(log N) per candidate: the pairs with a third group (sorted prefix sums), plus the pair (a, g).
         """
         c = len(i)
         if c == 0:
@@ -136,19 +149,21 @@ class P1LocalSearch:
             in_g -= x[j]
         new_a = sums[a] - out_a                                             # (C, 3)
         new_g = sums[g] + in_g
-        ar = np.arange(c)
-        others = np.ones((c, n), dtype=bool)
-        others[ar, a] = False
-        others[ar, g] = False
         total = sums[:, 0].sum() - out_a[:, 0] + in_g[:, 0]
+        if n < 2:
+            return total
         pairs = n * (n - 1) / 2
         for col, weight in enumerate(self.f.weights):
-            s = sums[:, col]
-            if n < 2 or weight == 0:
+            if weight == 0:
                 continue
-            change = ((np.abs(new_a[:, col, None] - s) - np.abs(s[a][:, None] - s)
-                       + np.abs(new_g[:, col, None] - s) - np.abs(s[g][:, None] - s)) * others).sum(axis=1)
-            change += np.abs(new_a[:, col] - new_g[:, col]) - np.abs(s[a] - s[g])
+            s = sums[:, col]
+            sa, sg, va, vg = s[a], s[g], new_a[:, col], new_g[:, col]
+            far = _sum_abs_distance(s)
+            far_now = far(s)
+            # pairs of a or g with a third group: sum over all groups minus the pairs (a, a), (a, g), (g, g)
+            change = (far(va) - np.abs(va - sa) - np.abs(va - sg) - far_now[a] + np.abs(sa - sg)
+                      + far(vg) - np.abs(vg - sa) - np.abs(vg - sg) - far_now[g] + np.abs(sg - sa))
+            change += np.abs(va - vg) - np.abs(sa - sg)                     # the pair (a, g) itself
             total += weight * (float(mean_pairwise_abs_difference(s)) + change / pairs)
         return total
 
@@ -188,3 +203,21 @@ class P1LocalSearch:
             np.subtract.at(r_sum, (ar, old), w[:, 1])
             np.add.at(r_sum, (ar, new), w[:, 1])
         return p1_from_sums(d_sum, q_sum, r_sum, self.f.weights), rows, d_rows
+
+
+def iterated_local_search(search: P1LocalSearch, labels: np.ndarray, p1: float, rng: np.random.Generator,
+                          kicks: int, swaps_per_kick: int = 3) -> tuple[np.ndarray, float]:
+    """Escape local optima: ``kicks`` times, swap ``swaps_per_kick`` random pairs of points of different groups
+    (group sizes unchanged, so the capacity holds), descend again, and keep the result if P1 fell."""
+    labels = np.array(labels, dtype=np.int64)
+    for _ in range(kicks):
+        kicked = labels.copy()
+        for _ in range(swaps_per_kick):
+            i, j = rng.choice(len(kicked), size=2, replace=False)
+            kicked[i], kicked[j] = kicked[j], kicked[i]
+        if np.array_equal(kicked, labels):
+            continue
+        new, p_new, _ = search.run(kicked)
+        if p_new < p1 - 1e-12 * max(1.0, abs(p1)):
+            labels, p1 = new, p_new
+    return labels, p1

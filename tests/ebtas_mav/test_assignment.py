@@ -294,6 +294,57 @@ def test_local_search_ends_in_a_local_optimum():
     assert p1_of_labels(f, np.array(neighbours), 3).min() >= p - 1e-9
 
 
+def test_local_search_estimate_is_the_sum_update_it_claims():
+    """The ranking estimate: exact Q/R sums, moved points take their D in the new group, others keep theirs."""
+    from ebtas_mav.assignment.objective import group_sums, p1_from_sums
+
+    for n in (2, 4, 7):
+        s = random_scenario(40, n, 3)
+        f = assignment_features(s)
+        search = P1LocalSearch(f, n, s.c_max)
+        rng = np.random.default_rng(n)
+        labels = rng.integers(0, n, 40)
+        x = search.x.copy()
+        x[:, 0] = f.d_norm(labels)
+        d_self = search._self_distance(labels, np.arange(40))
+        sums = np.column_stack([group_sums(x[:, c], labels, n)[0] for c in range(3)])
+        i = np.arange(40)
+        g = (labels + 1) % n
+        j = rng.permutation(40)
+        est_move = search._estimate(sums, x, labels, i, g, None, d_self)
+        keep = labels[j] != labels
+        est_swap = search._estimate(sums, x, labels, i[keep], labels[j[keep]], j[keep], d_self)
+        for t in range(40):
+            moved = sums.copy()
+            xi = x[t].copy()
+            xi[0] = d_self[t, g[t]]
+            moved[labels[t]] -= x[t]
+            moved[g[t]] += xi
+            assert est_move[t] == pytest.approx(float(p1_from_sums(*moved.T, f.weights)), abs=1e-9)
+        for t, (a_pt, b_pt) in enumerate(zip(i[keep], j[keep])):
+            ga, gb = labels[a_pt], labels[b_pt]
+            swapped = sums.copy()
+            xa, xb = x[a_pt].copy(), x[b_pt].copy()
+            xa[0], xb[0] = d_self[a_pt, gb], d_self[b_pt, ga]
+            swapped[ga] += xb - x[a_pt]
+            swapped[gb] += xa - x[b_pt]
+            assert est_swap[t] == pytest.approx(float(p1_from_sums(*swapped.T, f.weights)), abs=1e-9)
+
+
+def test_iterated_local_search_keeps_sizes_and_never_worsens():
+    from ebtas_mav.assignment.local_search import iterated_local_search
+
+    s = random_scenario(30, 3, 7)
+    f = assignment_features(s)
+    search = P1LocalSearch(f, 3, s.c_max)
+    start, p, _ = search.run(np.arange(30) % 3)
+    runs = [iterated_local_search(search, start, p, np.random.default_rng(5), kicks=15) for _ in range(2)]
+    (labels, p_ils), (labels2, _) = runs
+    assert np.array_equal(labels, labels2)                                  # seeded: reproducible
+    assert p_ils <= p and p_ils == pytest.approx(float(p1_of_labels(f, labels, 3)), rel=1e-12)
+    assert np.bincount(labels, minlength=3).max() <= s.c_max and np.bincount(labels, minlength=3).min() >= 1
+
+
 # ---------------------------------------------------------------------- strategies: contract
 @pytest.mark.parametrize("name", ["ebtas", "region", "kmeans", "shortest"])
 def test_every_strategy_assigns_each_point_once_within_capacity_and_is_deterministic(name, paper):
