@@ -75,8 +75,12 @@ class Link:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind((host, port))
+        self._push: socket.socket | None = None
         if transport == "tcp":
             self.sock.listen(8)
+            if gcs is not None:  # the fixed GCS address is pushed to over UDP in TCP mode too
+                self._push = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self._push.bind((host, 0))
         self.sock.setblocking(False)
         self.host, self.port = self.sock.getsockname()[:2]
 
@@ -137,6 +141,11 @@ class Link:
                     client.sendall(frame)
                 except OSError:
                     self._drop_client(client)
+            if self._push is not None:
+                try:
+                    self._push.sendto(frame, self.gcs)
+                except OSError:
+                    pass
 
     def _drop_client(self, client: socket.socket) -> None:
         self._clients.pop(client, None)
@@ -192,7 +201,7 @@ class Link:
             client, _ = self.sock.accept()
         except OSError:
             return
-        client.setblocking(False)
+        client.settimeout(1.0)  # a slow reader may stall sends briefly; a partial frame would corrupt the stream
         client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._clients[client] = True
 
@@ -219,6 +228,8 @@ class Link:
     def close(self) -> None:
         for client in list(self._clients):
             self._drop_client(client)
+        if self._push is not None:
+            self._push.close()
         try:
             self.sock.close()
         except OSError:
