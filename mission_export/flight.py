@@ -220,7 +220,7 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
                 outcome.error = (f"vehicle {uav_id}: mission not finished within "
                                  f"{options.deadline_s(expected_mission_s):.0f} s (item {monitor.last_reached} "
                                  f"of {len(items) - 1})")
-            outcome.messages = session.messages_received
+        outcome.messages = session.messages_received  # after close: the reader thread has stopped
     except EbtasError as exc:
         outcome.status = STATUS_FAILED
         outcome.error = str(exc)

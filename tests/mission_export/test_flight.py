@@ -1,0 +1,161 @@
+"""Flying a fleet end to end against the project's mock vehicles (real MAVLink over loopback UDP).
+
+The plan is hand-made (straight legs at the reference speed, :mod:`test_report_plans`), the missions come from
+the real exporter, the vehicles are ``sitl_mock`` (their own point-mass kinematics, energy meter and data model).
+Assertions use independent references: pymavlink's ``mavloss.py`` for the loss, the plan for what was planned,
+the vehicle's own state for what it flew.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission_export.export import build_missions
+from mission_export.flight import FlightOptions, fly_fleet
+from mission_export.link import MissionUploadError, VehicleLink
+from mission_export.report import build_report
+from mission_export.telemetry import link_loss, read_flight_log
+from sitl_mock.fleet import MockFleet
+from test_report_plans import small_scenario, straight_plan
+
+pytestmark = pytest.mark.timeout(120)
+SPEEDUP = 100.0
+MAVLOSS = Path(sys.executable).with_name("mavloss.py")
+
+
+def fly(plan, out_dir: Path, client: str = "pymavlink", loss: float = 0.0, kill: str | None = None,
+        kill_at_seq: int = 4, link_timeout_s: float = 5.0, autopilot: str = "ardupilot"):
+    missions = {k: m.items for k, m in build_missions(plan).items()}
+    with MockFleet(len(plan.uavs), base_port=0, scenario=plan.scenario, speedup=SPEEDUP, loss=loss,
+                   autopilot=autopilot) as fleet:
+        ids = [u.id for u in plan.scenario.uavs]
+        addresses = dict(zip(ids, fleet.addresses))
+        if kill is not None:
+            victim = fleet.vehicles[ids.index(kill)]
+
+            def killer() -> None:
+                deadline = time.monotonic() + 60
+                while victim.current_seq < kill_at_seq and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                victim.stop()
+
+            threading.Thread(target=killer, daemon=True).start()
+        outcomes = fly_fleet(missions, addresses, out_dir, FlightOptions(client=client, speedup=SPEEDUP,
+                                                                          link_timeout_s=link_timeout_s),
+                             {u.id: u.time_s + 200 for u in plan.uavs})
+    return outcomes
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return straight_plan(small_scenario(scale=8.0))
+
+
+@pytest.fixture(scope="module")
+def clean_flight(plan, tmp_path_factory):
+    out = tmp_path_factory.mktemp("clean")
+    return out, fly(plan, out)
+
+
+def test_every_uav_completes_and_the_report_passes(plan, clean_flight):
+    out, outcomes = clean_flight
+    assert [o.status for o in outcomes] == ["completed", "completed"]
+    report, logs = build_report(plan, out, outcomes)
+    for u in report.uavs:
+        assert u.points_reached == u.points_planned == 3
+        assert all(leg.ok and leg.processed_bits == pytest.approx(leg.q_bits, rel=1e-6) for leg in u.legs)
+        assert abs(u.flown_time_s - u.planned_time_s) / u.planned_time_s < 0.05
+        assert abs(u.flown_energy_j - u.planned_energy_j) / u.planned_energy_j < 0.05
+        # the flown mission is never shorter than the plan: the plan has no acceleration
+        assert u.flown_time_s > u.planned_time_s
+    assert report.ok, [c.to_dict() for u in report.uavs for c in u.failed_checks]
+
+
+def test_tlogs_are_standard_and_loss_free(plan, clean_flight):
+    out, outcomes = clean_flight
+    for o in outcomes:
+        text = subprocess.run([sys.executable, str(MAVLOSS), str(o.tlog)], capture_output=True, text=True,
+                              check=True).stdout
+        assert "lost 0.0%" in text.splitlines()[-1], text
+        counts = link_loss(o.tlog)
+        assert counts[(o.system_id, 1)][1] == 0
+        # every message the client received is in the file
+        assert counts[(o.system_id, 1)][0] == o.messages
+
+
+def test_the_flown_track_ends_where_the_vehicle_landed(plan, clean_flight):
+    out, outcomes = clean_flight
+    for o in outcomes:
+        log = read_flight_log(o.tlog, plan.origin)
+        end = np.array(plan.scenario.uav(o.uav_id).end)
+        assert np.linalg.norm(log.xy[-1] - end) < 1.0
+        assert log.up_m[-1] < 0.1 and log.up_m.max() == pytest.approx(plan.params.h_uav_m, abs=0.5)
+
+
+def test_mavsdk_client_flies_the_same_mission(plan, tmp_path):
+    outcomes = fly(plan, tmp_path, client="mavsdk")
+    assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
+    report, _ = build_report(plan, tmp_path, outcomes)
+    assert report.ok, [c.to_dict() for u in report.uavs for c in u.failed_checks]
+
+
+def test_px4_flavour_flies_too(plan, tmp_path):
+    outcomes = fly(plan, tmp_path, autopilot="px4")
+    assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
+    assert build_report(plan, tmp_path, outcomes)[0].ok
+
+
+def test_ten_percent_loss_shows_in_mavloss_and_the_flight_still_passes(plan, tmp_path):
+    outcomes = fly(plan, tmp_path, loss=0.10)
+    assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
+    for o in outcomes:
+        text = subprocess.run([sys.executable, str(MAVLOSS), str(o.tlog)], capture_output=True, text=True,
+                              check=True).stdout
+        pct = float(text.splitlines()[-1].split("lost")[1].strip().rstrip("%"))
+        assert 8.0 <= pct <= 12.0, text  # ~ the 10 % the mock was told to drop (binomial spread over ~10^4)
+    report, _ = build_report(plan, tmp_path, outcomes)
+    assert all(u.link_loss == pytest.approx(0.10, abs=0.02) for u in report.uavs)
+    assert report.ok, [c.to_dict() for u in report.uavs for c in u.failed_checks]
+
+
+def test_a_vehicle_killed_mid_mission_is_reported_and_the_other_finishes(plan, tmp_path):
+    started = time.monotonic()
+    outcomes = fly(plan, tmp_path, kill="b", kill_at_seq=5, link_timeout_s=2.0)
+    assert time.monotonic() - started < 60  # no hang
+    by_id = {o.uav_id: o for o in outcomes}
+    assert by_id["a"].status == "completed"
+    assert by_id["b"].status == "lost" and "vehicle b" in by_id["b"].error
+    report, logs = build_report(plan, tmp_path, outcomes)
+    assert not report.ok and report.uav("a").ok
+    b = report.uav("b")
+    not_flown = [f"{leg.from_id}->{leg.to_id}" for leg in b.legs if leg.status == "not flown"]
+    assert not_flown and not_flown[-1] == "p6->sF"
+    assert b.points_reached < b.points_planned
+    # both tlogs are complete and readable to their last frame by pymavlink's tools
+    for o in outcomes:
+        text = subprocess.run([sys.executable, str(MAVLOSS), str(o.tlog)], capture_output=True, text=True,
+                              check=True).stdout
+        assert "lost 0.0%" in text.splitlines()[-1]
+        assert link_loss(o.tlog)[(o.system_id, 1)][0] == o.messages
+
+
+def test_a_rejected_item_names_vehicle_item_and_result(plan, tmp_path):
+    missions = {k: m.items for k, m in build_missions(plan).items()}
+    items = list(missions["a"])
+    from dataclasses import replace
+
+    items[4] = replace(items[4], command=82)  # NAV_SPLINE_WAYPOINT: the mock does not fly splines
+    with MockFleet(1, base_port=0, scenario=plan.scenario, speedup=SPEEDUP) as fleet:
+        with VehicleLink(fleet.addresses[0], name="a") as link:
+            link.wait_heartbeat(5)
+            with pytest.raises(MissionUploadError, match=r"vehicle a: mission rejected at item 4 "
+                                                         r"\(MAV_CMD_NAV_SPLINE_WAYPOINT.*MAV_MISSION_UNSUPPORTED"):
+                link.upload_mission(items)
+            # the rejected upload left no partial mission behind (the mock replaces atomically)
+            assert link.download_mission() == []
