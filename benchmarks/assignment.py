@@ -64,6 +64,13 @@ def gap_table(seeds: int) -> None:
         print(f"{label:17s}: median gap {np.median(g):.3f} %, mean {g.mean():.3f} %, worst {g.max():.3f} %, "
               f"optimal in {int((g < 1e-9).sum())}/{len(g)}")
     print(f"exhaustive search: median {statistics.median(exhaustive_s):.3f} s per instance")
+    s = load_scenario(ROOT / "examples" / "paper-2uav-fig7.toml")
+    t = time.perf_counter()
+    _, best, count = exhaustive_two_groups(s)
+    dt = time.perf_counter() - t
+    p = get_strategy("ebtas", seed=0).assign(s).p1
+    print(f"paper-2uav-fig7 (K = 20): exhaustive {count} partitions in {dt:.2f} s, optimum {best:.4f}; "
+          f"EBTAS {p:.4f} (gap {100 * (p - best) / best:.3f} %)")
 
 
 def timing_table(runs: int) -> None:

@@ -59,14 +59,20 @@ def cluster_stats(fw: np.ndarray, labels: np.ndarray, n_groups: int) -> tuple[np
     lab = labels[member]
     pts = fw[member]
     z = np.bincount(lab, minlength=n_groups).astype(float)
-    sums = np.zeros((n_groups, fw.shape[1]))
-    np.add.at(sums, lab, pts)
+    sums = np.column_stack([np.bincount(lab, weights=pts[:, c], minlength=n_groups) for c in range(fw.shape[1])])
     centres = sums / np.maximum(z, 1)[:, None]
     sq = np.bincount(lab, weights=((pts - centres[lab]) ** 2).sum(axis=1), minlength=n_groups)
     return z, centres, sq / np.maximum(z, 1)
 
 
-def modified_distance(fw: np.ndarray, labels: np.ndarray, n_groups: int) -> np.ndarray:
+def squared_distances(fw: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """``||fw_i - c_j||^2``, shape ``(K, N)`` (clipped at 0 against rounding)."""
+    e2 = (fw ** 2).sum(axis=1)[:, None] - 2.0 * fw @ centres.T + (centres ** 2).sum(axis=1)[None, :]
+    return np.maximum(e2, 0.0)
+
+
+def modified_distance(fw: np.ndarray, labels: np.ndarray, n_groups: int,
+                      stats: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Eq. 17, ``L_ij = kappa_ij + m nu_ij + n varpi_ij``: the mean over all clusters of the within-cluster
     variance after point i moves into cluster j (MODEL.md decides "mean over all clusters, after the move").
 
@@ -74,9 +80,10 @@ def modified_distance(fw: np.ndarray, labels: np.ndarray, n_groups: int) -> np.n
     the unchanged state: ``L_ia = 0`` and ``L_ij = (dvar_j(+i) + dvar_a(-i)) / N`` with the exact one-point
     update ``dvar_j(+i) = (z_j e_ij^2 / (z_j + 1) - var_j) / (z_j + 1)``.  A point that is the last member of
     its cluster stays (clusters never empty); an unassigned point (label -1) only adds.  Shape ``(K, N)``.
+    ``stats``: :func:`cluster_stats` of ``labels`` if already computed.
     """
-    z, centres, var = cluster_stats(fw, labels, n_groups)
-    e2 = ((fw[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+    z, centres, var = cluster_stats(fw, labels, n_groups) if stats is None else stats
+    e2 = squared_distances(fw, centres)
     add = (z * e2 / (z + 1) - var) / (z + 1)
     own = labels >= 0
     a = np.where(own, labels, 0)
@@ -103,7 +110,7 @@ def shed_overflow(fw: np.ndarray, labels: np.ndarray, n_groups: int, c_max: int)
     over = np.flatnonzero(sizes > c_max)
     if not len(over):
         return labels
-    e2 = ((fw[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+    e2 = squared_distances(fw, centres)
     shed = []
     for j in over:
         members = np.flatnonzero(labels == j)
@@ -179,8 +186,9 @@ class EbtasStrategy(AssignmentStrategy):
         best_labels, best_p = None, np.inf
         iterations = 0
         for iterations in range(1, self.max_iter + 1):
-            _, centres, _ = cluster_stats(fw, labels, n_groups)
-            new = np.argmin(modified_distance(fw, labels, n_groups), axis=1)
+            stats = cluster_stats(fw, labels, n_groups)
+            centres = stats[1]
+            new = np.argmin(modified_distance(fw, labels, n_groups, stats), axis=1)
             new = _refill_empty(fw, new, centres, n_groups)
             new = shed_overflow(fw, new, n_groups, c_max)
             p = float(p1_of_labels(features, new, n_groups))

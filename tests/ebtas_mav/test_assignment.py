@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ebtas_mav.assignment import (STRATEGIES, Assignment, EbtasStrategy, assignment_features, exhaustive_two_groups,
-                                  get_strategy, labels_from_groups, neighbour_distance, neighbour_table,
+                                  get_strategy, neighbour_distance, neighbour_table,
                                   p1_objective, p1_of_labels, solve_open_mtsp)
 from ebtas_mav.assignment.baselines import grid_shape, open_path_length
 from ebtas_mav.assignment.base import canonical_labels
@@ -239,6 +239,22 @@ def test_p1_objective_rejects_incomplete_or_duplicated_groups(paper):
 
 
 # ---------------------------------------------------------------------- Algorithm 1 pieces
+def test_cluster_variance_is_kappa_plus_m_nu_plus_n_varpi():
+    """Eq. 17/18 with m = 2, n = 0.5: the cluster variance of the weighted features is the sum of the
+    position variance (in units of d), m times the volume variance and n times the rate variance."""
+    s = random_scenario(30, 3, 2)
+    f = dataclasses.replace(assignment_features(s), variance_weights=(2.0, 0.5))
+    fw = clustering_features(f)
+    labels = np.arange(30) % 3
+    _, _, var = cluster_stats(fw, labels, 3)
+    d = f.table.half_side_m
+    for g in range(3):
+        m = labels == g
+        kappa = ((f.xy[m] / d - (f.xy[m] / d).mean(0)) ** 2).sum(1).mean()
+        expected = kappa + 2.0 * f.q_norm[m].var() + 0.5 * f.r_norm[m].var()
+        assert var[g] == pytest.approx(expected, rel=1e-12)
+
+
 def test_modified_distance_is_the_change_of_mean_cluster_variance():
     rng = np.random.default_rng(2)
     fw = rng.normal(size=(15, 4))
@@ -474,6 +490,14 @@ def test_exhaustive_equals_enumeration_with_p1_objective():
     assert count == len(values)
     assert best == pytest.approx(min(values), rel=1e-12)
     assert float(p1_of_labels(assignment_features(s), labels, 2)) == pytest.approx(best, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_ebtas_on_the_paper_2uav_scenario_is_within_one_percent_of_the_optimum(paper):
+    s = paper["paper-2uav-fig7"]                                       # K = 20: 260 338 partitions, ~5 s
+    _, best, _ = exhaustive_two_groups(s)
+    p = get_strategy("ebtas", seed=0).assign(s).p1
+    assert best <= p + 1e-12 and p <= best * 1.01
 
 
 def test_exhaustive_refuses_large_or_multi_uav_cases():
