@@ -1,0 +1,171 @@
+"""The flight report against synthetic flights whose right answers are known by construction.
+
+A synthetic log flies the plan's own waypoints at a chosen speed factor and samples it every ``dt`` seconds;
+energy follows eq. 7 along it, and the data stream processes each point's Q at a chosen fraction.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ebtas_mav.physics.channel import best_gbs_rate
+from ebtas_mav.physics.propulsion import propulsion_power
+from mission_export.report import (FlightReport, Tolerances, altitude_time, arrival_time, format_report,
+                                   processing_capacity_bits, uav_report, write_report)
+from mission_export.telemetry import FlightLog, Series
+from test_report_plans import small_scenario, straight_plan
+
+H = 100.0
+
+
+def synthetic_log(plan, uav_id: str, dt: float = 0.25, slow: float = 1.0, processed_fraction: float = 1.0,
+                  skip_point: str | None = None, climb_s: float = 40.0) -> FlightLog:
+    """Climb over the start, fly every leg at planned speed / ``slow``, descend at the end."""
+    up_plan = plan.uav(uav_id)
+    p = plan.params
+    xs, ts = [np.array(up_plan.segments[0].waypoints[0])], [climb_s]
+    for seg in up_plan.segments:
+        wp, du = seg.waypoints, seg.durations * slow
+        if skip_point is not None and seg.to_id == skip_point:
+            continue  # cut the corner: fly from the previous point straight to the one after
+        for k in range(len(du)):
+            xs.append(np.array(wp[k + 1]))
+            ts.append(ts[-1] + du[k])
+    t_end = ts[-1]
+    t = np.arange(0.0, t_end + climb_s + dt, dt)
+    path_t = np.array(ts)
+    path = np.array(xs)
+    east = np.interp(t, path_t, path[:, 0])
+    north = np.interp(t, path_t, path[:, 1])
+    up = np.clip(np.minimum(t / climb_s, (t_end + climb_s - t) / climb_s), 0, 1) * H
+    speed = np.hypot(np.gradient(east, t), np.gradient(north, t))
+    power = np.where(up > 0, propulsion_power(speed, p), 0.0)
+    energy = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
+    # data: each point's Q processed linearly over the first 90 % of its leg, up to processed_fraction of it
+    arrivals = {up_plan.route[0]: climb_s}
+    acc = climb_s
+    for seg in up_plan.segments:
+        acc += seg.duration_s * slow
+        arrivals[seg.to_id] = acc
+    proc = np.zeros_like(t)
+    done_before = 0.0
+    for seg in up_plan.segments[1:]:
+        t0, t1 = arrivals[seg.from_id], arrivals[seg.to_id]
+        share = np.clip((t - t0) / (0.9 * (t1 - t0)), 0, 1) * seg.q_bits * processed_fraction
+        proc += share
+        done_before += seg.q_bits
+    return FlightLog(path=None, system_id=1, t_s=t, east_m=east, north_m=north, up_m=up, speed_mps=speed,
+                     energy=Series(t, energy), named={"proc_mbit": Series(t, proc / 1e6)}, items_reached=[],
+                     armed=Series(np.array([0.0, t[-1]]), np.array([1.0, 0.0])),
+                     landed_state=Series(np.array([t[-1]]), np.array([1.0])), message_count=len(t))
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return straight_plan(small_scenario(scale=8.0))
+
+
+def test_a_flight_exactly_as_planned_passes_every_check(plan):
+    log = synthetic_log(plan, "a")
+    rep = uav_report(plan, plan.uav("a"), log, Tolerances(), status="completed")
+    assert rep.ok, [c.to_dict() for c in rep.failed_checks]
+    assert rep.points_reached == 3
+    # 0.2 s: "at altitude" is 0.5 m below H on a 2.5 m/s climb; up to one sample (0.25 s) for the stop at the end
+    assert rep.flown_time_s == pytest.approx(plan.uav("a").time_s, abs=0.2 + 0.25)
+    assert rep.flown_energy_j == pytest.approx(plan.uav("a").energy_j, rel=0.005)
+    for leg, seg in zip(rep.legs, plan.uav("a").segments):
+        assert leg.flown_time_s == pytest.approx(seg.duration_s, abs=0.2 + 0.25)
+        assert leg.processed_bits == pytest.approx(seg.q_bits, rel=1e-9)
+    assert rep.takeoff["time_s"] == pytest.approx(40.0 * (H - 0.5) / H, abs=0.3)
+
+
+def test_ten_percent_slower_fails_time_but_not_points(plan):
+    rep = uav_report(plan, plan.uav("a"), synthetic_log(plan, "a", slow=1.10), Tolerances(), status="completed")
+    names = {c.name for c in rep.failed_checks}
+    assert "mission time within tolerance" in names
+    assert "cruise points reached" not in names
+    assert rep.flown_time_s == pytest.approx(1.10 * plan.uav("a").time_s, rel=1e-3)
+
+
+def test_data_short_by_one_percent_is_late(plan):
+    rep = uav_report(plan, plan.uav("a"), synthetic_log(plan, "a", processed_fraction=0.99), Tolerances(),
+                     status="completed")
+    late = [f"{l.from_id}->{l.to_id}" for l in rep.legs if l.status == "data late"]
+    assert late == ["p1->p2", "p2->p3", "p3->sF"]
+    assert not rep.ok
+
+
+def test_a_skipped_point_marks_the_rest_not_flown(plan):
+    rep = uav_report(plan, plan.uav("a"), synthetic_log(plan, "a", skip_point="p2"), Tolerances(),
+                     status="completed")
+    assert rep.points_reached == 1
+    assert [l.status for l in rep.legs] == ["ok", "not flown", "not flown", "not flown"]
+    assert "cruise points reached" in {c.name for c in rep.failed_checks}
+
+
+def test_arrival_time_matches_brute_force_on_a_fine_grid(plan):
+    log = synthetic_log(plan, "b", dt=0.5)
+    fine = synthetic_log(plan, "b", dt=0.01)
+    uav = plan.scenario.uav("b")
+    after = 0.0
+    for node in plan.uav("b").route[1:]:
+        target = plan.scenario.node_xy(uav, node)
+        t = arrival_time(log, target, after, 5.0)
+        d = np.linalg.norm(fine.xy - target, axis=1)
+        sel = np.nonzero(fine.t_s >= after)[0]
+        brute = fine.t_s[sel[np.argmin(d[sel])]]
+        # a pass is interpolated to 0.05 s; the stop over the end point only to the sample spacing
+        assert t == pytest.approx(brute, abs=0.05 if node in plan.scenario.point_ids else 0.5), node
+        after = t
+
+
+def test_a_corner_hidden_between_samples_still_counts(plan):
+    """Two lost position samples around a cruise point: the chord misses it by metres, the kinematic test not."""
+    log = synthetic_log(plan, "a", dt=0.25)
+    p1 = plan.scenario.point("p1").xy
+    t_true = arrival_time(log, p1, 0.0, 5.0)
+    keep = np.abs(log.t_s - t_true) > 0.8  # drop the samples within 0.8 s of the corner
+    gappy = FlightLog(None, 1, log.t_s[keep], log.east_m[keep], log.north_m[keep], log.up_m[keep],
+                      log.speed_mps[keep], log.energy, log.named, [], log.armed, log.landed_state, int(keep.sum()))
+    t = arrival_time(gappy, p1, 0.0, 1.0)
+    assert t is not None and t == pytest.approx(t_true, abs=0.3)
+
+
+def test_altitude_time_interpolates_between_samples():
+    t = np.array([0.0, 10.0, 20.0])
+    log = FlightLog(None, 1, t, np.zeros(3), np.zeros(3), np.array([0.0, 50.0, 100.0]), np.zeros(3),
+                    Series(t, t), {}, [], Series(t, t), Series(t, t), 3)
+    assert altitude_time(log, 75.0) == pytest.approx(15.0)
+    assert altitude_time(log, 101.0) is None
+
+
+def test_capacity_is_the_integral_of_onboard_plus_best_rate(plan):
+    log = synthetic_log(plan, "a")
+    t0, t1 = 60.0, 90.0
+    ts = np.arange(t0, t1, 0.001)
+    r, _ = best_gbs_rate(log.position_at(ts), plan.scenario.gbs_xy, plan.params)
+    expected = np.sum(plan.params.uav_bits_per_s_max + r) * 0.001  # a second, much finer Riemann sum
+    assert processing_capacity_bits(plan, log, t0, t1) == pytest.approx(expected, rel=1e-3)
+
+
+def test_report_json_has_the_issue_keys_and_the_table_prints(plan, tmp_path):
+    reps = [uav_report(plan, plan.uav(u), synthetic_log(plan, u), Tolerances(), status="completed")
+            for u in ("a", "b")]
+    report = FlightReport("hand-made", reps, Tolerances())
+    data = json.loads(write_report(report, tmp_path).read_text())
+    assert data["ok"] is True
+    for u in data["uavs"]:
+        assert {"id", "planned_time_s", "flown_time_s", "planned_energy_j", "flown_energy_j", "points_reached",
+                "points_planned", "legs"} <= set(u)
+        for leg in u["legs"]:
+            assert {"from", "to", "q_bits", "processed_bits", "ok"} <= set(leg)
+    text = format_report(report)
+    assert "result: PASS (2/2 UAVs" in text and "p1->p2" in text
+
+
+def test_no_telemetry_is_reported_not_raised(plan):
+    rep = uav_report(plan, plan.uav("a"), None, Tolerances(), status="failed", error="vehicle a: boom")
+    assert not rep.ok and all(l.status == "not flown" for l in rep.legs)
+    assert rep.checks[0].detail == "vehicle a: boom"
