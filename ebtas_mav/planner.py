@@ -374,10 +374,13 @@ def default_executor(workers: int | None) -> Executor | None:
     return ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
 
 
-def plan_fleet(scenario: Scenario, strategy: str = "ebtas", seed: int = 0, workers: int | None = None,
+def plan_fleet(scenario: Scenario, strategy: "str | object" = "ebtas", seed: int = 0, workers: int | None = None,
                executor: Executor | None = None, options: PlannerOptions | None = None,
                progress: ProgressFn | None = None, strategy_params: Mapping | None = None) -> FleetPlan:
     """Plan the fleet: assign with ``strategy``, order each UAV's points, optimise every leg, total up (P0).
+
+    ``strategy`` is a registered name (``ebtas``, ``region``, ``shortest``, ``kmeans``) or any object with
+    ``assign(scenario) -> Assignment`` (and optionally ``assign_all`` and a ``name``).
 
     ``executor`` (any :class:`concurrent.futures.Executor`) wins over ``workers``; with neither, a process pool
     of the CPU count is used.  The outer loop runs for ``ebtas`` unless ``options.outer_loop`` is false.
@@ -386,7 +389,11 @@ def plan_fleet(scenario: Scenario, strategy: str = "ebtas", seed: int = 0, worke
 
     options = options or PlannerOptions()
     started = time.perf_counter()
-    strategy_obj = get_strategy(strategy, seed=seed, **dict(strategy_params or {}))
+    if isinstance(strategy, str):
+        strategy_obj = get_strategy(strategy, seed=seed, **dict(strategy_params or {}))
+    else:  # any object with assign(scenario) -> Assignment (e.g. a benchmark's peer strategy)
+        strategy_obj = strategy
+        strategy = getattr(strategy_obj, "name", type(strategy_obj).__name__)
     own_executor = executor is None
     if own_executor:
         executor = default_executor(workers)
