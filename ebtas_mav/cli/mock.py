@@ -72,7 +72,8 @@ def cmd_mock(args: argparse.Namespace) -> int:
     if args.vehicles < 1:
         raise MockError(f"--vehicles: at least 1, got {args.vehicles}")
     if not 0 < args.base_port <= 65535 - args.vehicles + 1:
-        raise MockError(f"--base-port: {args.base_port} does not leave room for {args.vehicles} vehicles")
+        raise MockError(f"--base-port: {args.base_port} is not a port from 1 to {65536 - args.vehicles} "
+                        f"(room for {args.vehicles} consecutive ports)")
     if not args.speedup > 0:
         raise MockError(f"--speedup: must be > 0, got {args.speedup}")
     for name in ("loss", "duplicate"):

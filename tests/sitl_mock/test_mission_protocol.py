@@ -43,11 +43,12 @@ def test_upload_download_roundtrip_clear_and_count_zero(vehicle_and_gcs):
 
 
 def test_300_items_with_20_percent_loss_both_ways(vehicle_and_gcs):
-    v, g = vehicle_and_gcs(loss=0.2, seed=3, mission_item_timeout_s=0.05, mission_first_timeout_s=0.2)
+    v, g = vehicle_and_gcs(loss=0.2, seed=3, mission_item_timeout_s=0.05, mission_first_timeout_s=0.2,
+                           telemetry_hz=1.0, status_hz=1.0, named_value_hz=1.0)
     items = many_items(300)
-    assert g.upload(items, timeout=120, resend_s=0.05) == M.MAV_MISSION_ACCEPTED
+    assert g.upload(items, timeout=120, resend_s=0.02) == M.MAV_MISSION_ACCEPTED
     assert v.link.tx_faults.counters.dropped > 20 and v.link.rx_faults.counters.dropped > 20
-    same(g.download(timeout=120, retry_s=0.05), items)
+    same(g.download(timeout=120, retry_s=0.02), items)
 
 
 def test_abandoned_upload_keeps_previous_mission(vehicle_and_gcs):
