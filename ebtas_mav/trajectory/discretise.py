@@ -74,14 +74,15 @@ def straight_line_capacity_bits(waypoints: np.ndarray, durations: np.ndarray, gb
     return float(onboard + offload)
 
 
-def slot_count(path_budget_m: float, delta_max_m: float, options: TrajectoryOptions) -> int:
-    """Slots for a path of up to ``path_budget_m``: ``ceil(budget / (slot_fill * Delta_max))``, clamped, laddered."""
+def slot_count(path_budget_m: float, straight_m: float, delta_max_m: float, options: TrajectoryOptions) -> int:
+    """Slots for a path of up to ``path_budget_m``: ``ceil(budget / (slot_fill * Delta_max))``, clamped to
+    ``[min_slots, max_slots]`` and rounded up the ladder — but never fewer than the straight line needs
+    (``ceil(straight / Delta_max)``), whatever ``max_slots`` says."""
     n = math.ceil(path_budget_m / (options.slot_fill * delta_max_m) - 1e-9)
     n = min(max(n, options.min_slots), options.max_slots)
     if options.quantise_slots:
-        n = next((k for k in SLOT_LADDER if k >= n), n)
-        n = min(n, max(options.max_slots, options.min_slots))
-    return int(n)
+        n = min(next((k for k in SLOT_LADDER if k >= n), n), options.max_slots)
+    return int(max(n, math.ceil(straight_m / delta_max_m - 1e-9), 1))
 
 
 def straight_path(start_xy: np.ndarray, end_xy: np.ndarray, n_slots: int) -> np.ndarray:
@@ -109,13 +110,13 @@ def discretise(start_xy: np.ndarray, end_xy: np.ndarray, q_bits: float, gbs_xy: 
         return path, np.full(n, length / n / speed)
 
     budget = length
-    n = slot_count(budget, delta_max, options)
+    n = slot_count(budget, length, delta_max, options)
     path, durations = initial(n)
     if options.detour and q_bits > 0 and len(indices):
         if straight_line_capacity_bits(path, durations, gbs_xy[indices], params) < q_bits:
             closest = float(point_segment_distance(gbs_xy[indices[:1]], start_xy, end_xy)[0])
             budget = length + 2.0 * closest
-            n = slot_count(budget, delta_max, options)
+            n = slot_count(budget, length, delta_max, options)
             path, durations = initial(n)
     return Discretisation(start_xy=start_xy, end_xy=end_xy, n_slots=n, delta_max_m=delta_max,
                           gbs_indices=indices, waypoints=path, durations=durations, speed_mps=speed)

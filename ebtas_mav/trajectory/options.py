@@ -21,6 +21,10 @@ class TrajectoryOptions:
     ``time_budget_s``: optional upper bound on the leg's flight time (a leg that cannot process Q within it is
     infeasible and raises).
     ``shortcut_zero_data``: a leg with Q = 0 is the straight line at ``min(V_mr, V_max)`` without a solve.
+    ``dpp_max_slots``: legs of up to this many slots use problems compiled once with parameters (DPP) and cached
+    per shape; longer legs re-canonicalise each solve, since DPP's one-off compile grows faster than the slot
+    count (measured: path block 0.07 s at 32 slots, 0.35 s at 64, 1.9 s at 128) and long legs converge in few
+    iterations.
     """
 
     max_gbs: int | None = None
@@ -35,6 +39,7 @@ class TrajectoryOptions:
     solver: str = "CLARABEL"
     time_budget_s: float | None = None
     shortcut_zero_data: bool = True
+    dpp_max_slots: int = 64
 
     def __post_init__(self) -> None:
         if self.max_gbs is not None and self.max_gbs < 1:

@@ -104,10 +104,12 @@ class ScaledUnits:
 class _Block:
     """A DPP-compiled cvxpy problem with named parameters and variables."""
 
-    def __init__(self, problem: cp.Problem, params: dict[str, cp.Parameter], variables: dict[str, cp.Variable]):
+    def __init__(self, problem: cp.Problem, params: dict[str, cp.Parameter], variables: dict[str, Any],
+                 use_dpp: bool = True):
         if not problem.is_dcp(dpp=True):  # pragma: no cover - a construction bug
             raise AssertionError("trajectory block is not DPP")
         self.problem = problem
+        self.use_dpp = use_dpp
         self.params = params
         self.vars = variables
         self.solves = 0
@@ -122,7 +124,7 @@ class _Block:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)   # "solution may be inaccurate": we check
-                    self.problem.solve(solver=solver, **settings)
+                    self.problem.solve(solver=solver, ignore_dpp=not self.use_dpp, **settings)
                 status = self.problem.status
             except cp.SolverError as exc:
                 status = f"solver_error: {exc}"
@@ -171,14 +173,15 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     t_blade = cp.Variable(n, nonneg=True, name="t_blade")  # >= l^2 / delta
     t_drag = cp.Variable(n, nonneg=True, name="t_drag")    # >= l^3 / delta^2
     t_cpu = cp.Variable(n, nonneg=True, name="t_cpu")      # >= I^3 / delta^2
-    L = cp.Variable((n, g), nonneg=True, name="L")
     O = cp.Variable((n, g), nonneg=True, name="O")
     I = cp.Variable(n, nonneg=True, name="I")
+    backlog = cp.Variable((n, g), nonneg=True, name="backlog")   # received minus processed at slot ends
     P: dict[str, cp.Parameter] = {"q": cp.Parameter(nonneg=True, name="q"),
                                   "w_k": cp.Parameter(n, nonneg=True, name="w_k")}
-    V: dict[str, cp.Variable] = {"d": d, "w": w, "L": L, "O": O, "I": I}
+    V: dict[str, Any] = {"d": d, "w": w, "O": O, "I": I}
     cons = []
     if kind == "schedule":
+        L = V["L"] = cp.Variable((n, g), nonneg=True, name="L")
         ell = P["ell"] = cp.Parameter(n, nonneg=True, name="ell")
         phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
         P["rhs_const"] = cp.Parameter(n, name="rhs_const")     # -w_k^2 + (V/v0)^2 l^2
@@ -208,14 +211,14 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         ones = np.ones((n + 1, 1))
         for j in range(g):
             cons.append(cp.sum(cp.square(q - ones @ P["gbs"][j:j + 1, :]), axis=1) <= S[:, j])
+        rate_lb = cp.Variable((n + 1, g), name="rate_lb")     # surrogate rate at each waypoint
+        for piece in range(pieces):
+            P[f"pa_{piece}"] = cp.Parameter((n + 1, g), name=f"pa_{piece}")
+            P[f"pc_{piece}"] = cp.Parameter((n + 1, g), nonneg=True, name=f"pc_{piece}")
+            cons.append(rate_lb <= P[f"pa_{piece}"] - cp.multiply(P[f"pc_{piece}"], S))
         rho = cp.Variable((n, g), nonneg=True, name="rho")
-        cons.append(L == cp.multiply(phi, rho))
-        for end, rows in (("a", slice(0, n)), ("b", slice(1, n + 1))):
-            for piece in range(pieces):
-                k = f"{end}_{piece}"
-                P[f"pa_{k}"] = cp.Parameter((n, g), name=f"pa_{k}")
-                P[f"pc_{k}"] = cp.Parameter((n, g), nonneg=True, name=f"pc_{k}")
-                cons.append(rho <= P[f"pa_{k}"] - cp.multiply(P[f"pc_{k}"], S[rows, :]))
+        cons += [rho <= rate_lb[:-1], rho <= rate_lb[1:]]     # the slot's worse end
+        L = V["L"] = cp.multiply(phi, rho)
     else:  # pragma: no cover
         raise ValueError(kind)
     objective = ((u.blade_time + u.time_weight) * cp.sum(d) + u.blade_speed * cp.sum(t_blade)
@@ -230,7 +233,8 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         O <= u.gbs_rate * _column(d, n, g),
         I <= u.uav_rate * d,
         *_cube_over_square(I, d, t_cpu, cp.Variable(n, nonneg=True, name="r_cpu")),   # I^3/delta^2 <= t_cpu
-        cp.cumsum(O, axis=0) <= cp.cumsum(L, axis=0),                      # causality, eq. 4
+        # causality, eq. 4 (cumsum O <= cumsum L) as a non-negative backlog with a sparse recursion
+        backlog[0] == L[0] - O[0], backlog[1:] == backlog[:-1] + L[1:] - O[1:],
         cp.sum(I) + cp.sum(O) >= P["q"],                                   # latency rule
         cp.sum(I) + cp.sum(L) <= P["q"],                                   # no more than captured
     ]
@@ -244,13 +248,17 @@ _CACHE: dict[tuple, _Block] = {}
 
 
 def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
-                 with_budget: bool = False) -> tuple[_Block, bool]:
-    """The compiled block of this shape, built on first use; returns ``(block, newly_built)``."""
-    key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget)
+                 with_budget: bool = False, use_dpp: bool = True) -> tuple[_Block, bool]:
+    """The block of this shape, built on first use; returns ``(block, newly_built)``.
+
+    With ``use_dpp`` cvxpy compiles it once (on the first solve) and later solves only substitute parameter
+    values; without, every solve re-canonicalises it (cheaper for large shapes, see ``dpp_max_slots``)."""
+    key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget, use_dpp)
     block = _CACHE.get(key)
     if block is not None:
         return block, False
     block = build_block(n, g, units, kind, pieces, with_budget)
+    block.use_dpp = use_dpp
     _CACHE[key] = block
     return block, True
 
@@ -307,7 +315,8 @@ class _LegSolver:
         self.blocks = {}
         for kind in ("schedule", "path"):
             t0 = time.perf_counter()
-            block, new = cached_block(kind, self.n, self.g, self.u, self.pieces, self.with_budget)
+            block, new = cached_block(kind, self.n, self.g, self.u, self.pieces, self.with_budget,
+                                      use_dpp=self.n <= options.dpp_max_slots)
             self.blocks[kind] = (block, new)
             if new:
                 self.compile_time += time.perf_counter() - t0
@@ -322,7 +331,7 @@ class _LegSolver:
     def _run(self, kind: str, values: dict[str, Any]) -> str:
         block, new = self.blocks[kind]
         status, wall, solver_time = block.solve(values, self.options.solver)
-        if new and block.solves == 1:      # first solve of a fresh problem: cvxpy compiles it (DPP)
+        if new and block.solves == 1 and block.use_dpp:   # first solve of a fresh problem: DPP compile
             self.compile_time += max(wall - solver_time, 0.0)
         self.wall_solve_time += wall
         self.solver_time += solver_time
@@ -373,17 +382,14 @@ class _LegSolver:
             s_k = np.sum((it.q[:, None, :] - self.gbs[None, :, :]) ** 2, axis=-1)      # (n+1, G) [m^2]
             r_k, c_left, c_right = rate_bound_slopes(s_k, p)
             slopes = [c_right] if self.pieces == 1 else [c_left, c_right]
-            for end, rows in (("a", slice(0, n)), ("b", slice(1, n + 1))):
-                for piece, c in enumerate(slopes):
-                    k = f"{end}_{piece}"                                                # R_lb = a - c s
-                    values[f"pa_{k}"] = (r_k[rows] + c[rows] * s_k[rows]) / u.rate_bps
-                    values[f"pc_{k}"] = c[rows] * u.length_m ** 2 / u.rate_bps
+            for piece, c in enumerate(slopes):                                          # R_lb = a - c s
+                values[f"pa_{piece}"] = (r_k + c * s_k) / u.rate_bps
+                values[f"pc_{piece}"] = c * u.length_m ** 2 / u.rate_bps
         else:
             values["gbs"] = np.zeros((1, 2))
-            for end in ("a", "b"):
-                for piece in range(self.pieces):
-                    for name in ("pa", "pc"):
-                        values[f"{name}_{end}_{piece}"] = np.zeros((n, 1))
+            for piece in range(self.pieces):
+                values[f"pa_{piece}"] = np.zeros((n + 1, 1))
+                values[f"pc_{piece}"] = np.zeros((n + 1, 1))
         status = self._run("path", values)
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
@@ -480,14 +486,14 @@ def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: Syst
     phi[over] *= (d[over] / row[over])[:, None]
     slot_rate = np.minimum(rates[:-1], rates[1:])
     L = np.minimum(np.maximum(it.L, 0.0), phi * slot_rate)
-    with np.errstate(divide="ignore", invalid="ignore"):            # airtime carrying no bits is pure cost
-        needed = np.where(slot_rate > 0, L / slot_rate, 0.0)
-    phi = np.minimum(phi, needed)
     I = np.minimum(np.maximum(it.I, 0.0), params.uav_bits_per_s_max * d)
     handled = I.sum() + L.sum()
     if handled > q_bits:
         scale = q_bits / handled if handled > 0 else 0.0
         L, I = L * scale, I * scale
+    with np.errstate(divide="ignore", invalid="ignore"):            # airtime carrying no bits is pure cost
+        needed = np.where(slot_rate > 0, L / slot_rate, 0.0)
+    phi = np.minimum(phi, needed)
     O = np.minimum(np.maximum(it.O, 0.0), params.gbs_bits_per_s_max * d[:, None])
     received = np.cumsum(L, axis=0)
     done = np.zeros(O.shape[1])

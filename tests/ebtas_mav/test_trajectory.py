@@ -287,3 +287,19 @@ def test_evaluator_energy_is_the_propulsion_integral_of_the_flown_path():
     expect = 10.0 * float(propulsion_power(10.0, P)) + 5.0 * float(propulsion_power(10.0, P))
     assert ev.energy_flight_j == pytest.approx(expect, rel=1e-12)
     assert ev.ok and ev.max_speed_mps == pytest.approx(10.0)
+
+
+def test_long_leg_beyond_the_dpp_threshold_is_solved_without_compiling():
+    start, end = np.array([0.0, 0.0]), np.array([1400.0, 300.0])
+    opts = TrajectoryOptions(dpp_max_slots=32)
+    seg = optimise_segment(start, end, 250 * MBIT, GBS, P, options=opts)
+    assert seg.n_slots > 32 and seg.stats["compile_time_s"] == 0.0
+    check_solved(seg, GBS, P, start, end)
+    same = optimise_segment(start, end, 250 * MBIT, GBS, P)          # DPP (threshold 64) vs not: one problem
+    assert same.energy_j == pytest.approx(seg.energy_j, rel=2e-3)
+
+
+def test_slot_cap_never_makes_slots_longer_than_delta_max():
+    disc = discretise((0, 0), (1000, 300), 0.0, GBS, P, TrajectoryOptions(max_slots=16))
+    assert disc.n_slots >= np.hypot(1000, 300) / P.delta_max_m
+    assert np.linalg.norm(np.diff(disc.waypoints, axis=0), axis=1).max() <= P.delta_max_m
