@@ -210,6 +210,8 @@ def iterated_local_search(search: P1LocalSearch, labels: np.ndarray, p1: float, 
     """Escape local optima: ``kicks`` times, swap ``swaps_per_kick`` random pairs of points of different groups
     (group sizes unchanged, so the capacity holds), descend again, and keep the result if P1 fell."""
     labels = np.array(labels, dtype=np.int64)
+    if len(labels) < 2 or search.n < 2:
+        return labels, p1
     for _ in range(kicks):
         kicked = labels.copy()
         for _ in range(swaps_per_kick):

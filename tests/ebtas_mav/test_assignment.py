@@ -375,6 +375,15 @@ def test_every_strategy_assigns_each_point_once_within_capacity_and_is_determini
         assert get_strategy(name, seed=3).assign(s) == a              # same seed, same answer
 
 
+@pytest.mark.parametrize("k, n", [(1, 1), (5, 1), (3, 3), (10, 10), (4, 3)])
+@pytest.mark.parametrize("name", ["ebtas", "region", "kmeans", "shortest"])
+def test_edge_sizes_one_uav_and_one_point_per_uav(name, k, n):
+    s = random_scenario(k, n, 0)
+    a = get_strategy(name).assign(s)
+    assert sorted(p for g in a.groups.values() for p in g) == sorted(s.point_ids)
+    assert all(1 <= len(g) <= s.c_max for g in a.groups.values())
+
+
 def test_registry_names_and_errors():
     assert set(STRATEGIES) == {"ebtas", "region", "shortest", "kmeans"}
     with pytest.raises(AssignmentError, match="unknown assignment strategy 'nope'.*ebtas.*region"):
