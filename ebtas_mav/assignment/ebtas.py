@@ -201,7 +201,11 @@ class EbtasStrategy(AssignmentStrategy):
 
     # ------------------------------------------------------------------ all restarts
     def assign_all(self, scenario: Scenario) -> list[Assignment]:
-        """The best assignment of each restart, distinct partitions only, sorted by P1 (best first)."""
+        """The best assignment of each restart, distinct partitions only, sorted by P1 (best first).
+
+        With ``polish``, the best ``polish_top`` restarts appear polished, plus the iterated-local-search result
+        when kicks run; the first entry is what :meth:`assign` returns.
+        """
         c_max = check_assignable(scenario)
         features = self.features(scenario)
         n = scenario.n_uavs
