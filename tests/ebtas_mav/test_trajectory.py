@@ -293,9 +293,13 @@ def test_long_leg_beyond_the_dpp_threshold_is_solved_without_compiling():
     start, end = np.array([0.0, 0.0]), np.array([1400.0, 300.0])
     opts = TrajectoryOptions(dpp_max_slots=32)
     seg = optimise_segment(start, end, 250 * MBIT, GBS, P, options=opts)
-    assert seg.n_slots > 32 and seg.stats["compile_time_s"] == 0.0
+    assert seg.n_slots > 32
+    shapes = [block.use_dpp for key, block in sca._CACHE.items() if key[1] == seg.n_slots]
+    assert shapes and not any(shapes)
     check_solved(seg, GBS, P, start, end)
-    same = optimise_segment(start, end, 250 * MBIT, GBS, P)          # DPP (threshold 64) vs not: one problem
+    # the same leg through the DPP-compiled problem: the same answer
+    same = optimise_segment(start, end, 250 * MBIT, GBS, P, options=TrajectoryOptions(dpp_max_slots=256))
+    assert same.n_slots == seg.n_slots and same.stats["compile_time_s"] > 0
     assert same.energy_j == pytest.approx(seg.energy_j, rel=2e-3)
 
 
