@@ -80,11 +80,12 @@ class LegReport:
     flown_energy_j: float | None
     reached: bool
     data_source: str = ""               #: "leg_proc", "proc_mbit", "none" or "" (no data on this leg)
-    capacity_bits: float | None = None  #: most the flown track allowed (recomputed eq. 3 + CPU caps)
+    capacity_bits: float | None = None  #: upper bound along the flown track, int (f_U/C_U + R_best) dt
+    achievable_bits: float | None = None  #: what an ideal scheduler could process on the flown track (LP)
     rate_error_rel: float | None = None  #: median relative error of the reported link rate
     rate_samples: int = 0
     ok: bool = False
-    status: str = "not flown"           #: "ok", "data late", "inconsistent", "not flown"
+    status: str = "not flown"           #: "ok", "data late: scheduling|track", "inconsistent", "not flown"
 
     def to_dict(self) -> dict[str, Any]:
         return {"from": self.from_id, "to": self.to_id, "q_bits": self.q_bits, "processed_bits": self.processed_bits,
@@ -92,6 +93,7 @@ class LegReport:
                 "planned_time_s": self.planned_time_s, "flown_time_s": self.flown_time_s,
                 "planned_energy_j": self.planned_energy_j, "flown_energy_j": self.flown_energy_j,
                 "data_source": self.data_source, "capacity_bits": self.capacity_bits,
+                "achievable_bits": self.achievable_bits,
                 "rate_error_rel": self.rate_error_rel, "rate_samples": self.rate_samples}
 
 
@@ -301,6 +303,75 @@ def processing_capacity_bits(plan: FleetPlan, log: FlightLog, t0: float, t1: flo
     return float(np.trapezoid(rate, ts))
 
 
+def achievable_bits(plan: FleetPlan, log: FlightLog, t0: float, t1: float, q_bits: float,
+                    slot_s: float = 0.25, nearest_gbs: int = 4) -> float:
+    """The most of ``q_bits`` any scheduler could process between t0 and t1 along the *flown* track: a linear
+    program over slots of about ``slot_s`` with the model's constraints (MODEL.md, "Computing" and "Channel"):
+
+    * on board ``I[n] <= f_U / C_U * dt``;
+    * TDMA airtime ``sum_g a[n, g] <= dt``, received ``a[n, g] * R_g(q[n])`` (eq. 3 at the flown slot midpoint,
+      the ``nearest_gbs`` GBSs of that slot);
+    * each GBS processes ``O[n, g] <= f_g / C_U * dt`` and never more than it has received so far (causality,
+      eq. 4, as a fluid queue with backlog ``B[n, g] >= 0``: the continuous-time bound, so any vehicle's figure
+      must stay below it);
+    * nothing beyond the point's data: ``sum I + sum a R <= Q``.
+
+    It maximises ``sum I + sum O``.  Compared with the vehicle's own figure it tells a vehicle's scheduling policy
+    apart from a path or timing that made the data impossible.
+    """
+    from scipy.optimize import linprog
+    from scipy.sparse import coo_matrix
+
+    if t1 <= t0 or q_bits <= 0:
+        return 0.0
+    p = plan.params
+    n = max(1, int(np.ceil((t1 - t0) / slot_s)))
+    dt = (t1 - t0) / n
+    mid = t0 + (np.arange(n) + 0.5) * dt
+    rates = rate_per_gbs(log.position_at(mid), plan.scenario.gbs_xy, p)          # (n, M)
+    k = min(nearest_gbs, rates.shape[1])
+    idx = np.argsort(-rates, axis=1)[:, :k]                                      # the k best GBSs per slot
+    used = np.unique(idx)
+    g = len(used)
+    r = np.zeros((n, g))
+    pos = {int(gid): j for j, gid in enumerate(used)}
+    for i in range(n):
+        for gid in idx[i]:
+            r[i, pos[int(gid)]] = rates[i, gid]
+    scale = 1e6  # work in Mbit for a well-scaled LP
+    r_m, q_m = r / scale, q_bits / scale
+    cu, cg = p.uav_bits_per_s_max * dt / scale, p.gbs_bits_per_s_max * dt / scale
+    # variables: I (n) | a (n*g, airtime s) | O (n*g, processed at GBS) | B (n*g, GBS backlog after slot)
+    ng = n * g
+    nv = n + 3 * ng
+    a0, o0, b0 = n, n + ng, n + 2 * ng
+    slots = np.repeat(np.arange(n), g)
+    cols = np.tile(np.arange(g), n)
+    flat = slots * g + cols
+    # inequalities: TDMA per slot (n rows), the data there is (1 row)
+    ub_rows = np.concatenate([slots, np.full(n, n), np.full(ng, n)])
+    ub_cols = np.concatenate([a0 + flat, np.arange(n), a0 + flat])
+    ub_vals = np.concatenate([np.ones(ng), np.ones(n), r_m.reshape(-1)])
+    A_ub = coo_matrix((ub_vals, (ub_rows, ub_cols)), shape=(n + 1, nv)).tocsr()
+    b_ub = np.concatenate([np.full(n, dt), [q_m]])
+    # equalities, causality (eq. 4) as a fluid queue: B[i] = B[i-1] + a[i] r[i] - O[i] (B >= 0: a GBS never
+    # processes more than it has received; within a slot it may work on what arrives, as in continuous time)
+    prev = flat[slots > 0] - g
+    e_rows = np.concatenate([flat, flat, flat, flat[slots > 0]])
+    e_cols = np.concatenate([b0 + flat, o0 + flat, a0 + flat, b0 + prev])
+    e_vals = np.concatenate([np.ones(ng), np.ones(ng), -r_m.reshape(-1), -np.ones(prev.size)])
+    A_eq = coo_matrix((e_vals, (e_rows, e_cols)), shape=(ng, nv)).tocsr()
+    b_eq = np.zeros(ng)
+    c = np.zeros(nv)
+    c[:n] = -1.0
+    c[o0:b0] = -1.0
+    bounds = [(0.0, cu)] * n + [(0.0, dt)] * ng + [(0.0, cg)] * ng + [(0.0, None)] * ng
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if res.status != 0:
+        return float("nan")
+    return float(min(q_bits, -res.fun * scale))
+
+
 # ------------------------------------------------------------------------------------------- per UAV
 def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: Tolerances,
                status: str | None = None, error: str | None = None) -> UavReport:
@@ -372,13 +443,22 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
                 leg.data_source = "proc_mbit" if leg.processed_bits is not None else "none"
             captured_before += seg.q_bits
             leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
+            leg.achievable_bits = achievable_bits(plan, log, t0, t1, seg.q_bits)
             leg.rate_error_rel, leg.rate_samples = _rate_check(plan, log, t0, t1)
         data_ok = leg.processed_bits is not None and leg.processed_bits >= seg.q_bits * (1 - tol.data_rel)
-        consistent = (leg.capacity_bits is None or leg.processed_bits is None
-                      or leg.processed_bits <= leg.capacity_bits * (1 + tol.capacity_rel))
+        ceiling = leg.achievable_bits if leg.achievable_bits is not None else leg.capacity_bits
+        consistent = (ceiling is None or leg.processed_bits is None or not np.isfinite(ceiling)
+                      or leg.processed_bits <= ceiling * (1 + tol.capacity_rel))
         consistent &= leg.rate_error_rel is None or leg.rate_error_rel <= tol.rate_rel
         leg.ok = data_ok and consistent
-        leg.status = "ok" if leg.ok else ("inconsistent" if data_ok else "data late")
+        if leg.ok:
+            leg.status = "ok"
+        elif not consistent:
+            leg.status = "inconsistent"
+        elif leg.achievable_bits is not None and leg.achievable_bits >= seg.q_bits * (1 - tol.data_rel):
+            leg.status = "data late: scheduling"   # an ideal scheduler could have done it on this track
+        else:
+            leg.status = "data late: track"        # not possible on the track and timing flown
 
     rep.checks = _uav_checks(rep, tol)
     return rep
@@ -416,7 +496,7 @@ def _uav_checks(rep: UavReport, tol: Tolerances) -> list[Check]:
     de = _rel(rep.flown_energy_j, rep.planned_energy_j)
     checks.append(Check("mission energy within tolerance", de is not None and de <= tol.energy_rel, de,
                         tol.energy_rel, f"flown {rep.flown_energy_j} J, planned {rep.planned_energy_j:.0f} J"))
-    late = [l for l in rep.legs if l.reached and not l.ok]
+    late = [l for l in rep.legs if l.reached and not l.ok]  # noqa: E741
     checks.append(Check("data processed before the next point", not late and all(l.reached for l in rep.legs),
                         detail=", ".join(f"{l.from_id}->{l.to_id}: {l.status}" for l in late)))
     if rep.battery_final_j is not None and rep.exact_final_j is not None:
@@ -501,10 +581,10 @@ def format_report(report: FlightReport) -> str:
                  "takeoff_s", "landing_s", "result"], rows, out=out)
     for u in report.uavs:
         print(f"\nUAV {u.id} legs:", file=out)
-        print_table(["leg", "q_Mbit", "processed_Mbit", "capacity_Mbit", "plan_s", "flown_s", "plan_kJ",
+        print_table(["leg", "q_Mbit", "processed_Mbit", "achievable_Mbit", "plan_s", "flown_s", "plan_kJ",
                      "flown_kJ", "status"],
                     [[f"{l.from_id}->{l.to_id}", l.q_bits / MBIT, _num(l.processed_bits, 1 / MBIT),
-                      _num(l.capacity_bits, 1 / MBIT), l.planned_time_s, _num(l.flown_time_s),
+                      _num(l.achievable_bits, 1 / MBIT), l.planned_time_s, _num(l.flown_time_s),
                       l.planned_energy_j / 1e3, _num(l.flown_energy_j, 1e-3), l.status] for l in u.legs], out=out)
         for c in u.failed_checks:
             print(f"  FAIL {c.name}: {c.detail}", file=out)

@@ -92,7 +92,7 @@ def test_ten_percent_slower_fails_time_but_not_points(plan):
 def test_data_short_by_one_percent_is_late(plan):
     rep = uav_report(plan, plan.uav("a"), synthetic_log(plan, "a", processed_fraction=0.99), Tolerances(),
                      status="completed")
-    late = [f"{l.from_id}->{l.to_id}" for l in rep.legs if l.status == "data late"]
+    late = [f"{l.from_id}->{l.to_id}" for l in rep.legs if l.status.startswith("data late")]
     assert late == ["p1->p2", "p2->p3", "p3->sF"]
     assert not rep.ok
 
@@ -169,3 +169,28 @@ def test_no_telemetry_is_reported_not_raised(plan):
     rep = uav_report(plan, plan.uav("a"), None, Tolerances(), status="failed", error="vehicle a: boom")
     assert not rep.ok and all(l.status == "not flown" for l in rep.legs)
     assert rep.checks[0].detail == "vehicle a: boom"
+
+
+def hovering_log(xy, seconds: float) -> FlightLog:
+    t = np.linspace(0.0, seconds, 11)
+    return FlightLog(None, 1, t, np.full(11, xy[0]), np.full(11, xy[1]), np.full(11, H), np.zeros(11),
+                     Series(t, t), {}, [], Series(t, t), Series(t, t), 11)
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 400.0])
+def test_achievable_bits_of_a_hover_match_the_closed_form(plan, offset_m):
+    """Hovering for T s: on board f_U/C_U all the time, the GBS min(R, f_g/C_U) (it processes what it receives,
+    never more, eq. 4), so ``0.8 T + min(R, 8) T`` Mbit."""
+    from ebtas_mav.physics.channel import rate_per_gbs
+    from mission_export.report import achievable_bits
+
+    p = plan.params
+    g = plan.scenario.gbs_xy[0]
+    xy = g + np.array([offset_m, 0.0])
+    T, slot = 20.0, 0.25
+    r = float(rate_per_gbs(xy[None, :], plan.scenario.gbs_xy, p)[0].max())
+    expected = p.uav_bits_per_s_max * T + min(r, p.gbs_bits_per_s_max) * T
+    got = achievable_bits(plan, hovering_log(xy, T), 0.0, T, q_bits=1e12, slot_s=slot, nearest_gbs=1)
+    assert got == pytest.approx(expected, rel=1e-6)
+    # and never more than the data there is
+    assert achievable_bits(plan, hovering_log(xy, T), 0.0, T, q_bits=5e6, slot_s=slot) == pytest.approx(5e6)
