@@ -117,6 +117,13 @@ class EnergyMeter:
         return int(round(100.0 * self.remaining_fraction))
 
     @property
+    def time_remaining_s(self) -> int:
+        """Remaining energy at the present power draw [s]; 0 when not drawing."""
+        if self.last_power_w <= 0:
+            return 0
+        return int(min(self.remaining_fraction * self.battery.capacity_j / self.last_power_w, 2 ** 31 - 1))
+
+    @property
     def current_a(self) -> float:
         return self.last_power_w / self.battery.nominal_voltage_v
 

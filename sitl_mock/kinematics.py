@@ -39,7 +39,8 @@ def _profile_step(speed: float, distance: float, v_limit: float, v_exit: float, 
                   dt: float) -> tuple[float, float, bool]:
     """One step of a 1-D approach: returns ``(new_speed, distance_moved, arrived)``.
 
-    The speed rises by at most ``a dt`` and never exceeds ``v_limit``.  Braking: the end-of-step speed ``v'`` is
+    The speed rises by at most ``a dt`` towards ``v_limit`` (and falls by at most ``a dt`` when the limit was
+    lowered, e.g. by a DO_CHANGE_SPEED).  Braking: the end-of-step speed ``v'`` is
     the largest that still satisfies the braking curve at the end-of-step position, ``v'^2 = v_exit^2 + 2 a
     (d - (v + v') dt / 2)`` — solved for ``v'`` — so the discrete profile brakes at ``a`` like the continuous
     one.  The distance moved is the trapezoid ``(v + v') / 2 * dt``; reaching the target ends the step there.
@@ -48,7 +49,8 @@ def _profile_step(speed: float, distance: float, v_limit: float, v_exit: float, 
         return min(speed, v_exit), distance, True
     c = v_exit * v_exit + 2.0 * accel * distance - accel * dt * speed
     brake = 0.5 * (-accel * dt + math.sqrt(accel * accel * dt * dt + 4.0 * c)) if c > 0 else 0.0
-    new_speed = max(0.0, min(v_limit, speed + accel * dt, brake))
+    cruise = max(min(v_limit, speed + accel * dt), speed - accel * dt)  # a lowered limit is reached at ``a``
+    new_speed = max(0.0, min(cruise, brake))
     moved = 0.5 * (speed + new_speed) * dt
     if moved >= distance - SNAP_DISTANCE_M:
         return min(new_speed, v_exit), distance, True

@@ -129,10 +129,14 @@ class Telemetry:
                                           v.alt_amsl, pm.v_up)]
 
     def sys_status(self) -> list:
-        e = self.v.energy
+        """SYS_STATUS; ``drop_rate_comm`` is the incoming loss so far [c%], ``errors_comm`` the signing rejects."""
+        e, link = self.v.energy, self.v.link
+        rx = link.rx_faults.counters
+        seen = rx.passed + rx.dropped + rx.cut
+        drop = int(round(10_000 * (rx.dropped + rx.cut) / seen)) if seen else 0
         return [M.MAVLink_sys_status_message(
             SENSORS, SENSORS, SENSORS, 100, int(self.v.battery_voltage_mv), int(round(e.current_a * 100)),
-            e.battery_remaining_pct, 0, 0, 0, 0, 0, 0)]
+            e.battery_remaining_pct, drop, min(link.signing_rejected, 65535), 0, 0, 0, 0)]
 
     def battery_status(self) -> list:
         e = self.v.energy
@@ -140,7 +144,7 @@ class Telemetry:
         cells = [mv] + [65535] * 9  # one "cell" carrying the pack voltage; UINT16_MAX = not present
         return [M.MAVLink_battery_status_message(
             0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells, int(round(e.current_a * 100)),
-            e.current_consumed_mah, e.energy_consumed_hj, e.battery_remaining_pct, 0,
+            e.current_consumed_mah, e.energy_consumed_hj, e.battery_remaining_pct, e.time_remaining_s,
             M.MAV_BATTERY_CHARGE_STATE_OK)]
 
     def gps_raw_int(self) -> list:

@@ -109,6 +109,7 @@ class MockVehicle:
         self._stop = threading.Event()
         self._wall0 = 0.0
         self.error: BaseException | None = None
+        self.handler_errors: list[tuple[str, str]] = []  #: (message type, exception) a handler raised
 
     # ------------------------------------------------------------------ world and geodesy
     def _setup_world(self, config: VehicleConfig) -> None:
@@ -216,7 +217,10 @@ class MockVehicle:
             self.link.flush_delayed(now)
             self.missions.tick(now)
             for msg in self.link.receive(wait, now, self.sim_time):
-                self.handle(msg, time.monotonic())
+                try:
+                    self.handle(msg, time.monotonic())
+                except Exception as exc:  # noqa: BLE001 - one odd message must not take the vehicle down
+                    self.handler_errors.append((msg.get_type(), repr(exc)))
 
     # ------------------------------------------------------------------ messages
     def send(self, msg) -> None:

@@ -29,3 +29,5 @@ def vehicle_and_gcs():
     for v, g in made:
         g.close()
         v.stop()
+    for v, _ in made:
+        assert v.error is None and v.handler_errors == [], (v.error, v.handler_errors)

@@ -74,3 +74,16 @@ def test_pass_through_keeps_the_exit_speed_and_climb_is_limited():
     assert max(up_speeds) <= 2.5 + 1e-12
     assert t == pytest.approx(50.0 / 2.5 + 2.5 / 2.5, abs=2 * lim.dt_s)
     assert pm.up == 50.0 and pm.v_up == 0.0
+
+
+def test_a_lowered_speed_limit_is_reached_at_the_acceleration_limit():
+    lim = Limits(accel_mps2=2.5, dt_s=0.05)
+    pm = PointMass(lim)
+    pm.h_speed = 18.0
+    speeds = []
+    for _ in range(100):
+        pm.step_horizontal(5000.0, 0.0, 8.0, 8.0)
+        speeds.append(pm.h_speed)
+    drops = [a - b for a, b in zip([18.0] + speeds, speeds)]
+    assert max(drops) == pytest.approx(2.5 * 0.05)
+    assert speeds[-1] == 8.0 and speeds.index(8.0) == pytest.approx((18.0 - 8.0) / 2.5 / 0.05, abs=1)
