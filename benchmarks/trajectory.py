@@ -14,6 +14,7 @@ Each leg is solved ``--repeats`` times (warm cache after the first) and the medi
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from pathlib import Path
@@ -55,6 +56,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--limit", type=int, default=0, help="only the first N legs (0: all)")
     args = ap.parse_args()
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     sc = load_scenario(args.scenario)
     p, gbs = sc.params, sc.gbs_xy
     legs = quadrant_legs(sc)
@@ -66,19 +68,20 @@ def main() -> None:
     print(f"{'leg':>12} {'len m':>7} {'Q Mbit':>7} {'slots':>5} {'iter':>4} {'time s':>7} {'E/Emin':>7} "
           f"{'T s':>6} {'offl %':>6} ok")
     for (a, b, s, e, q) in legs:
-        times, seg = [], None
+        times, cpu, seg = [], [], None
         first = None
         for r in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             seg = optimise_segment(s, e, q, gbs, p, from_id=a, to_id=b)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             if first is None:
                 first = seg.stats
         ev = evaluate_segment(seg, gbs, p, start_xy=s, end_xy=e)
         length = float(np.linalg.norm(e - s))
         ratio = seg.energy_j / (e_min * length) if length > 0 else float("nan")
         offl = 100 * seg.bits_gbs_processed.sum() / q if q else 0.0
-        rows.append(dict(time=statistics.median(times), iters=seg.stats["iterations"], ratio=ratio,
+        rows.append(dict(time=statistics.median(times), cpu=statistics.median(cpu), iters=seg.stats["iterations"], ratio=ratio,
                          compile=first.get("compile_time_s", 0.0), solver=seg.stats.get("solver_time_s", 0.0),
                          cvxpy=seg.stats.get("cvxpy_time_s", 0.0), first_time=times[0], ok=ev.ok,
                          shortcut=seg.stats.get("shortcut", False)))
@@ -92,6 +95,9 @@ def main() -> None:
           f"all evaluator checks ok: {all(r['ok'] for r in rows)}")
     print(f"solve time per leg (median of {args.repeats} runs, compiled problems cached): "
           f"median {statistics.median(t):.3f} s, worst {max(t):.3f} s")
+    c = [r["cpu"] for r in solved]
+    print(f"CPU time per leg (this process only; the machine is shared): median {statistics.median(c):.3f} s, "
+          f"worst {max(c):.3f} s")
     print(f"first-run time per leg (includes compiling new shapes): median "
           f"{statistics.median([r['first_time'] for r in solved]):.3f} s, worst "
           f"{max(r['first_time'] for r in solved):.3f} s")

@@ -312,14 +312,15 @@ class _LegSolver:
         self.compile_time = 0.0
         self.solver_time = 0.0
         self.wall_solve_time = 0.0
-        self.blocks = {}
-        for kind in ("schedule", "path"):
-            t0 = time.perf_counter()
-            block, new = cached_block(kind, self.n, self.g, self.u, self.pieces, self.with_budget,
-                                      use_dpp=self.n <= options.dpp_max_slots)
-            self.blocks[kind] = (block, new)
-            if new:
-                self.compile_time += time.perf_counter() - t0
+        self.use_dpp = self.n <= options.dpp_max_slots
+
+    def block(self, kind: str, g: int) -> _Block:
+        """The cached block for this leg's shape with ``g`` GBS columns (construction counted as compile)."""
+        t0 = time.perf_counter()
+        block, new = cached_block(kind, self.n, g, self.u, self.pieces, self.with_budget, use_dpp=self.use_dpp)
+        if new:
+            self.compile_time += time.perf_counter() - t0
+        return block
 
     # ---- helpers in SI
     def rates(self, q: np.ndarray) -> np.ndarray:
@@ -328,10 +329,9 @@ class _LegSolver:
             return np.zeros((len(q), 1))
         return rate_per_gbs(q, self.gbs, self.params)
 
-    def _run(self, kind: str, values: dict[str, Any]) -> str:
-        block, new = self.blocks[kind]
+    def _run(self, block: _Block, values: dict[str, Any]) -> str:
         status, wall, solver_time = block.solve(values, self.options.solver)
-        if new and block.solves == 1 and block.use_dpp:   # first solve of a fresh problem: DPP compile
+        if block.solves == 1 and block.use_dpp:   # first solve of a fresh problem: cvxpy's DPP compile
             self.compile_time += max(wall - solver_time, 0.0)
         self.wall_solve_time += wall
         self.solver_time += solver_time
@@ -350,56 +350,70 @@ class _LegSolver:
         }
         if self.with_budget:
             values["budget"] = self.options.time_budget_s / u.time_s
-        status = self._run("schedule", values)
+        block = self.block("schedule", self.g)
+        status = self._run(block, values)
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
-        v = self.blocks["schedule"][0].vars
+        v = block.vars
         new = _Iterate(q=it.q, d=np.maximum(v["d"].value, 0) * u.time_s,
                        phi=np.maximum(v["phi"].value, 0) * u.time_s,
                        L=np.maximum(v["L"].value, 0) * u.bits, O=np.maximum(v["O"].value, 0) * u.bits,
                        I=np.maximum(v["I"].value, 0) * u.bits)
-        surrogate = self.blocks["schedule"][0].problem.value * u.energy_j
+        surrogate = block.problem.value * u.energy_j
         return status, new, surrogate
 
     def path_step(self, it: _Iterate) -> tuple[str, _Iterate | None, float]:
-        """Block (b) at durations and airtime of ``it``, convexified at its path."""
+        """Block (b) at durations and airtime of ``it``, convexified at its path.
+
+        Only the GBSs that got airtime enter (the others carry no bits with the airtime fixed), so the block
+        is built for that many columns — usually one or two of the leg's three.
+        """
         u, n, p = self.u, self.n, self.params
         qs = (it.q - self.origin) / u.length_m
-        ds = it.d / u.time_s
         D_k = np.diff(qs, axis=0)
         lengths = np.linalg.norm(np.diff(it.q, axis=0), axis=1)
         w_k = induced_slack(lengths, it.d, p) / u.time_s
         # solver noise in unused airtime (1e-9 of a slot) only makes the block badly scaled: drop it
         phis = np.where(it.phi / u.time_s > _AIRTIME_FLOOR_UNITS, it.phi / u.time_s, 0.0)
+        active = np.flatnonzero(phis.sum(axis=0) > 0) if self.g_real else np.zeros(0, dtype=int)
+        g = max(len(active), 1)
         values: dict[str, Any] = {
-            "start": qs[0], "end": qs[-1], "phi": phis, "w_k": w_k, "w_k2": w_k ** 2,
+            "start": qs[0], "end": qs[-1], "w_k": w_k, "w_k2": w_k ** 2,
             "D_k": D_k, "D_k2": np.sum(D_k ** 2, axis=1), "q": self.q_bits / u.bits,
         }
         if self.with_budget:
             values["budget"] = self.options.time_budget_s / u.time_s
-        if self.g_real:
-            values["gbs"] = (self.gbs - self.origin) / u.length_m                      # (G, 2) scaled
-            s_k = np.sum((it.q[:, None, :] - self.gbs[None, :, :]) ** 2, axis=-1)      # (n+1, G) [m^2]
+        if len(active):
+            gbs = self.gbs[active]
+            values["phi"] = phis[:, active]
+            values["gbs"] = (gbs - self.origin) / u.length_m                           # (g, 2) scaled
+            s_k = np.sum((it.q[:, None, :] - gbs[None, :, :]) ** 2, axis=-1)          # (n+1, g) [m^2]
             r_k, c_left, c_right = rate_bound_slopes(s_k, p)
             slopes = [c_right] if self.pieces == 1 else [c_left, c_right]
             for piece, c in enumerate(slopes):                                          # R_lb = a - c s
                 values[f"pa_{piece}"] = (r_k + c * s_k) / u.rate_bps
                 values[f"pc_{piece}"] = c * u.length_m ** 2 / u.rate_bps
-        else:
+        else:                                   # no airtime anywhere: one dummy column that carries nothing
+            values["phi"] = np.zeros((n, 1))
             values["gbs"] = np.zeros((1, 2))
             for piece in range(self.pieces):
                 values[f"pa_{piece}"] = np.zeros((n + 1, 1))
                 values[f"pc_{piece}"] = np.zeros((n + 1, 1))
-        status = self._run("path", values)
+        block = self.block("path", g)
+        status = self._run(block, values)
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
-        v = self.blocks["path"][0].vars
+        v = block.vars
         q = v["q"].value * u.length_m + self.origin
         q[0], q[-1] = self.disc.start_xy, self.disc.end_xy
-        new = _Iterate(q=q, d=np.maximum(v["d"].value, 0) * u.time_s, phi=it.phi,
-                       L=np.maximum(v["L"].value, 0) * u.bits, O=np.maximum(v["O"].value, 0) * u.bits,
+        L = np.zeros((n, self.g))
+        O = np.zeros((n, self.g))
+        if len(active):
+            L[:, active] = np.maximum(v["L"].value, 0) * u.bits
+            O[:, active] = np.maximum(v["O"].value, 0) * u.bits
+        new = _Iterate(q=q, d=np.maximum(v["d"].value, 0) * u.time_s, phi=it.phi, L=L, O=O,
                        I=np.maximum(v["I"].value, 0) * u.bits)
-        surrogate = self.blocks["path"][0].problem.value * u.energy_j
+        surrogate = block.problem.value * u.energy_j
         return status, new, surrogate
 
     def objective(self, it: _Iterate) -> float:
