@@ -113,7 +113,7 @@ def main() -> None:
     print(f"profile of a warm run (sum over solved legs): total {tot:.2f} s = solver {solver:.2f} s "
           f"({100 * solver / tot:.0f} %) + cvxpy per-solve overhead {cvx:.2f} s ({100 * cvx / tot:.0f} %) + "
           f"numpy (bounds, evaluation) {tot - solver - cvx:.2f} s; one-off cvxpy compile in the first runs "
-          f"{comp:.2f} s over {len(sca._CACHE)} cached problems")
+          f"{comp:.2f} s over {len(sca.compiled_blocks())} cached problems")
 
 
 if __name__ == "__main__":

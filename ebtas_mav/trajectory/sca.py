@@ -23,6 +23,7 @@ energy unit hover power times the time unit) so that Clarabel solves accurately.
 """
 from __future__ import annotations
 
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -124,7 +125,9 @@ class _Block:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)   # "solution may be inaccurate": we check
-                    self.problem.solve(solver=solver, ignore_dpp=not self.use_dpp, **settings)
+                    # warm_start=False: a fresh Clarabel solver per solve, so that a leg's answer is bit-for-bit
+                    # the same whatever this thread solved before (plans must not depend on the executor)
+                    self.problem.solve(solver=solver, ignore_dpp=not self.use_dpp, warm_start=False, **settings)
                 status = self.problem.status
             except cp.SolverError as exc:
                 status = f"solver_error: {exc}"
@@ -244,7 +247,17 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     return _Block(cp.Problem(cp.Minimize(objective), cons), P, V)
 
 
-_CACHE: dict[tuple, _Block] = {}
+#: Compiled blocks, per thread: a cvxpy problem (and the Clarabel solver object cvxpy keeps in it) must not be
+#: solved by two threads at once, so a thread pool gets one cache per worker thread, as a process pool does.
+_LOCAL = threading.local()
+
+
+def compiled_blocks() -> dict[tuple, _Block]:
+    """This thread's cache of built blocks, keyed by (kind, slots, GBSs, units, pieces, budget, DPP)."""
+    cache = getattr(_LOCAL, "blocks", None)
+    if cache is None:
+        cache = _LOCAL.blocks = {}
+    return cache
 
 
 def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
@@ -254,18 +267,19 @@ def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
     With ``use_dpp`` cvxpy compiles it once (on the first solve) and later solves only substitute parameter
     values; without, every solve re-canonicalises it (cheaper for large shapes, see ``dpp_max_slots``)."""
     key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget, use_dpp)
-    block = _CACHE.get(key)
+    cache = compiled_blocks()
+    block = cache.get(key)
     if block is not None:
         return block, False
     block = build_block(n, g, units, kind, pieces, with_budget)
     block.use_dpp = use_dpp
-    _CACHE[key] = block
+    cache[key] = block
     return block, True
 
 
 def clear_cache() -> None:
-    """Forget every compiled problem (benchmarks use it to measure compile time)."""
-    _CACHE.clear()
+    """Forget this thread's compiled problems (benchmarks use it to measure compile time)."""
+    compiled_blocks().clear()
 
 
 # ---------------------------------------------------------------------------------------------- objective

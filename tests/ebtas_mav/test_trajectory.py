@@ -219,7 +219,7 @@ def test_compiled_problems_are_reused_for_legs_of_one_shape():
     second = optimise_segment((500, 0), (650, 40), 90 * MBIT, GBS, P, options=opts)
     assert first.n_slots == second.n_slots == 10
     assert second.stats["compile_time_s"] == 0.0
-    for block in sca._CACHE.values():
+    for block in sca.compiled_blocks().values():
         assert block.problem.is_dcp(dpp=True)
 
 
@@ -294,7 +294,7 @@ def test_long_leg_beyond_the_dpp_threshold_is_solved_without_compiling():
     opts = TrajectoryOptions(dpp_max_slots=32)
     seg = optimise_segment(start, end, 250 * MBIT, GBS, P, options=opts)
     assert seg.n_slots > 32
-    shapes = [block.use_dpp for key, block in sca._CACHE.items() if key[1] == seg.n_slots]
+    shapes = [block.use_dpp for key, block in sca.compiled_blocks().items() if key[1] == seg.n_slots]
     assert shapes and not any(shapes)
     check_solved(seg, GBS, P, start, end)
     # the same leg through the DPP-compiled problem: the same answer
@@ -307,3 +307,30 @@ def test_slot_cap_never_makes_slots_longer_than_delta_max():
     disc = discretise((0, 0), (1000, 300), 0.0, GBS, P, TrajectoryOptions(max_slots=16))
     assert disc.n_slots >= np.hypot(1000, 300) / P.delta_max_m
     assert np.linalg.norm(np.diff(disc.waypoints, axis=0), axis=1).max() <= P.delta_max_m
+
+
+def test_legs_can_be_solved_from_several_threads_at_once():
+    """The planner may use a thread pool: compiled problems are per thread, so concurrent legs do not collide."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    legs = [((0.0, 0.0), (200.0 + 10 * k, 30.0), (60 + 10 * k) * MBIT) for k in range(4)]
+    opts = TrajectoryOptions(min_slots=16, max_slots=16, quantise_slots=False)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        segs = list(pool.map(lambda leg: optimise_segment(*leg[:2], leg[2], GBS, P, options=opts), legs))
+    for (start, end, _), seg in zip(legs, segs):
+        check_solved(seg, GBS, P, start, end)
+        alone = optimise_segment(start, end, seg.q_bits, GBS, P, options=opts)
+        assert alone.energy_j == pytest.approx(seg.energy_j, rel=1e-6)
+
+
+def test_a_leg_is_bit_for_bit_reproducible_whatever_was_solved_before():
+    opts = TrajectoryOptions(min_slots=12, max_slots=12, quantise_slots=False)
+    leg = ((0.0, 0.0), (180.0, 60.0), 120 * MBIT)
+    sca.clear_cache()
+    fresh = optimise_segment(*leg[:2], leg[2], GBS, P, options=opts)
+    optimise_segment((50.0, 0.0), (200.0, -40.0), 300 * MBIT, GBS, P, options=opts)   # same shape, other data
+    again = optimise_segment(*leg[:2], leg[2], GBS, P, options=opts)
+    np.testing.assert_array_equal(fresh.waypoints, again.waypoints)
+    np.testing.assert_array_equal(fresh.durations, again.durations)
+    np.testing.assert_array_equal(fresh.bits_offloaded, again.bits_offloaded)
+    assert fresh.energy_j == again.energy_j
