@@ -121,7 +121,8 @@ def cpu_per_sim_minute(flying: bool, window_s: float, speedup: float = 50.0) -> 
             proc.kill()
 
 
-def upload_time(loss: float, seed: int, n_items: int = 300, item_timeout_s: float = 0.25) -> float:
+def upload_time(loss: float, seed: int, n_items: int = 300, item_timeout_s: float = 0.25,
+                resend_s: float = 0.25) -> float:
     items = [item(16, 473977420, 85455940, 488.0, frame=0), item(22, z=30.0)] + \
         [item(16, 473977420 + 100 * (k % 17), 85455940 + 130 * (k // 17), 30.0) for k in range(n_items - 2)]
     with MockVehicle(VehicleConfig(port=0, loss=loss, seed=seed, mission_item_timeout_s=item_timeout_s)) as v:
@@ -129,7 +130,7 @@ def upload_time(loss: float, seed: int, n_items: int = 300, item_timeout_s: floa
         try:
             assert g.wait_heartbeat(timeout=10) is not None
             t0 = time.monotonic()
-            result = g.upload(items, timeout=300, resend_s=0.25)
+            result = g.upload(items, timeout=300, resend_s=resend_s)
             elapsed = time.monotonic() - t0
             assert result == M.MAV_MISSION_ACCEPTED, result
             assert len(v.missions.mission) == n_items
@@ -156,8 +157,9 @@ def main() -> None:
         times = [upload_time(loss, seed) for seed in range(args.runs)]
         print(f"300-item upload, loss {loss:.0%} both ways, spec timeouts: median {statistics.median(times):.2f} s"
               "  runs: " + ", ".join(f"{t:.2f}" for t in times))
-    times = [upload_time(0.2, seed, item_timeout_s=0.05) for seed in range(args.runs)]
-    print(f"300-item upload, loss 20% both ways, 50 ms item timeout (the tests' setting): median "
+    # the client must retransmit faster than the vehicle's whole retry budget (5 x 50 ms), as in the tests
+    times = [upload_time(0.2, seed, item_timeout_s=0.05, resend_s=0.02) for seed in range(args.runs)]
+    print(f"300-item upload, loss 20% both ways, 50 ms item timeout, client resend 20 ms (the tests): median "
           f"{statistics.median(times):.2f} s  runs: " + ", ".join(f"{t:.2f}" for t in times))
 
 

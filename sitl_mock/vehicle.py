@@ -381,6 +381,7 @@ class MockVehicle:
     def step(self) -> None:
         """Advance the world by one fixed step ``dt``."""
         dt = self.limits.dt_s
+        was_airborne = not self.landed
         if self.landed and not self.armed:
             h_mean, v_mean = 0.0, 0.0
         elif self.mode == "AUTO" and self.mission_running:
@@ -393,7 +394,7 @@ class MockVehicle:
             h_mean, v_mean = self._takeoff_step()
         else:
             h_mean, v_mean = self._hold_step()
-        airborne = not self.landed
+        airborne = was_airborne or not self.landed  # the lift-off and the touch-down steps are flown
         e_tx = e_comp = 0.0
         if self.data is not None:
             result = self.data.step(dt, self.body.east, self.body.north)
