@@ -3,7 +3,8 @@ import time
 
 import pytest
 
-from gcs import M, item
+from gcs import Gcs, M, item
+from sitl_mock import MockVehicle, VehicleConfig
 
 LAT, LON = 473977420, 85455940
 
@@ -150,3 +151,22 @@ def test_set_current_and_progress_during_flight(vehicle_and_gcs):
     assert {1, 2, 3, 4} <= currents
     hb = g.recv("HEARTBEAT", timeout=2)
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED                        # disarmed after landing
+
+
+def test_duplicated_packets_both_ways_do_not_corrupt_the_mission(vehicle_and_gcs):
+    v, g = vehicle_and_gcs(duplicate=0.3, seed=5)
+    items = many_items(60)
+    assert g.upload(items) == M.MAV_MISSION_ACCEPTED
+    assert v.link.tx_faults.counters.duplicated > 5 and v.link.rx_faults.counters.duplicated > 5
+    same(g.download(), items)
+
+
+def test_link_cut_window_silences_the_vehicle():
+    with MockVehicle(VehicleConfig(port=0, link_cut=(0.0, 1.5))) as v:
+        g = Gcs(v.address)
+        try:
+            assert g.wait_heartbeat(timeout=1.0) is None                      # inside the cut (simulated s)
+            assert g.wait_heartbeat(timeout=3.0) is not None                  # after it
+            assert v.link.tx_faults.counters.cut > 0 and v.link.rx_faults.counters.cut > 0
+        finally:
+            g.close()
