@@ -464,11 +464,21 @@ class _LegSolver:
         n, g = self.n, self.g
         it = _Iterate(q=self.disc.waypoints.copy(), d=self.disc.durations.copy(), phi=np.zeros((n, g)),
                       L=np.zeros((n, g)), O=np.zeros((n, g)), I=np.zeros(n))
-        history: list[float] = []
+        history: list[float] = []        # true objective after each BCD iteration
+        after_block: list[float] = []    # true objective after each accepted block solve
         surrogate: list[float] = []
         statuses: list[str] = []
         d_lin = self.initial_linearisation()
         converged = False
+        tol = self.options.rel_tol
+
+        def iteration_changed_little() -> bool:
+            """The last BCD iteration (both blocks) changed the objective by less than ``rel_tol`` (relative).
+
+            (A criterion over any two consecutive block solves stops too early: a path block that barely moves
+            is often followed, one iteration later, by a large step once the slack is re-linearised.)"""
+            return len(history) >= 2 and history[-2] - history[-1] <= tol * abs(history[-1])
+
         for k in range(self.options.max_iterations):
             status, after_a, s_a = self.schedule_step(it, d_lin)
             statuses.append(status)
@@ -476,22 +486,27 @@ class _LegSolver:
                 if k == 0:
                     raise self.infeasible(status)
                 break
-            if k > 0 and self.objective(after_a) > history[-1] * (1 + 1e-6):
+            if k > 0 and self.objective(after_a) > after_block[-1] * (1 + 1e-6):
                 break          # an inaccurate solve that made things worse: keep the previous iterate
             it = after_a
             surrogate.append(s_a)
+            after_block.append(self.objective(it))
             status, after_b, s_b = self.path_step(it)
             statuses.append(status)
-            if after_b is not None and self.objective(after_b) <= self.objective(it) * (1 + 1e-6):
+            if after_b is not None and self.objective(after_b) <= after_block[-1] * (1 + 1e-6):
                 it = after_b
                 surrogate.append(s_b)
-            history.append(self.objective(it))
+                after_block.append(self.objective(it))
+            else:
+                after_block.append(after_block[-1])
+            history.append(after_block[-1])
             d_lin = it.d
-            if k >= 1 and abs(history[-2] - history[-1]) <= self.options.rel_tol * abs(history[-1]):
+            if iteration_changed_little():
                 converged = True
                 break
         model_energy = surrogate[-1] - self.params.phi_time_weight * float(it.d.sum())
         stats = {"iterations": len(history), "objective_history_j": history, "surrogate_history_j": surrogate,
+                 "block_solves": len(statuses),
                  "model_energy_j": model_energy, "statuses": statuses,
                  "status": "converged" if converged else "iteration_cap" if len(history) ==
                  self.options.max_iterations else "stopped", "n_slots": n}
