@@ -1,11 +1,23 @@
 """Leg trajectory optimisation (problem P3): discretisation, SCA + BCD in cvxpy, and an independent evaluator.
 
 ``optimise_segment`` solves one leg; ``evaluate_segment`` checks it on a fine time grid from the physics alone.
-Importing this package loads cvxpy (the rest of :mod:`ebtas_mav` stays light).
+Only ``optimise_segment`` (module :mod:`.sca`) loads cvxpy, and only when first used: the result type, the
+options and the evaluator import without it.
 """
+from __future__ import annotations
+
+from typing import Any
+
 from .evaluate import SegmentEvaluation, evaluate_segment
 from .options import TrajectoryOptions
 from .result import SegmentTrajectory
-from .sca import optimise_segment
 
 __all__ = ["SegmentEvaluation", "SegmentTrajectory", "TrajectoryOptions", "evaluate_segment", "optimise_segment"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "optimise_segment":
+        from .sca import optimise_segment
+
+        return optimise_segment
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

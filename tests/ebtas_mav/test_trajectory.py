@@ -334,3 +334,13 @@ def test_a_leg_is_bit_for_bit_reproducible_whatever_was_solved_before():
     np.testing.assert_array_equal(fresh.durations, again.durations)
     np.testing.assert_array_equal(fresh.bits_offloaded, again.bits_offloaded)
     assert fresh.energy_j == again.energy_j
+
+
+def test_result_types_and_evaluator_import_without_cvxpy():
+    import subprocess
+    import sys
+
+    code = ("import sys; from ebtas_mav.trajectory import SegmentTrajectory, TrajectoryOptions, evaluate_segment; "
+            "assert 'cvxpy' not in sys.modules; from ebtas_mav.trajectory import optimise_segment; "
+            "assert 'cvxpy' in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
