@@ -1,7 +1,7 @@
 """Configuration of one mock vehicle."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from ebtas_mav.params import SystemParams
 from ebtas_mav.scenario import Scenario

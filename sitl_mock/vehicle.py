@@ -23,7 +23,6 @@ Each completed item is announced with ``MISSION_ITEM_REACHED``; ``MISSION_CURREN
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 

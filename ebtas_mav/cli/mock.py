@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..errors import EbtasError, ScenarioError
+from ..errors import EbtasError
 
 
 class MockError(EbtasError):

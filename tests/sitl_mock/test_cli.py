@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pymap3d
-import pytest
 
 from ebtas_mav.scenario import load_scenario
 from gcs import Gcs

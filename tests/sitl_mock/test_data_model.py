@@ -1,5 +1,4 @@
 """The patrol data on board: capture, computing, offloading at the eq. 3 rate, GBS causality, leg reports."""
-import math
 import time
 
 import numpy as np

@@ -2,7 +2,6 @@
 import socket
 import time
 
-import pytest
 
 from gcs import Gcs, M, item
 from sitl_mock import DEFAULT_HOME, MockFleet, MockVehicle, VehicleConfig
