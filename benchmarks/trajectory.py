@@ -23,7 +23,7 @@ import numpy as np
 
 from ebtas_mav.physics.propulsion import min_energy_per_metre
 from ebtas_mav.scenario import load_scenario
-from ebtas_mav.trajectory import TrajectoryOptions, evaluate_segment, optimise_segment
+from ebtas_mav.trajectory import evaluate_segment, optimise_segment
 from ebtas_mav.trajectory import sca
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,6 +55,7 @@ def main() -> None:
     ap.add_argument("--scenario", default=str(ROOT / "examples" / "paper-4uav-fig10.toml"))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--limit", type=int, default=0, help="only the first N legs (0: all)")
+    ap.add_argument("--no-profile", action="store_true", help="skip the cProfile pass")
     args = ap.parse_args()
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     sc = load_scenario(args.scenario)
@@ -114,6 +115,40 @@ def main() -> None:
           f"({100 * solver / tot:.0f} %) + cvxpy per-solve overhead {cvx:.2f} s ({100 * cvx / tot:.0f} %) + "
           f"numpy (bounds, evaluation) {tot - solver - cvx:.2f} s; one-off cvxpy compile in the first runs "
           f"{comp:.2f} s over {len(sca.compiled_blocks())} cached problems")
+    if not args.no_profile:
+        profile_warm_pass(legs, gbs, p)
+
+
+def profile_warm_pass(legs, gbs, params) -> None:
+    """One more warm pass under cProfile; time grouped into Clarabel, cvxpy and our own code."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    for (a, b, s, e, q) in legs:
+        optimise_segment(s, e, q, gbs, params, from_id=a, to_id=b)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    groups = {"Clarabel interior-point solve": 0.0, "Clarabel setup (new solver object)": 0.0,
+              "cvxpy (parameter substitution, canonicalisation, unpacking)": 0.0,
+              "ebtas_mav (bounds, iterates, repair)": 0.0, "numpy/scipy (mostly cvxpy's sparse matrices) and other": 0.0}
+    total = 0.0
+    for (file, _, func), (_, _, tottime, _, _) in stats.stats.items():
+        total += tottime
+        if "DefaultSolver" in func and "solve" in func:
+            groups["Clarabel interior-point solve"] += tottime
+        elif "clarabel" in func.lower() or "DefaultSolver" in func or "clarabel" in file.lower() and "new_solver" in func:
+            groups["Clarabel setup (new solver object)"] += tottime
+        elif "cvxpy" in file:
+            groups["cvxpy (parameter substitution, canonicalisation, unpacking)"] += tottime
+        elif "ebtas_mav" in file:
+            groups["ebtas_mav (bounds, iterates, repair)"] += tottime
+        else:
+            groups["numpy/scipy (mostly cvxpy's sparse matrices) and other"] += tottime
+    print(f"cProfile of a warm pass over the legs ({total:.2f} s of profiled time):")
+    for name, secs in sorted(groups.items(), key=lambda kv: -kv[1]):
+        print(f"  {name:<62} {secs:6.2f} s  {100 * secs / total:5.1f} %")
 
 
 if __name__ == "__main__":

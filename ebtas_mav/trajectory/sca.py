@@ -10,16 +10,23 @@ MODEL.md, "Trajectory per segment" (ref27 Section IV; Zeng 2019 for the propulsi
   every instant of the slot;
 * GBS computing: ``O_g[n] <= f_g/C_U delta[n]``; information causality (eq. 4): ``cumsum O_g <= cumsum L_g``
   (with constant-rate reception and processing inside a slot this holds at every instant);
-* on-board computing: ``I[n] <= f_U/C_U delta[n]``, energy ``kappa_U C_U^3 I^3 / delta^2`` (a power cone);
+* on-board computing: ``I[n] <= f_U/C_U delta[n]``, energy ``kappa_U C_U^3 I^3 / delta^2`` (convex in (I, delta));
 * latency: ``sum I + sum O >= Q``, and no more bits handled than captured: ``sum I + sum L <= Q``.
 
-Block (a) optimises ``{delta, phi, L, O, I, slacks}`` with the path fixed, block (b) ``{q, L, O, I, slacks}``
-with ``delta`` and ``phi`` fixed.  Each is convexified by SCA at the current iterate — the induced-power slack
-and the rate lower bound of :mod:`.bounds` — so every block solve is feasible at the current iterate and its
-optimum is no worse: the true objective never increases.  Each block is a cvxpy problem built once per shape
-(slots, GBSs, units) with ``cp.Parameter``s and cached in this process; iterations only update values.
-Variables are scaled (length unit ``Delta_max``, time unit ``Delta_max / V_ref``, rate unit ``f_g / C_U``,
-energy unit hover power times the time unit) so that Clarabel solves accurately.
+Block (a) optimises ``{delta, phi, L, O, I, slacks}`` with the path fixed, block (b) ``{q, delta, L, O, I,
+slacks}`` with the airtime ``phi`` fixed.  (MODEL.md fixes ``delta`` in (b) too; then the path block has no
+reason to approach a GBS — a better rate only pays once the time it saves can be cut — and it was measured to
+move the path by < 1 m.  With ``phi`` fixed, ``L <= phi R(q)`` stays convex after SCA, so ``delta`` can be free.)
+Each block is convexified by SCA at the current iterate — the induced-power slack and the rate lower bound of
+:mod:`.bounds` — so every block solve is feasible at the current iterate and its optimum is no worse: the true
+objective never increases.  Each block is a cvxpy problem built once per shape (slots, GBSs, units) with
+``cp.Parameter``s and cached per thread; iterations only update values (DPP) — up to ``dpp_max_slots`` slots,
+beyond which re-canonicalising each solve is cheaper than DPP's one-off compile.  Only second-order cones are
+used (the cubic terms ``l^3/delta^2`` and ``I^3/delta^2`` as two hyperbolic constraints each): Clarabel stalled
+on power-cone versions of the path block.  Variables are scaled (length unit ``Delta_max``, time unit
+``Delta_max / V_ref``, rate unit ``f_g / C_U``, energy unit hover power times the time unit) so that Clarabel
+solves accurately.  The final iterate is cleaned of solver-tolerance violations (:func:`repair_schedule`) and
+its energies are recomputed from the physics.
 """
 from __future__ import annotations
 
@@ -310,7 +317,7 @@ class _Iterate:
 
 
 class _LegSolver:
-    """One leg's BCD run (holds the leg's data, units and the two cached blocks)."""
+    """One leg's BCD run (holds the leg's data and units; fetches the cached blocks)."""
 
     def __init__(self, disc: Discretisation, q_bits: float, gbs_xy: np.ndarray, params: SystemParams,
                  options: TrajectoryOptions, leg: str):

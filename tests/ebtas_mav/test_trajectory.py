@@ -9,7 +9,6 @@ import pytest
 
 from ebtas_mav.errors import SegmentInfeasibleError
 from ebtas_mav.params import SystemParams
-from ebtas_mav.physics.channel import rate_per_gbs
 from ebtas_mav.physics.propulsion import (max_range_speed, min_energy_per_metre, propulsion_power,
                                           reference_speed)
 from ebtas_mav.trajectory import (SegmentTrajectory, TrajectoryOptions, evaluate_segment, optimise_segment)
