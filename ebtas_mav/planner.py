@@ -48,6 +48,10 @@ class PlannerOptions:
     max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
     moves_per_round: int = 3         #: most promising single-point moves tried per round
     trajectory_options: object | None = None   #: passed to ``optimise_segment``
+    #: each leg is planned to process ``(1 + data_margin) * Q``, so that a real flight — which cuts corners at
+    #: waypoints, accelerates, and schedules its offload greedily without knowing the plan — still clears the
+    #: data before the next point.  The plan keeps ``q_bits = Q``; 0 plans exactly to the paper's constraint.
+    data_margin: float = 0.03
 
 
 # --------------------------------------------------------------------------------------------- legs
@@ -73,18 +77,24 @@ def _init_worker() -> None:
         pass
 
 
-def _solve_leg(task: LegTask, gbs_xy: np.ndarray, params: SystemParams, trajectory_options) -> object:
+def _solve_leg(task: LegTask, gbs_xy: np.ndarray, params: SystemParams, trajectory_options,
+               data_margin: float = 0.0) -> object:
     from .trajectory import optimise_segment
 
-    return optimise_segment(np.array(task.a_xy), np.array(task.b_xy), task.q_bits, gbs_xy, params,
-                            from_id=task.from_id, to_id=task.to_id, options=trajectory_options)
+    return optimise_segment(np.array(task.a_xy), np.array(task.b_xy), task.q_bits * (1.0 + data_margin), gbs_xy,
+                            params, from_id=task.from_id, to_id=task.to_id, options=trajectory_options)
 
 
 class LegSolver:
     """Solves legs through an executor and caches them by ``(from, to)`` so that no leg is solved twice."""
 
     def __init__(self, scenario: Scenario, executor: Executor | None, trajectory_options=None,
-                 progress: ProgressFn | None = None):
+                 progress: ProgressFn | None = None, data_margin: float = 0.0):
+        if not (0.0 <= data_margin < 1.0) or not np.isfinite(data_margin):
+            from .errors import ScenarioError
+
+            raise ScenarioError(f"data margin must be within [0, 1), got {data_margin!r}")
+        self.data_margin = float(data_margin)
         self.scenario = scenario
         self.executor = executor
         self.trajectory_options = trajectory_options
@@ -107,11 +117,12 @@ class LegSolver:
         items = list(todo.items())
         if self.executor is None:
             for n, (key, t) in enumerate(items, 1):
-                self.cache[key] = _solve_leg(t, s.gbs_xy, s.params, self.trajectory_options)
+                self.cache[key] = _solve_leg(t, s.gbs_xy, s.params, self.trajectory_options, self.data_margin)
                 if self.progress:
                     self.progress("legs", n, len(items))
         else:
-            futures = {key: self.executor.submit(_solve_leg, t, s.gbs_xy, s.params, self.trajectory_options)
+            futures = {key: self.executor.submit(_solve_leg, t, s.gbs_xy, s.params, self.trajectory_options,
+                                                 self.data_margin)
                        for key, t in items}
             for n, (key, fut) in enumerate(futures.items(), 1):
                 self.cache[key] = fut.result()
@@ -399,7 +410,7 @@ def plan_fleet(scenario: Scenario, strategy: "str | object" = "ebtas", seed: int
         executor = default_executor(workers)
     log: list[dict] = []
     try:
-        legs = LegSolver(scenario, executor, options.trajectory_options, progress)
+        legs = LegSolver(scenario, executor, options.trajectory_options, progress, options.data_margin)
         if strategy == "ebtas" and options.outer_loop:
             best = _outer_loop(scenario, strategy_obj, legs, options, log)
             routes, plans = best.routes, best.plans
@@ -411,6 +422,6 @@ def plan_fleet(scenario: Scenario, strategy: "str | object" = "ebtas", seed: int
         if own_executor and executor is not None:
             executor.shutdown()
     objective = _planned_p0(scenario, plans)
-    info = {"legs_solved": len(legs.cache), "leg_solve_wall_s": round(legs.solve_time_s, 3),
+    info = {"data_margin": options.data_margin, "legs_solved": len(legs.cache), "leg_solve_wall_s": round(legs.solve_time_s, 3),
             "plan_wall_s": round(time.perf_counter() - started, 3), "outer_loop": log}
     return FleetPlan(strategy=strategy, seed=seed, scenario=scenario, uavs=plans, objective=objective, info=info)

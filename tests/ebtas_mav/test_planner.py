@@ -62,11 +62,13 @@ def test_every_leg_passes_the_independent_evaluator(small, small_plan):
             assert np.all(s.speeds <= small.params.v_max_mps * (1 + 1e-6))
     seg_plan = max((s for u in small_plan.uavs for s in u.segments), key=lambda s: s.q_bits)
     uav = small.uavs[0]
+    margin = small_plan.info["data_margin"]
     seg = optimise_segment(small.node_xy(uav, seg_plan.from_id), small.node_xy(uav, seg_plan.to_id),
-                           seg_plan.q_bits, small.gbs_xy, small.params, from_id=seg_plan.from_id,
+                           seg_plan.q_bits * (1 + margin), small.gbs_xy, small.params, from_id=seg_plan.from_id,
                            to_id=seg_plan.to_id)
     ev = evaluate_segment(seg, small.gbs_xy, small.params)
     assert ev.ok, ev
+    assert seg.processed_bits >= seg_plan.q_bits * (1 + margin) * (1 - 1e-4)
     assert seg.energy_j == pytest.approx(seg_plan.energy_j - seg_plan.energy_breakdown_j["hover"], rel=1e-6)
 
 
