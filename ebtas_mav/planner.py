@@ -51,7 +51,7 @@ class PlannerOptions:
     #: each leg is planned to process ``(1 + data_margin) * Q``, so that a real flight — which cuts corners at
     #: waypoints, accelerates, and schedules its offload greedily without knowing the plan — still clears the
     #: data before the next point.  The plan keeps ``q_bits = Q``; 0 plans exactly to the paper's constraint.
-    data_margin: float = 0.03
+    data_margin: float = 0.05
 
 
 # --------------------------------------------------------------------------------------------- legs

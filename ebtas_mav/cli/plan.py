@@ -49,9 +49,9 @@ def _common(p: argparse.ArgumentParser, strategy: bool = True) -> None:
                                                              "in-process)")
     p.add_argument("--seed", type=int, default=0, help="assignment seed (default 0)")
     p.add_argument("--no-outer-loop", action="store_true", help="ebtas: skip the assignment/trajectory outer loop")
-    p.add_argument("--data-margin", type=float, default=0.03,
+    p.add_argument("--data-margin", type=float, default=0.05,
                    help="plan each leg to process (1 + margin) x Q so a real flight still clears its data "
-                        "(default 0.03; 0 = exactly the paper's constraint)")
+                        "(default 0.05; 0 = exactly the paper's constraint)")
 
 
 class _Progress:
