@@ -1,0 +1,345 @@
+"""Planning time and memory versus the number of cruise points, and where the time goes.
+
+    python benchmarks/scale.py                        # K = 20, 40, 100, 200, 500 with 1 and 2 workers
+    python benchmarks/scale.py --sizes 20x2,200x10 --workers 2 --runs 3
+    python benchmarks/scale.py --stages --sizes 40x4,100x6,200x10     # stage times of the planner, no legs
+    python benchmarks/scale.py --profile 200x10                         # cProfile of one plan, top functions
+    python benchmarks/scale.py --sizes 200x10 --workers 2 --matrix-moves  # with the proposed move scan
+
+Each timed run is a fresh process (``--one``) planning a seeded random paper-like scenario (2 km map scaled
+so that the point density stays that of the paper, K = 40 on 2 km) with ``plan_fleet(strategy="ebtas")``, outer
+loop on.  Printed per size and worker count (median of ``--runs``): wall time, the planner's own split (leg
+solving vs everything else), legs solved (each once: the planner's leg cache is keyed by ends, positions and Q)
+against the legs of the final plan (the difference is what the outer loop's candidates cost), and the peak
+resident memory of the planning process and of its largest pool worker.  ``--matrix-moves`` measures the
+proposed planner change below.
+
+``--stages`` times the planner's stages before any leg is solved: EBTAS assignment with its restarts, the
+visit order of each group, and the estimated single-point local search the outer loop runs on each candidate
+— the parts that grow with K independently of the legs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+#: (K, N): N grows with K (about K/20 above K = 100).
+SIZES = ((20, 2), (40, 4), (100, 6), (200, 10), (500, 20))
+#: The paper's density: 40 points on a 2 km square.
+PAPER_POINTS, PAPER_MAP_M = 40, 2000.0
+
+
+def map_side_m(k: int) -> float:
+    """Map side keeping the paper's point density (at least the paper's 2 km)."""
+    return max(PAPER_MAP_M, PAPER_MAP_M * math.sqrt(k / PAPER_POINTS))
+
+
+def scenario(k: int, n: int, seed: int = 0):
+    from ebtas_mav.generate import random_scenario
+
+    return random_scenario(k, n, seed, map_m=map_side_m(k))
+
+
+
+# --------------------------------------------------------------------------------------------- proposal
+# A measured PROPOSAL for ebtas_mav/planner.py (the lead's file; not applied there): leg-cost matrices and a
+# vectorised single-point move scan for the outer loop's estimated local search.  ``--matrix-moves`` installs it
+# in the timed process so its effect is measured end to end; tests of the planner are unaffected.
+class LegCostMatrix:
+    """The straight-leg estimate (``estimate_straight_legs``) of every leg a -> b over [start, points, end] of
+    one UAV class (same start and end), in one vectorised call; ``mats(uav) -> (E, T)`` [J], [s], hover
+    included as in ``planner.LegEstimator``."""
+
+    def __init__(self, scenario):
+        self.s = scenario
+        self.cache = {}
+
+    def index(self, uav):
+        return {uav.start_id: 0, **{pid: i + 1 for i, pid in enumerate(self.s.point_ids)},
+                uav.end_id: self.s.n_points + 1}
+
+    def mats(self, uav):
+        key = (uav.start, uav.end)
+        if key not in self.cache:
+            from ebtas_mav.physics.propulsion import hover_power
+            from ebtas_mav.routing.estimate import estimate_straight_legs
+
+            s = self.s
+            xy = np.vstack([np.array(uav.start, float), s.point_xy, np.array(uav.end, float)])
+            q = np.concatenate([[0.0], s.q_bits, [0.0]])
+            hover = np.concatenate([[0.0], [p.hover_s for p in s.cruise_points], [0.0]])
+            legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], s.gbs_xy, s.params)
+            e = np.asarray(legs.energy_j) + hover_power(s.params) * hover[:, None]
+            t = np.asarray(legs.time_s) + hover[:, None]
+            self.cache[key] = (e, t)
+        return self.cache[key]
+
+
+def matrix_single_point_moves(scenario, mat: LegCostMatrix, routes, limit=None):
+    """The moves of ``planner._single_point_moves`` (removal + cheapest insertion, ``c_max``, estimated P0, best
+    first), with the insertion deltas of all points x all positions of a destination route in one numpy
+    expression and the P0 of every candidate move from per-route totals (O(K N L) numpy work per scan instead
+    of O(K N L^2) scalar leg look-ups)."""
+    p = scenario.params
+    uids = list(routes)
+    uav = {u: scenario.uav(u) for u in uids}
+    idx = {u: mat.index(uav[u]) for u in uids}
+    r = {u: np.array([idx[u][n] for n in routes[u]]) for u in uids}
+    E = {u: mat.mats(uav[u])[0] for u in uids}
+    T = {u: mat.mats(uav[u])[1] for u in uids}
+    tot_e = np.array([E[u][r[u][:-1], r[u][1:]].sum() for u in uids])
+    tot_t = np.array([T[u][r[u][:-1], r[u][1:]].sum() for u in uids])
+
+    def p0(te, tt):  # rows = candidate moves
+        return (te + p.phi_time_weight * tt + p.lambda_balance * np.abs(tt - tt.mean(axis=1, keepdims=True))).sum(1)
+
+    base = p0(tot_e[None], tot_t[None])[0]
+    moves = []
+    for si, src in enumerate(uids):
+        rs = r[src]
+        if len(rs) <= 3:
+            continue
+        prev, pts, nxt = rs[:-2], rs[1:-1], rs[2:]
+        rem_e = E[src][prev, nxt] - E[src][prev, pts] - E[src][pts, nxt]
+        rem_t = T[src][prev, nxt] - T[src][prev, pts] - T[src][pts, nxt]
+        for di, dst in enumerate(uids):
+            rd = r[dst]
+            if dst == src or len(rd) - 2 >= scenario.c_max:
+                continue
+            x, y = rd[:-1], rd[1:]
+            Ed, Td = E[dst], T[dst]
+            ins_e = Ed[x[:, None], pts[None, :]] + Ed[pts[None, :], y[:, None]] - Ed[x, y][:, None]   # (L, P)
+            ins_t = Td[x[:, None], pts[None, :]] + Td[pts[None, :], y[:, None]] - Td[x, y][:, None]
+            cost = (tot_e[di] + ins_e) + p.lambda_balance * (tot_t[di] + ins_t)
+            best = np.argmin(cost, axis=0)                     # first minimum, as the scalar loop
+            cols = np.arange(len(pts))
+            te = np.repeat(tot_e[None], len(pts), axis=0)
+            tt = np.repeat(tot_t[None], len(pts), axis=0)
+            te[:, si] += rem_e
+            tt[:, si] += rem_t
+            te[:, di] += ins_e[best, cols]
+            tt[:, di] += ins_t[best, cols]
+            vals = p0(te, tt)
+            for j in np.flatnonzero(vals < base - 1e-9):
+                point = routes[src][j + 1]
+                new = dict(routes)
+                new[src] = routes[src][:j + 1] + routes[src][j + 2:]
+                new[dst] = routes[dst][:best[j] + 1] + (point,) + routes[dst][best[j] + 1:]
+                moves.append((float(vals[j]), new))
+    moves.sort(key=lambda m: m[0])
+    return moves[:limit] if limit else moves
+
+
+def install_matrix_moves():
+    """Route the planner's *estimated* move scans (the outer loop's local search) through the matrices; the
+    calibrated scans (solved legs) keep the planner's own code.  Benchmark only: a measured proposal."""
+    from ebtas_mav import planner
+
+    original = planner._single_point_moves
+    mats = {}
+
+    def patched(scenario, est, routes, limit=None):
+        if est.legs is not None:  # calibrated estimator (solved legs): keep the original path
+            return original(scenario, est, routes, limit)
+        key = id(scenario)
+        if key not in mats:
+            mats[key] = LegCostMatrix(scenario)
+        return matrix_single_point_moves(scenario, mats[key], routes, limit)
+
+    planner._single_point_moves = patched
+    return original
+
+
+def install_rate_memo():
+    """Memoise ``mean_processing_rate`` per leg (exact: same values) for the visit-order weights
+    (``routing.weights.hybrid_weights``), which the outer loop recomputes for every re-ordered group."""
+    from ebtas_mav.routing import estimate, weights
+
+    original = estimate.mean_processing_rate
+    memo: dict[tuple, float] = {}
+
+    def memoised(a_xy, b_xy, gbs_xy, params=estimate.DEFAULT_PARAMS, spacing_m=None):
+        a, b = np.broadcast_arrays(np.asarray(a_xy, float), np.asarray(b_xy, float))
+        shape = a.shape[:-1]
+        a, b = a.reshape(-1, 2), b.reshape(-1, 2)
+        prefix = (np.asarray(gbs_xy, float).tobytes(), params, spacing_m)
+        keys = [prefix + (ax, ay, bx, by) for (ax, ay), (bx, by) in zip(a.tolist(), b.tolist())]
+        missing = [i for i, k in enumerate(keys) if k not in memo]
+        if missing:
+            values = original(a[missing], b[missing], gbs_xy, params, spacing_m)
+            memo.update(zip((keys[i] for i in missing), values.tolist()))
+        return np.array([memo[k] for k in keys]).reshape(shape)
+
+    weights.mean_processing_rate = memoised
+    return original
+
+
+def run_one(k: int, n: int, workers: int, seed: int, matrix_moves: bool = False, rate_memo: bool = False) -> dict:
+    """Plan in this process and return the figures (called in a fresh process by :func:`measure`)."""
+    from ebtas_mav.planner import plan_fleet
+
+    if matrix_moves:
+        install_matrix_moves()
+    if rate_memo:
+        install_rate_memo()
+    sc = scenario(k, n, seed)
+    started = time.perf_counter()
+    plan = plan_fleet(sc, "ebtas", seed=seed, workers=workers)
+    wall = time.perf_counter() - started
+    legs = [(s.from_id, s.to_id, u.id) for u in plan.uavs for s in u.segments]
+    return {"wall_s": wall, "plan_wall_s": plan.info["plan_wall_s"], "leg_wall_s": plan.info["leg_solve_wall_s"],
+            "legs_solved": plan.info["legs_solved"], "legs_in_plan": len(legs), "objective_j": plan.objective,
+            "rss_main_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "rss_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
+
+
+def measure(k: int, n: int, workers: int, seed: int, matrix_moves: bool, rate_memo: bool,
+            timeout_s: float) -> dict | None:
+    """One fresh-process run; ``None`` if it did not finish within ``timeout_s``."""
+    cmd = [sys.executable, __file__, "--one", f"{k}x{n}", "--workers", str(workers), "--seed", str(seed)]
+    if matrix_moves:
+        cmd.append("--matrix-moves")
+    if rate_memo:
+        cmd.append("--rate-memo")
+    try:
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=timeout_s).stdout
+    except subprocess.TimeoutExpired:
+        return None
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def stage_times(k: int, n: int, seed: int = 0, matrix_moves: bool = False, rate_memo: bool = False) -> dict:
+    """Seconds spent in each pre-solve stage of the outer loop (planner internals, no leg solved)."""
+    from ebtas_mav import planner
+    from ebtas_mav.assignment import get_strategy
+
+    original = install_matrix_moves() if matrix_moves else None
+    if rate_memo:
+        install_rate_memo()
+    sc = scenario(k, n, seed)
+    strategy = get_strategy("ebtas", seed=seed)
+    t0 = time.perf_counter()
+    assignments = strategy.assign_all(sc)
+    t1 = time.perf_counter()
+    routes = [planner._order(sc, a.groups) for a in assignments]
+    t2 = time.perf_counter()
+    est = planner.LegEstimator(sc, None)
+    calls = {"route": 0}
+    original = est.route
+
+    def counted(uav, route):
+        calls["route"] += 1
+        return original(uav, route)
+
+    est.route = counted
+    t_first = None
+    for r in routes:
+        s = time.perf_counter()
+        planner._local_search(sc, est, r)
+        t_first = t_first or time.perf_counter() - s
+    t3 = time.perf_counter()
+    if original is not None:
+        planner._single_point_moves = original
+    return {"K": k, "N": n, "restarts": len(assignments), "assign_s": t1 - t0, "order_s": t2 - t1,
+            "local_search_s": t3 - t2, "first_local_search_s": t_first, "route_estimates": calls["route"],
+            "memo_legs": len(est.memo)}
+
+
+def profile(k: int, n: int, workers: int, top: int) -> None:
+    import cProfile
+    import pstats
+
+    from ebtas_mav.planner import plan_fleet
+
+    sc = scenario(k, n)
+    prof = cProfile.Profile()
+    started = time.perf_counter()
+    prof.enable()
+    plan = plan_fleet(sc, "ebtas", workers=workers)
+    prof.disable()
+    print(f"K={k} N={n} workers={workers}: wall {time.perf_counter() - started:.1f} s, legs solved "
+          f"{plan.info['legs_solved']}, leg solving {plan.info['leg_solve_wall_s']:.1f} s (main process view)")
+    stats = pstats.Stats(prof)
+    stats.sort_stats("cumulative").print_stats(top)
+    stats.sort_stats("tottime").print_stats(top)
+
+
+def parse_sizes(text: str | None):
+    if text is None:
+        return SIZES
+    return tuple(tuple(int(v) for v in s.split("x")) for s in text.split(","))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default=None, help="comma-separated KxN (default 20x2,40x4,100x6,200x10,500x20)")
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
+    ap.add_argument("--runs", type=int, default=3, help="runs per size and worker count (median; default 3)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--stages", action="store_true", help="time the pre-solve stages of the planner instead")
+    ap.add_argument("--profile", metavar="KxN", default=None, help="cProfile one plan (2 workers) and print the top")
+    ap.add_argument("--matrix-moves", action="store_true",
+                    help="install the proposed leg-cost matrices + vectorised move scan (see the proposal section)")
+    ap.add_argument("--rate-memo", action="store_true",
+                    help="install the proposed per-leg memo of the visit-order weights' processing rates")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per timed run before it is reported as "
+                                                                 "not finished (default 900)")
+    ap.add_argument("--one", metavar="KxN", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+
+    if args.one is not None:
+        k, n = parse_sizes(args.one)[0]
+        print(json.dumps(run_one(k, n, int(args.workers), args.seed, args.matrix_moves, args.rate_memo)))
+        return
+    if args.profile is not None:
+        k, n = parse_sizes(args.profile)[0]
+        profile(k, n, int(args.workers.split(",")[-1]), 35)
+        return
+    from ebtas_mav.cli.common import print_table
+
+    sizes = parse_sizes(args.sizes)
+    if args.stages:
+        rows = []
+        for k, n in sizes:
+            s = stage_times(k, n, args.seed, args.matrix_moves, args.rate_memo)
+            rows.append([s["K"], s["N"], s["restarts"], s["assign_s"], s["order_s"], s["local_search_s"],
+                         s["first_local_search_s"], s["route_estimates"], s["memo_legs"]])
+            print_table(["K", "N", "restarts", "assign_s", "order_s", "local_search_s", "first_ls_s",
+                         "route_estimates", "memo_legs"], rows)
+            print(flush=True)
+        return
+    workers = [int(w) for w in args.workers.split(",")]
+    headers = ["K", "N", "map_m", "workers", "runs", "wall_s", "legs_s", "other_s", "legs_solved", "legs_in_plan",
+               "rss_main_MB", "rss_worker_MB"]
+    rows = []
+    for k, n in sizes:
+        for w in workers:
+            runs = [measure(k, n, w, args.seed, args.matrix_moves, args.rate_memo, args.timeout) for _ in range(args.runs)]
+            if any(r is None for r in runs):
+                rows.append([k, n, round(map_side_m(k)), w, len(runs), f"> {args.timeout:.0f}", "", "", "", "", "",
+                             ""])
+                print_table(headers, rows)
+                print(flush=True)
+                continue
+            med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+            rows.append([k, n, round(map_side_m(k)), w, len(runs), med["wall_s"], med["leg_wall_s"],
+                         med["plan_wall_s"] - med["leg_wall_s"], int(med["legs_solved"]), int(med["legs_in_plan"]),
+                         max(r["rss_main_mb"] for r in runs), max(r["rss_worker_mb"] for r in runs)])
+            print_table(headers, rows)
+            print(flush=True)
+
+
+if __name__ == "__main__":
+    main()
