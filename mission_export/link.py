@@ -416,7 +416,7 @@ class VehicleLink:
             sent_any.add(seq)
             last_sent = seq
             resend = (lambda s=seq: send_item(s))
-            timeout = item_timeout_s if seq < len(wire) - 1 else first_timeout_s
+            timeout = item_timeout_s  # the next request, or the ACK after the last item (a repeat re-ACKs)
 
     def download_mission(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
                          first_timeout_s: float = FIRST_ANSWER_TIMEOUT_S, item_timeout_s: float = ITEM_TIMEOUT_S,
@@ -439,7 +439,7 @@ class VehicleLink:
 
             msg = self._exchange(request_item, lambda m, s=seq: m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
                                  and int(m.seq) == s and getattr(m, "mission_type", 0) == mission_type,
-                                 item_timeout_s if seq else first_timeout_s, retries, f"item {seq}")
+                                 item_timeout_s, retries, f"item {seq}")
             if msg.get_type() == "MISSION_ITEM":  # a vehicle that answers the float form: convert
                 frame = int(msg.frame)
                 msg = _FloatItem(msg, encode_xy(frame, msg.x), encode_xy(frame, msg.y))

@@ -58,6 +58,9 @@ class _ProtocolSniffer:
 class MavsdkVehicle:
     """One vehicle flown through MAVSDK (ground-station component), behind a recording relay."""
 
+    #: whole-upload attempts when MAVSDK reports a TIMEOUT (its own retries are few: 5 x 0.5 s per step)
+    upload_attempts = 3
+
     def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = ()):
         from mavsdk import ComponentType
         from mavsdk.mavsdk import Configuration, Mavsdk
@@ -135,23 +138,35 @@ class MavsdkVehicle:
                            param4=w.param4, x=w.x, y=w.y, z=w.z, mission_type=mavlink.MAV_MISSION_TYPE_MISSION)
 
     def upload_mission(self, items: Sequence[MissionItemLike]) -> bool:
-        """Upload through MAVSDK; a failure raises :class:`MissionUploadError` naming the item and result."""
-        from mavsdk.plugins.mission_raw import MissionRawError
+        """Upload through MAVSDK; a failure raises :class:`MissionUploadError` naming the item and result.
+
+        MAVSDK gives up after its own few retries on a lossy link (result ``TIMEOUT``); the vehicle then keeps its
+        previous mission (atomic replace), so the whole transfer is tried again, up to :attr:`upload_attempts`
+        times.  Any other result is final.
+        """
+        from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 
         self._require()
-        self._sniffer.reset()
-        try:
-            self._mission.upload_mission([self._to_mavsdk(it) for it in items])
-        except MissionRawError as exc:
-            item = self._sniffer.last_requested
-            where = "the item count" if item is None else f"item {item}"
-            if item is not None and 0 <= item < len(items):
-                where += f" ({result_name('MAV_CMD', int(items[item].command))})"
-            vehicle_result = (result_name("MAV_MISSION_RESULT", self._sniffer.last_ack)
-                              if self._sniffer.last_ack is not None else "no MISSION_ACK")
-            raise MissionUploadError(f"vehicle {self.name}: mission rejected at {where}: {vehicle_result} "
-                                     f"(MAVSDK: {getattr(exc.result, 'name', exc.result)})") from None
-        return True
+        plan = [self._to_mavsdk(it) for it in items]
+        for attempt in range(1, self.upload_attempts + 1):
+            self._sniffer.reset()
+            try:
+                self._mission.upload_mission(plan)
+                return True
+            except MissionRawError as exc:
+                if exc.result == MissionRawResult.TIMEOUT and attempt < self.upload_attempts:
+                    continue
+                failure = exc
+                break
+        item = self._sniffer.last_requested
+        where = "the item count" if item is None else f"item {item}"
+        if item is not None and 0 <= item < len(items):
+            where += f" ({result_name('MAV_CMD', int(items[item].command))})"
+        vehicle_result = (result_name("MAV_MISSION_RESULT", self._sniffer.last_ack)
+                          if self._sniffer.last_ack is not None else "no MISSION_ACK")
+        tries = f", {attempt} attempts" if attempt > 1 else ""
+        raise MissionUploadError(f"vehicle {self.name}: mission rejected at {where}: {vehicle_result} "
+                                 f"(MAVSDK: {getattr(failure.result, 'name', failure.result)}{tries})")
 
     def download_mission(self) -> list[WireItem]:
         from mavsdk.plugins.mission_raw import MissionRawError
