@@ -51,6 +51,8 @@ from .result import SegmentTrajectory
 
 #: Smallest slot duration in time units (keeps ``1/delta`` terms finite for slots of zero length).
 _MIN_DURATION_UNITS = 1e-4
+#: Smallest unit scale (a power of two) for legs of very short slots.
+_MIN_UNIT_EXPONENT = -12
 #: Airtime below this (in time units) is solver noise; the path block treats it as zero.
 _AIRTIME_FLOOR_UNITS = 1e-6
 #: Solver settings tried in turn until one solves to optimality.  Clarabel's own equilibration sometimes stalls
@@ -83,11 +85,14 @@ class ScaledUnits:
     v_max: float            #: V_max in length/time units
     uav_rate: float         #: f_U / C_U in rate units
     gbs_rate: float         #: f_g / C_U in rate units
+    max_step: float         #: Delta_max in length units
 
     @classmethod
-    def of(cls, params: SystemParams, delta_max_m: float) -> "ScaledUnits":
+    def of(cls, params: SystemParams, delta_max_m: float, scale: float = 1.0) -> "ScaledUnits":
+        """Units for slots of up to ``delta_max_m``; ``scale`` < 1 shrinks length and time together (same
+        speed unit) for legs whose slots last a small fraction of ``Delta_max / V_ref``."""
         p = params
-        length = delta_max_m
+        length = delta_max_m * scale
         v_ref = reference_speed(params)
         t = length / v_ref
         rate = p.gbs_bits_per_s_max
@@ -105,6 +110,7 @@ class ScaledUnits:
             v_max=p.v_max_mps / v_ref,
             uav_rate=p.uav_bits_per_s_max / rate,
             gbs_rate=p.gbs_bits_per_s_max / rate,
+            max_step=1.0 / scale,
         )
 
 
@@ -211,7 +217,7 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         D = q[1:] - q[:-1]
         lin_l2 = 2 * cp.sum(cp.multiply(P["D_k"], D), axis=1) - P["D_k2"]   # first-order lower bound of l^2
         slack_rhs = 2 * cp.multiply(P["w_k"], w) - P["w_k2"] + u.speed_ratio_sq * lin_l2
-        cons += [q[0] == P["start"], q[n] == P["end"], cp.SOC(ell, D, axis=1), ell <= 1.0, ell <= u.v_max * d,
+        cons += [q[0] == P["start"], q[n] == P["end"], cp.SOC(ell, D, axis=1), ell <= u.max_step, ell <= u.v_max * d,
                  *_cube_over_square(ell, d, t_drag, cp.Variable(n, nonneg=True, name="r_drag"))]
         # The offload goes through an effective rate rho <= the concave surrogate a - c s of R at both slot
         # ends, s = ||q - w_g||^2 (epigraph variable per waypoint and GBS, so no large terms cancel), and
@@ -326,7 +332,14 @@ class _LegSolver:
         self.gbs = np.asarray(gbs_xy, dtype=float).reshape(-1, 2)[disc.gbs_indices]
         self.g_real = len(self.gbs)
         self.g = max(self.g_real, 1)                       # a GBS-less leg keeps one column with zero rate
-        self.u = ScaledUnits.of(params, disc.delta_max_m)
+        base = ScaledUnits.of(params, disc.delta_max_m)
+        self.d_est = self.estimated_durations(base)
+        # legs whose slots last far less than the base time unit (a hover of a fraction of a second) get
+        # smaller units, in powers of two so that few shapes are compiled; otherwise squares of the scaled
+        # durations fall to the solver's tolerance
+        ratio = max(float(self.d_est.mean()), 1e-12) / base.time_s
+        scale = float(2.0 ** np.clip(np.round(np.log2(ratio)), _MIN_UNIT_EXPONENT, 0))
+        self.u = base if scale == 1.0 else ScaledUnits.of(params, disc.delta_max_m, scale)
         self.origin = disc.start_xy
         self.with_budget = options.time_budget_s is not None
         self.pieces = 1 if rate_is_convex_in_squared_distance(params) else 2
@@ -440,15 +453,20 @@ class _LegSolver:
     def objective(self, it: _Iterate) -> float:
         return leg_energy(it.q, it.d, it.phi, it.I, self.params)["objective"]
 
-    def initial_linearisation(self) -> np.ndarray:
-        """Durations at which block (a) first linearises the slack: the straight flight, or longer if the data
-        needs it (Q over the best processing rate on the straight line)."""
+    def estimated_durations(self, units: ScaledUnits) -> np.ndarray:
+        """Slot durations of the straight flight, or longer if the data needs it (Q over the best processing
+        rate on the straight line), floored at the smallest duration the blocks allow."""
         d0 = self.disc.durations
         r = self.rates(self.disc.waypoints)
         best = float(np.minimum(r[:-1], r[1:]).max(initial=0.0))
         rate = self.params.uav_bits_per_s_max + min(best, self.params.gbs_bits_per_s_max)
         t_need = self.q_bits / rate
-        return np.maximum(d0, t_need / self.n)
+        floor = _MIN_DURATION_UNITS * units.time_s * 2.0 ** _MIN_UNIT_EXPONENT
+        return np.maximum(np.maximum(d0, t_need / self.n), floor)
+
+    def initial_linearisation(self) -> np.ndarray:
+        """Durations at which block (a) first linearises the slack (:meth:`estimated_durations`)."""
+        return np.maximum(self.d_est, _MIN_DURATION_UNITS * self.u.time_s)
 
     def infeasible(self, status: str) -> SegmentInfeasibleError:
         p = self.params
@@ -478,6 +496,7 @@ class _LegSolver:
         d_lin = self.initial_linearisation()
         converged = False
         tol = self.options.rel_tol
+        noise = 1e-6 * self.u.energy_j      # solver tolerance in absolute terms (matters only on tiny legs)
 
         def iteration_changed_little() -> bool:
             """The last BCD iteration (both blocks) changed the objective by less than ``rel_tol`` (relative).
@@ -493,14 +512,14 @@ class _LegSolver:
                 if k == 0:
                     raise self.infeasible(status)
                 break
-            if k > 0 and self.objective(after_a) > after_block[-1] * (1 + 1e-6):
+            if k > 0 and self.objective(after_a) > after_block[-1] * (1 + 1e-6) + noise:
                 break          # an inaccurate solve that made things worse: keep the previous iterate
             it = after_a
             surrogate.append(s_a)
             after_block.append(self.objective(it))
             status, after_b, s_b = self.path_step(it)
             statuses.append(status)
-            if after_b is not None and self.objective(after_b) <= after_block[-1] * (1 + 1e-6):
+            if after_b is not None and self.objective(after_b) <= after_block[-1] * (1 + 1e-6) + noise:
                 it = after_b
                 surrogate.append(s_b)
                 after_block.append(self.objective(it))
@@ -524,9 +543,10 @@ def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: Syst
     """Remove the solver's tolerance-level violations (1e-8 relative) so the schedule is exactly feasible.
 
     In order: durations up to ``l / V_max``; airtime rows scaled into their slot (TDMA); offloaded bits clipped to
-    ``airtime x`` the true rate at the slot's worse end, and airtime cut to what those bits need; bits scaled so that no more than Q is handled; on-board
-    and GBS bits clipped to their CPU caps and, slot by slot, to what each GBS has received (causality).  The
-    latency rule then holds to the same tolerance (the evaluator checks it with a relative slack of 1e-4).
+    ``airtime x`` the true rate at the slot's worse end; bits scaled so that no more than Q is handled; on-board
+    and GBS bits clipped to their CPU caps and, slot by slot, to what each GBS has received (causality); received
+    bits that are never processed trimmed, airtime cut to what the remaining bits need; and a shortfall against
+    Q (the solver's tolerance, a few bits) made up on board where the CPU has room.
     """
     lengths = np.linalg.norm(np.diff(it.q, axis=0), axis=1)
     d = np.maximum(it.d, lengths / params.v_max_mps)
@@ -541,15 +561,31 @@ def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: Syst
     if handled > q_bits:
         scale = q_bits / handled if handled > 0 else 0.0
         L, I = L * scale, I * scale
-    with np.errstate(divide="ignore", invalid="ignore"):            # airtime carrying no bits is pure cost
-        needed = np.where(slot_rate > 0, L / slot_rate, 0.0)
-    phi = np.minimum(phi, needed)
     O = np.minimum(np.maximum(it.O, 0.0), params.gbs_bits_per_s_max * d[:, None])
     received = np.cumsum(L, axis=0)
     done = np.zeros(O.shape[1])
     for k in range(len(d)):
         O[k] = np.clip(np.minimum(O[k], received[k] - done), 0.0, None)
         done = done + O[k]
+    # bits received but never processed serve nothing: trim them from the latest slots the backlog allows
+    backlog = np.cumsum(L, axis=0) - np.cumsum(O, axis=0)          # >= 0 by construction
+    excess = backlog[-1].copy() if len(d) else np.zeros(L.shape[1])
+    for k in range(len(d) - 1, -1, -1):
+        cut = np.clip(np.minimum(np.minimum(L[k], backlog[k:].min(axis=0)), excess), 0.0, None)
+        L[k] -= cut
+        backlog[k:] -= cut
+        excess -= cut
+    with np.errstate(divide="ignore", invalid="ignore"):            # airtime carrying no bits is pure cost
+        phi = np.minimum(phi, np.where(slot_rate > 0, L / slot_rate, 0.0))
+    # a shortfall of the solver's tolerance (bits) is made up on board where the CPU has room, stretching the
+    # slots by the little time that takes if it has none (hover-short legs of a fraction of a second)
+    deficit = q_bits - (I.sum() + O.sum())
+    if deficit > 0:
+        spare = params.uav_bits_per_s_max * d - I
+        if spare.sum() < deficit:
+            d = d + (deficit - spare.sum()) / params.uav_bits_per_s_max / len(d)
+            spare = params.uav_bits_per_s_max * d - I
+        I = I + spare * min(deficit / spare.sum(), 1.0)
     return _Iterate(q=it.q, d=d, phi=phi, L=L, O=O, I=I)
 
 
@@ -592,7 +628,8 @@ def optimise_segment(start_xy, end_xy, q_bits: float, gbs_xy, params: SystemPara
     disc = discretise(start, end, q_bits, gbs_xy, params, options)
     g_real = len(disc.gbs_indices)
     budget_ok = options.time_budget_s is None or float(disc.durations.sum()) <= options.time_budget_s
-    if q_bits == 0 and options.shortcut_zero_data and budget_ok:
+    nothing_to_do = q_bits == 0 and disc.length_m == 0.0         # no flight, no data: zero slots' worth of time
+    if q_bits == 0 and (options.shortcut_zero_data or nothing_to_do) and budget_ok:
         return _straight_result(disc, q_bits, params, from_id, to_id, g_real, time.perf_counter() - t0)
     solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg)
     it, stats = solver.solve()

@@ -2,6 +2,7 @@
 the physics (8.74 J/m), the fine-grid evaluator, brute-force sampling of the surrogates, or a second solver."""
 from __future__ import annotations
 
+import os
 import pickle
 
 import numpy as np
@@ -33,8 +34,9 @@ def check_solved(seg: SegmentTrajectory, gbs: np.ndarray, params: SystemParams, 
     assert seg.energy_computing_j == pytest.approx(ev.energy_computing_j, rel=5e-3, abs=1e-9)
     assert seg.time_s == pytest.approx(ev.time_s, rel=1e-9)
     if not seg.stats.get("shortcut"):
-        # the convex model's own energy (with the slack and the rate surrogate) agrees too
-        assert seg.stats["model_energy_j"] == pytest.approx(ev.energy_j, rel=5e-3)
+        # the convex model's own energy (with the slack and the rate surrogate) agrees too (on legs of a
+        # fraction of a second the solver's absolute tolerance dominates: about a joule)
+        assert seg.stats["model_energy_j"] == pytest.approx(ev.energy_j, rel=5e-3, abs=2.0)
     straight = float(np.linalg.norm(np.subtract(end, start)))
     assert ev.energy_flight_j >= straight * min_energy_per_metre(params) * (1 - 1e-9)
     np.testing.assert_array_equal(seg.waypoints[0], np.asarray(start, dtype=float))
@@ -127,7 +129,7 @@ def test_every_solved_leg_passes_the_independent_evaluator(start, end, q_mbit, p
     check_solved(seg, GBS, params, start, end)
     hist = np.asarray(seg.stats["objective_history_j"])
     # the objective never increases over BCD iterations (within solver tolerance)
-    assert np.all(np.diff(hist) <= 1e-6 * hist[:-1])
+    assert np.all(np.diff(hist) <= 1e-6 * hist[:-1] + 1e-3)   # solver tolerance: 1e-6 rel, 1 mJ abs
     assert seg.stats["iterations"] == len(hist) <= TrajectoryOptions().max_iterations
     assert seg.stats["solve_time_s"] > 0
     assert seg.slot_lengths.max() <= params.delta_max_m * (1 + 1e-6)
@@ -343,3 +345,23 @@ def test_result_types_and_evaluator_import_without_cvxpy():
             "assert 'cvxpy' not in sys.modules; from ebtas_mav.trajectory import optimise_segment; "
             "assert 'cvxpy' in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+
+#: Random legs per run (raise it locally: EBTAS_HYPOTHESIS_EXAMPLES=200 pytest -k random_legs).
+RANDOM_LEG_EXAMPLES = int(os.environ.get("EBTAS_HYPOTHESIS_EXAMPLES", "8"))
+
+
+@settings(max_examples=RANDOM_LEG_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(x=st.floats(-300, 300), y=st.floats(-300, 300), length=st.floats(0.0, 500.0), angle=st.floats(0, 6.283),
+       q_mbit=st.floats(0.0, 300.0), spacing=st.floats(250.0, 900.0))
+def test_random_legs_always_pass_the_evaluator(x, y, length, angle, q_mbit, spacing):
+    start = np.array([x, y])
+    end = start + length * np.array([np.cos(angle), np.sin(angle)])
+    gbs = spacing * np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.87], [-0.5, 0.87], [-1.0, 0.0], [0.5, -0.87]])
+    seg = optimise_segment(start, end, q_mbit * MBIT, gbs, P, options=TrajectoryOptions(shortcut_zero_data=False))
+    check_solved(seg, gbs, P, start, end)
+    hist = np.asarray(seg.stats["objective_history_j"])
+    assert np.all(np.diff(hist) <= 1e-6 * hist[:-1] + 1e-3)   # solver tolerance: 1e-6 rel, 1 mJ abs
