@@ -548,9 +548,14 @@ def build_report(plan: FleetPlan, flight_dir: str | Path, outcomes: Sequence[Any
             counts = link_loss(path).get((log.system_id, 1))
             if counts is not None and sum(counts) > 0:
                 rep.link_loss = counts[1] / (counts[0] + counts[1])
-        if rep.status != "completed" and rep.error is None:
-            first = next((l for l in rep.legs if not l.reached), None)
-            rep.error = f"UAV {up.id}: {rep.status}" + (f" at leg {first.from_id} -> {first.to_id}" if first else "")
+        if rep.status != "completed":
+            first = next((leg for leg in rep.legs if not leg.reached), None)
+            where = f"UAV {up.id} {rep.status}" + (f" on leg {first.from_id} -> {first.to_id}; "
+                                                   f"{sum(not leg.reached for leg in rep.legs)} leg(s) not flown"
+                                                   if first else "")
+            rep.error = where + (f" ({rep.error})" if rep.error else "")
+            if rep.checks:
+                rep.checks[0].detail = rep.error
         reports.append(rep)
     return FlightReport(plan.strategy, reports, tol), logs
 
@@ -632,8 +637,8 @@ def plot_report(plan: FleetPlan, logs: Mapping[str, FlightLog], report: FlightRe
         e_plan = np.cumsum([0.0] + [s.energy_j for s in up.segments]) / 1e3
         ax_e.plot(t_plan, e_plan, "--", color=c, label=f"UAV {up.id} planned")
         if not rep.ok:
-            ax_map.annotate(f"{up.id}: {rep.status}", xy=(0.02, 0.97 - 0.04 * i), xycoords="axes fraction",
-                            color=c)
+            ax_map.annotate(f"UAV {up.id}: {rep.status}, failed: " + "; ".join(ch.name for ch in rep.failed_checks),
+                            xy=(0.02, 0.97 - 0.04 * i), xycoords="axes fraction", color=c, fontsize=7)
     ax_map.set_xlabel("east [m]")
     ax_map.set_ylabel("north [m]")
     ax_map.set_aspect("equal", adjustable="datalim")

@@ -136,6 +136,8 @@ def test_a_vehicle_killed_mid_mission_is_reported_and_the_other_finishes(plan, t
     b = report.uav("b")
     not_flown = [f"{leg.from_id}->{leg.to_id}" for leg in b.legs if leg.status == "not flown"]
     assert not_flown and not_flown[-1] == "p6->sF"
+    first = not_flown[0].replace("->", " -> ")
+    assert b.error.startswith(f"UAV b lost on leg {first}; {len(not_flown)} leg(s) not flown (vehicle b: no message")
     assert b.points_reached < b.points_planned
     # both tlogs are complete and readable to their last frame by pymavlink's tools
     for o in outcomes:
