@@ -17,7 +17,7 @@ import pytest
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 EBTAS = [sys.executable, "-m", "ebtas_mav.cli"]
 MAVLOSS = Path(sys.executable).with_name("mavloss.py")
-EXIT_CHECKS_FAILED = 6
+EXIT_CHECKS_FAILED = 6  # ebtas fly/demo: the flight ran but a check failed
 
 
 def run(args, timeout=280):
@@ -41,7 +41,7 @@ def demo(tmp_path_factory):
 
 def test_demo_runs_in_under_two_minutes_and_writes_everything(demo):
     out, proc, wall = demo
-    assert proc.returncode in (0, EXIT_CHECKS_FAILED), proc.stderr
+    assert proc.returncode in (0, EXIT_CHECKS_FAILED), proc.stderr  # the checks themselves: the tests below
     assert wall < 120, wall
     for name in ("plan.json", "uav-a.waypoints", "uav-b.waypoints", "flight/uav-a.tlog", "flight/uav-b.tlog",
                  "flight/report.json", "flight/report.png"):
@@ -60,10 +60,8 @@ def test_demo_reaches_every_point_within_five_percent(demo):
         assert mavloss_pct(out / "flight" / f"uav-{u['id']}.tlog") == 0.0
 
 
-@pytest.mark.xfail(reason="the planned legs are data-tight (0 % margin): flown legs ~1 % shorter than planned and "
-                          "the mock's greedy best-GBS offload leave 0.1-2.5 % of some legs' data unprocessed; see "
-                          "each leg's status (data late: track / scheduling)", strict=False)
 def test_demo_processes_every_leg_before_the_next_point(demo):
+    """Needs the planner's data margin (the mock's greedy offload and the exported timing are not the plan's)."""
     out, proc, _ = demo
     report = json.loads((out / "flight" / "report.json").read_text())
     late = [(u["id"], l["from"], l["to"], l["status"]) for u in report["uavs"] for l in u["legs"] if not l["ok"]]
@@ -80,8 +78,9 @@ def test_fly_again_with_mavsdk_or_loss_and_report_from_tlogs(demo, tmp_path, ext
         if f.is_file():
             (plandir / f.name).write_bytes(f.read_bytes())
     proc, wall = run(["fly", str(plandir), "--mock", "--no-plot", *extra])
-    assert proc.returncode in (0, EXIT_CHECKS_FAILED), proc.stderr
     report = json.loads((plandir / "flight" / "report.json").read_text())
+    failed = [(u["id"], c["name"], c["detail"]) for u in report["uavs"] for c in u["checks"] if not c["ok"]]
+    assert proc.returncode == 0 and report["ok"], failed
     for u in report["uavs"]:
         assert u["status"] == "completed" and u["points_reached"] == u["points_planned"]
         assert abs(u["flown_time_s"] - u["planned_time_s"]) / u["planned_time_s"] <= 0.05
