@@ -8,8 +8,8 @@ Conventions of every mission this module builds:
 * Every other positional item uses frame 3 (``MAV_FRAME_GLOBAL_RELATIVE_ALT``): altitude above home.
 * ``NAV_TAKEOFF`` (22) to ``params.h_uav_m`` over home, then ``DO_CHANGE_SPEED`` (178, ground speed in param 2)
   before the first leg and wherever the commanded speed changes, ``NAV_WAYPOINT`` (16) for every vertex of the
-  simplified path, and a final ``NAV_LAND`` (21) at the end point, or (option) a waypoint over the end point
-  followed by ``NAV_RETURN_TO_LAUNCH`` (20).
+  simplified path — always including one over the end point, where the planned part ends — then ``NAV_LAND``
+  (21) at the end point, or (option) ``NAV_RETURN_TO_LAUNCH`` (20) instead of the landing.
 * A ``DO_CHANGE_SPEED`` placed after waypoint *i* takes effect when waypoint *i* completes (after its hold), i.e.
   for the piece from *i* to *i+1* — the way ArduPilot and PX4 run DO commands between NAV commands.
 * ``NAV_WAYPOINT`` param 1 is the hold time [s], param 2 the acceptance radius [m].  Cruise points use
@@ -154,9 +154,6 @@ def build_items(path: "TimedPath", home_xy: np.ndarray, altitude_m: float, origi
     for i in range(len(path.xy)):
         if i > 0:
             is_route_node = path.node_ids[i] is not None
-            if i == last_index and options.end_action == "land" and path.hold_s[i] <= 0:
-                add(FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND, x=lat[i], y=lon[i], z=0.0)
-                break
             radius = options.cruise_acceptance_m if is_route_node else options.shape_acceptance_m
             add(FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, p1=path.hold_s[i], p2=radius, x=lat[i], y=lon[i],
                 z=altitude_m)
@@ -167,6 +164,6 @@ def build_items(path: "TimedPath", home_xy: np.ndarray, altitude_m: float, origi
             add(FRAME_MISSION, DO_CHANGE_SPEED, p1=SPEED_TYPE_GROUND, p2=speeds[i], p3=-1.0)
     if options.end_action == "rtl":
         add(FRAME_MISSION, NAV_RETURN_TO_LAUNCH)
-    elif items[-1].command != NAV_LAND:  # the plan waits over the end point: that waypoint, then land there
+    else:  # the mission ends with a waypoint over the end point (the planned part ends there), then lands there
         add(FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND, x=lat[last_index], y=lon[last_index], z=0.0)
     return items
