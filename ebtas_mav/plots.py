@@ -76,7 +76,7 @@ def plot_plan_trajectories(plans: dict, path: str | Path) -> Path:
     (paper Figs. 5, 7, 10, 11)."""
     plt = _pyplot()
     n = len(plans)
-    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 6.0), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 7.0), squeeze=False)
     for ax, (name, plan) in zip(axes[0], plans.items()):
         draw_scenario_map(ax, plan.scenario, heat=True, labels=plan.scenario.n_points <= 60)
         for i, u in enumerate(plan.uavs):
@@ -87,7 +87,7 @@ def plot_plan_trajectories(plans: dict, path: str | Path) -> Path:
             ax.plot(track[:, 0], track[:, 1], lw=1.6, c=_colour(i),
                     label=f"UAV {u.id}: T={u.time_s:.0f} s, E={u.energy_j / 1e3:.1f} kJ")
         ax.set_title(f"{name}: total {plan.total_energy_j / 1e3:.1f} kJ, avg T {plan.avg_time_s:.0f} s", fontsize=10)
-        ax.legend(loc="lower right", fontsize=7, framealpha=0.85)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2, fontsize=7, framealpha=0.85)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
