@@ -27,7 +27,7 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -202,7 +202,6 @@ class LegEstimator:
         """Fit the ratio true/estimated cost over every solved leg (used for legs not solved yet)."""
         if self.legs is None or not self.legs.cache:
             return
-        from .physics.propulsion import hover_power
         from .routing import straight_leg_estimate
 
         s = self.scenario

@@ -77,6 +77,28 @@ class VehicleCommandError(EbtasError):
     exit_code = 4
 
 
+def compare_downloaded(name: str, identity, items: Sequence[MissionItemLike], theirs: list,
+                       skip_home: bool | None = None) -> list:
+    """Compare a downloaded mission with the uploaded ``items`` field by field; raise on any difference.
+
+    ``skip_home`` (default: for ArduPilot-typed vehicles, which overwrite item 0 with their real home) leaves
+    item 0 out of the comparison.  Shared by the pymavlink and the MAVSDK client.
+    """
+    ours = [WireItem.from_item(it) for it in items]
+    if len(theirs) != len(ours):
+        raise MissionUploadError(f"vehicle {name}: holds {len(theirs)} mission items, uploaded {len(ours)}")
+    if skip_home is None:
+        skip_home = identity is not None and identity.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    for a, b in zip(ours, theirs):
+        if skip_home and a.seq == 0:
+            continue
+        diff = a.differences(b)
+        if diff:
+            raise MissionUploadError(f"vehicle {name}: item {a.seq} ({result_name('MAV_CMD', a.command)}) "
+                                     f"differs after upload: {'; '.join(diff)}")
+    return theirs
+
+
 class VehicleLinkError(EbtasError):
     """No heartbeat from a vehicle, or a vehicle that stopped answering; names the vehicle and the address."""
 
@@ -469,20 +491,7 @@ class VehicleLink:
         ``skip_home`` (default: for ArduPilot-typed vehicles, which overwrite item 0 with their real home) leaves
         item 0 out of the comparison.
         """
-        ours = [WireItem.from_item(it) for it in items]
-        theirs = self.download_mission()
-        if len(theirs) != len(ours):
-            raise MissionUploadError(f"vehicle {self.name}: holds {len(theirs)} mission items, uploaded {len(ours)}")
-        if skip_home is None:
-            skip_home = self.identity is not None and self.identity.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        for a, b in zip(ours, theirs):
-            if skip_home and a.seq == 0:
-                continue
-            diff = a.differences(b)
-            if diff:
-                raise MissionUploadError(f"vehicle {self.name}: item {a.seq} ({result_name('MAV_CMD', a.command)}) "
-                                         f"differs after upload: {'; '.join(diff)}")
-        return theirs
+        return compare_downloaded(self.name, self.identity, items, self.download_mission(), skip_home)
 
     def clear_mission(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> None:
         ts, tc = self._target()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Sequence
 
-from .link import (MissionItemLike, MissionUploadError, VehicleCommandError, VehicleIdentity, VehicleLinkError,
+from .link import (MissionItemLike, compare_downloaded, MissionUploadError, VehicleCommandError, VehicleIdentity, VehicleLinkError,
                    WireItem, mavlink, result_name)
 from .telemetry import TlogRelay
 
@@ -181,20 +181,7 @@ class MavsdkVehicle:
 
     def verify_mission(self, items: Sequence[MissionItemLike], skip_home: bool | None = None) -> list[WireItem]:
         """Download and compare field by field (as :meth:`VehicleLink.verify_mission`)."""
-        ours = [WireItem.from_item(it) for it in items]
-        theirs = self.download_mission()
-        if len(theirs) != len(ours):
-            raise MissionUploadError(f"vehicle {self.name}: holds {len(theirs)} mission items, uploaded {len(ours)}")
-        if skip_home is None:
-            skip_home = self.identity is not None and self.identity.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        for a, b in zip(ours, theirs):
-            if skip_home and a.seq == 0:
-                continue
-            diff = a.differences(b)
-            if diff:
-                raise MissionUploadError(f"vehicle {self.name}: item {a.seq} ({result_name('MAV_CMD', a.command)}) "
-                                         f"differs after upload: {'; '.join(diff)}")
-        return theirs
+        return compare_downloaded(self.name, self.identity, items, self.download_mission(), skip_home)
 
     def start_mission(self) -> None:
         """Arm (MAVSDK Action) and start the mission (MAVSDK picks the mode commands for the autopilot type)."""

@@ -31,7 +31,7 @@ included, climb and landing excluded — the quantity the plan's ``time_s`` meas
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np

@@ -13,8 +13,6 @@ import io
 import json
 from pathlib import Path
 
-import numpy as np
-
 from .geodesy import horizontal_to_geodetic
 from .qgc_wpl import atomic_write_text
 from .timing import TimedPath

@@ -78,7 +78,7 @@ class _Progress:
             self.bar.close()
 
 
-def _plan(scenario, strategy: str, args) -> "FleetPlan":
+def _plan(scenario, strategy: str, args):
     from ..planner import PlannerOptions, plan_fleet
 
     progress = _Progress(strategy)

@@ -373,7 +373,7 @@ class _LegSolver:
 
     def schedule_step(self, it: _Iterate, d_lin: np.ndarray) -> tuple[str, _Iterate | None, float]:
         """Block (a) at path ``it.q``, slack linearised at durations ``d_lin``."""
-        u, n = self.u, self.n
+        u = self.u
         lengths = np.linalg.norm(np.diff(it.q, axis=0), axis=1)
         ls = lengths / u.length_m
         w_k = induced_slack(lengths, d_lin, self.params) / u.time_s

@@ -3,7 +3,6 @@ import json
 import math
 import subprocess
 import sys
-import tomllib
 
 import numpy as np
 import pytest
