@@ -10,17 +10,17 @@
 The paper says the two steps are iterated.  For the ``ebtas`` strategy the planner runs an **outer loop**
 (:func:`_outer_loop`):
 
-* the best-P1 EBTAS assignment as it is (so the loop never ends worse than plain EBTAS), and every distinct
-  EBTAS restart as a candidate; each is improved by moving single cruise points between UAVs
+* every distinct EBTAS restart is a candidate; each is improved by moving single cruise points between UAVs
   while that lowers P0 under a fast leg-cost estimate (straight flight at the fastest speed that still processes
   the leg's data, :func:`ebtas_mav.routing.straight_leg_estimate`), respecting ``c_max``;
-* the best few candidates by estimated P0 are planned for real (every leg optimised) and scored by their planned
-  P0;
+* the best candidates by estimated P0 (``candidates_planned``) are planned for real (every leg optimised) and
+  scored by their planned P0 — with them the best-P1 assignment as it is, whenever its estimate is within
+  ``plain_slack`` of theirs, so that the loop does not end worse than EBTAS without it;
 * from the best planned candidate, single-point moves are proposed again, now with the estimate calibrated by
   what the solved legs cost (legs already solved use their true cost); a move is kept only if the fully planned
   P0 improves; the loop stops when P0 stops improving or after ``max_rounds``.
 
-Legs are cached by ``(from, to)``: a leg is never solved twice in one planning run.
+Legs are cached by their full inputs (ends, data, hover): a leg is never solved twice in one planning run.
 """
 from __future__ import annotations
 
@@ -44,7 +44,8 @@ class PlannerOptions:
     """Knobs of :func:`plan_fleet` (the physics lives in ``SystemParams``)."""
 
     outer_loop: bool = True          #: run the assignment/trajectory outer loop (ebtas strategy only)
-    candidates_planned: int = 2      #: EBTAS candidates planned in full and scored by planned P0
+    candidates_planned: int = 2      #: best EBTAS candidates (by estimated P0) planned in full, scored by planned P0
+    plain_slack: float = 0.03        #: plan the plain best-P1 assignment too if its estimate is within this
     max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
     moves_per_round: int = 3         #: most promising single-point moves tried per round
     trajectory_options: object | None = None   #: passed to ``optimise_segment``
@@ -342,10 +343,15 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
         c = _Candidate(routes, f"restart {n}", _p0_of_routes(scenario, est, routes))
         candidates.append(c)
     candidates.sort(key=lambda c: c.estimated_p0)
-    # the plain best-P1 assignment is always planned too, so the loop can only improve on EBTAS without it
+    # the plain best-P1 assignment is planned too unless the estimate already puts it clearly behind (the
+    # estimate tracks the planned P0 to a few per cent with a consistent bias), so the loop does not end worse
+    # than EBTAS without it
     plain_routes = _order(scenario, assignments[0].groups)
     plain = _Candidate(plain_routes, "best P1, no moves", _p0_of_routes(scenario, est, plain_routes))
-    planned = [plain] + [c for c in candidates[:max(1, options.candidates_planned)] if c.routes != plain.routes]
+    shortlist = candidates[:max(1, options.candidates_planned)]
+    planned = [c for c in shortlist if c.routes != plain.routes]
+    if not planned or plain.estimated_p0 <= (1 + options.plain_slack) * min(c.estimated_p0 for c in planned):
+        planned.insert(0, plain)
     for c in planned:
         c.plans = _plan_routes(scenario, c.routes, legs)
         c.planned_p0 = _planned_p0(scenario, c.plans)
