@@ -120,3 +120,29 @@ def test_cli_plan_writes_outputs_and_keeps_them_on_bad_input(small, tmp_path, ca
     bad.write_text(scen.read_text().replace("q_mbit = ", "q_mbit = -", 1))
     assert main(["plan", str(bad), "--out", str(out)]) == 2
     assert (out / "plan.json").read_bytes() == before
+
+
+@pytest.mark.slow
+def test_cli_compare_and_sweep_q(small, tmp_path, capsys):
+    from ebtas_mav.scenario import save_scenario
+
+    scen = save_scenario(small, tmp_path / "s.toml")
+    out = tmp_path / "cmp"
+    assert main(["compare", str(scen), "--out", str(out), "--workers", "1"]) == 0
+    comp = json.loads((out / "comparison.json").read_text())
+    assert set(comp["strategies"]) == {"region", "shortest", "ebtas"}
+    for name, row in comp["strategies"].items():
+        plan = load_plan(out / f"plan-{name}.json")
+        assert row["total_energy_j"] == pytest.approx(sum(u.energy_j for u in plan.uavs))
+        assert row["avg_time_s"] == pytest.approx(np.mean([u.time_s for u in plan.uavs]))
+        assert [u["id"] for u in row["uavs"]] == [u.id for u in small.uavs]
+    assert "completion time (s)" in capsys.readouterr().out
+    sweep = tmp_path / "sq"
+    assert main(["sweep-q", str(scen), "--q-mbit", "0,300", "--out", str(sweep), "--workers", "1"]) == 0
+    rows = json.loads((sweep / "sweep-q.json").read_text())
+    for name, series in rows.items():
+        # more data per point can only cost more energy and time (Fig. 6)
+        assert series[1]["total_energy_j"] > series[0]["total_energy_j"], name
+        assert series[1]["avg_time_s"] >= series[0]["avg_time_s"], name
+    assert (sweep / "sweep-q.png").stat().st_size > 10000
+    assert main(["sweep-q", str(scen), "--q-mbit", "a,b", "--out", str(sweep)]) == 2
