@@ -16,9 +16,10 @@ The paper says the two steps are iterated.  For the ``ebtas`` strategy the plann
 * the best candidates by estimated P0 (``candidates_planned``) are planned for real (every leg optimised) and
   scored by their planned P0 — with them the best-P1 assignment as it is, whenever its estimate is within
   ``plain_slack`` of theirs, so that the loop does not end worse than EBTAS without it;
-* from the best planned candidate, single-point moves are proposed again, now with the estimate calibrated by
-  what the solved legs cost (legs already solved use their true cost); a move is kept only if the fully planned
-  P0 improves; the loop stops when P0 stops improving or after ``max_rounds``.
+* from the best planned candidate, the ``moves_per_round`` best single-point moves are proposed again, now with
+  the estimate calibrated by what the solved legs cost (legs already solved use their true cost); their legs are
+  solved in one batch, and the move with the lowest fully planned P0 is kept if it improves P0; the loop stops
+  when P0 stops improving or after ``max_rounds``.
 
 Legs are cached by their full inputs (ends, data, hover): a leg is never solved twice in one planning run.
 """
@@ -176,28 +177,68 @@ def uav_plan(scenario: Scenario, uav: Uav, route: Sequence[str], legs: LegSolver
 
 # --------------------------------------------------------------------------------------------- estimate
 class LegEstimator:
-    """Fast leg cost (energy, time) from a straight flight (``straight_leg_estimate``), memoised, optionally
-    replaced by the true cost of solved legs and calibrated by their ratio to the estimate."""
+    """Fast leg costs (energy [J], time [s]) as matrices over ``[start, cruise points..., end]`` of a UAV.
+
+    The base matrices come from one vectorised straight-flight estimate of every leg
+    (:func:`ebtas_mav.routing.estimate.estimate_straight_legs`, hover at the leg's first point included), computed
+    once per start/end pair.  With ``legs`` (a :class:`LegSolver`), :meth:`calibrate` scales them by the ratio of
+    true to estimated cost over every solved leg, and solved legs use their true cost.
+    """
 
     def __init__(self, scenario: Scenario, legs: LegSolver | None = None):
         self.scenario = scenario
         self.legs = legs
-        self.memo: dict[tuple, tuple[float, float]] = {}
+        self._base: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._current: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self.energy_ratio = 1.0
         self.time_ratio = 1.0
 
-    def _raw(self, uav: Uav, a: str, b: str) -> tuple[float, float]:
-        key = (uav.start_id, uav.end_id, uav.start, uav.end, a, b)
-        if key not in self.memo:
+    @staticmethod
+    def _key(uav: Uav) -> tuple:
+        return (uav.start_id, uav.end_id, tuple(uav.start), tuple(uav.end))
+
+    def index(self, uav: Uav) -> dict[str, int]:
+        """Matrix row of each route node of ``uav``."""
+        s = self.scenario
+        return {uav.start_id: 0, **{pid: i + 1 for i, pid in enumerate(s.point_ids)}, uav.end_id: s.n_points + 1}
+
+    def _base_matrices(self, uav: Uav) -> tuple[np.ndarray, np.ndarray]:
+        key = self._key(uav)
+        if key not in self._base:
             from .physics.propulsion import hover_power
-            from .routing import straight_leg_estimate
+            from .routing.estimate import estimate_straight_legs
 
             s = self.scenario
-            q = 0.0 if a == uav.start_id else s.point(a).q_bits
-            hover = 0.0 if a == uav.start_id else s.point(a).hover_s
-            est = straight_leg_estimate(s.node_xy(uav, a), s.node_xy(uav, b), q, s.gbs_xy, s.params)
-            self.memo[key] = (float(est.energy_j) + hover_power(s.params) * hover, float(est.time_s) + hover)
-        return self.memo[key]
+            xy = np.vstack([np.array(uav.start, float), s.point_xy, np.array(uav.end, float)])
+            q = np.concatenate([[0.0], s.q_bits, [0.0]])
+            hover = np.concatenate([[0.0], [p.hover_s for p in s.cruise_points], [0.0]])
+            legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], s.gbs_xy, s.params)
+            energy = np.asarray(legs.energy_j, float) + hover_power(s.params) * hover[:, None]
+            self._base[key] = (energy, np.asarray(legs.time_s, float) + hover[:, None])
+        return self._base[key]
+
+    def matrices(self, uav: Uav) -> tuple[np.ndarray, np.ndarray]:
+        """``(E, T)``: the estimated (calibrated, solved where known) cost of every leg ``i -> j`` of ``uav``."""
+        key = self._key(uav)
+        if key not in self._current:
+            e, t = self._base_matrices(uav)
+            e, t = e * self.energy_ratio, t * self.time_ratio
+            if self.legs is not None:
+                from .physics.propulsion import hover_power
+
+                e, t = e.copy(), t.copy()
+                idx = self.index(uav)
+                p_hover = hover_power(self.scenario.params)
+                for task, seg in self.legs.cache.items():
+                    if task.from_id not in idx or task.to_id not in idx:
+                        continue
+                    if task != self.legs.task(uav, task.from_id, task.to_id):  # another UAV's start or end
+                        continue
+                    i, j = idx[task.from_id], idx[task.to_id]
+                    e[i, j] = float(seg.energy_j) + p_hover * task.hover_s
+                    t[i, j] = float(np.sum(seg.durations)) + task.hover_s
+            self._current[key] = (e, t)
+        return self._current[key]
 
     def calibrate(self) -> None:
         """Fit the ratio true/estimated cost over every solved leg (used for legs not solved yet)."""
@@ -215,26 +256,14 @@ class LegEstimator:
             true_t += float(np.sum(seg.durations))
         if est_e > 0 and est_t > 0:
             self.energy_ratio, self.time_ratio = true_e / est_e, true_t / est_t
-
-    def leg(self, uav: Uav, a: str, b: str) -> tuple[float, float]:
-        if self.legs is not None:
-            seg = self.legs.solved(uav, a, b)
-            if seg is not None:
-                from .physics.propulsion import hover_power
-
-                hover = 0.0 if a == uav.start_id else self.scenario.point(a).hover_s
-                return (float(seg.energy_j) + hover_power(self.scenario.params) * hover,
-                        float(np.sum(seg.durations)) + hover)
-        e, t = self._raw(uav, a, b)
-        return e * self.energy_ratio, t * self.time_ratio
+        self._current.clear()
 
     def route(self, uav: Uav, route: Sequence[str]) -> tuple[float, float]:
-        e = t = 0.0
-        for a, b in zip(route[:-1], route[1:]):
-            de, dt = self.leg(uav, a, b)
-            e += de
-            t += dt
-        return e, t
+        """Estimated ``(E_i, T_i)`` of a route."""
+        e, t = self.matrices(uav)
+        idx = self.index(uav)
+        r = np.array([idx[n] for n in route])
+        return float(e[r[:-1], r[1:]].sum()), float(t[r[:-1], r[1:]].sum())
 
 
 def _p0_of_routes(scenario: Scenario, est: LegEstimator, routes: Mapping[str, Sequence[str]]) -> float:
@@ -248,39 +277,61 @@ def _order(scenario: Scenario, groups: Mapping[str, Sequence[str]]) -> dict[str,
     return {u.id: tuple(order_points(scenario, u, list(groups[u.id])).nodes) for u in scenario.uavs}
 
 
-def _best_insertion(scenario: Scenario, est: LegEstimator, uav: Uav, route: Sequence[str],
-                    point: str) -> tuple[str, ...]:
-    """Insert ``point`` where it raises the estimated (energy + time) of the route least."""
-    best, best_cost = None, np.inf
-    for i in range(1, len(route)):
-        cand = tuple(route[:i]) + (point,) + tuple(route[i:])
-        e, t = est.route(uav, cand)
-        cost = e + scenario.params.lambda_balance * t
-        if cost < best_cost:
-            best, best_cost = cand, cost
-    return best
-
-
 def _single_point_moves(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple[str, ...]],
                         limit: int | None = None) -> list[tuple[float, dict[str, tuple[str, ...]]]]:
-    """Every move of one cruise point from one UAV to another (removal + cheapest insertion, ``c_max``
-    respected), with its estimated P0, best first."""
-    base = _p0_of_routes(scenario, est, routes)
+    """Every move of one cruise point from one UAV to another that lowers the estimated P0, best first.
+
+    A move removes the point from its route and inserts it where it raises the destination's estimated
+    ``E + lambda T`` least; ``c_max`` is respected and every UAV keeps at least one point.  Vectorised over all
+    points of a source route and all insertion positions of a destination route, with P0 from per-route totals
+    (P0 = ``sum E + phi T + lambda |T - T_avg|``).
+    """
+    p = scenario.params
+    uids = list(routes)
+    uavs = {u: scenario.uav(u) for u in uids}
+    mats = {u: est.matrices(uavs[u]) for u in uids}
+    rows = {u: np.array([est.index(uavs[u])[n] for n in routes[u]]) for u in uids}
+    tot_e = np.array([mats[u][0][rows[u][:-1], rows[u][1:]].sum() for u in uids])
+    tot_t = np.array([mats[u][1][rows[u][:-1], rows[u][1:]].sum() for u in uids])
+
+    def p0(te: np.ndarray, tt: np.ndarray) -> np.ndarray:  # one row per candidate
+        balance = np.abs(tt - tt.mean(axis=1, keepdims=True))
+        return (te + p.phi_time_weight * tt + p.lambda_balance * balance).sum(axis=1)
+
+    base = p0(tot_e[None], tot_t[None])[0]
     moves = []
-    for src, r_src in routes.items():
+    for si, src in enumerate(uids):
+        r_src = rows[src]
         if len(r_src) <= 3:  # a UAV keeps at least one point
             continue
-        for point in r_src[1:-1]:
-            removed = tuple(x for x in r_src if x != point)
-            for dst, r_dst in routes.items():
-                if dst == src or len(r_dst) - 2 >= scenario.c_max:
-                    continue
-                inserted = _best_insertion(scenario, est, scenario.uav(dst), r_dst, point)
+        e_src, t_src = mats[src]
+        prev, pts, nxt = r_src[:-2], r_src[1:-1], r_src[2:]
+        for di, dst in enumerate(uids):
+            r_dst = rows[dst]
+            if dst == src or len(r_dst) - 2 >= scenario.c_max:
+                continue
+            e_dst, t_dst = mats[dst]
+            # the source's rows and the destination's differ only in start/end: map the moved points' rows
+            pts_dst = pts if mats[dst] is mats[src] else np.array(
+                [est.index(uavs[dst])[routes[src][j + 1]] for j in range(len(pts))])
+            x, y = r_dst[:-1], r_dst[1:]
+            ins_e = e_dst[x[:, None], pts_dst[None, :]] + e_dst[pts_dst[None, :], y[:, None]] - e_dst[x, y][:, None]
+            ins_t = t_dst[x[:, None], pts_dst[None, :]] + t_dst[pts_dst[None, :], y[:, None]] - t_dst[x, y][:, None]
+            best = np.argmin(ins_e + p.lambda_balance * ins_t, axis=0)     # cheapest position per point
+            cols = np.arange(len(pts))
+            te = np.repeat(tot_e[None], len(pts), axis=0)
+            tt = np.repeat(tot_t[None], len(pts), axis=0)
+            te[:, si] += e_src[prev, nxt] - e_src[prev, pts] - e_src[pts, nxt]
+            tt[:, si] += t_src[prev, nxt] - t_src[prev, pts] - t_src[pts, nxt]
+            te[:, di] += ins_e[best, cols]
+            tt[:, di] += ins_t[best, cols]
+            values = p0(te, tt)
+            for j in np.flatnonzero(values < base - 1e-9):
+                point = routes[src][j + 1]
                 new = dict(routes)
-                new[src], new[dst] = removed, inserted
-                p0 = _p0_of_routes(scenario, est, new)
-                if p0 < base - 1e-9:
-                    moves.append((p0, new))
+                new[src] = routes[src][:j + 1] + routes[src][j + 2:]
+                new[dst] = routes[dst][:best[j] + 1] + (point,) + routes[dst][best[j] + 1:]
+                moves.append((float(values[j]), new))
     moves.sort(key=lambda m: m[0])
     return moves[:limit] if limit else moves
 
@@ -364,21 +415,29 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
 
     for rnd in range(options.max_rounds):
         calibrated.calibrate()
-        improved = False
+        proposals = []
         for est_p0, new in _single_point_moves(scenario, calibrated, best.routes, limit=options.moves_per_round):
             for uid in new:
                 if new[uid] != best.routes[uid]:
                     new[uid] = tuple(order_points(scenario, scenario.uav(uid), list(new[uid][1:-1])).nodes)
+            proposals.append((est_p0, new))
+        if not proposals:
+            break
+        # the new legs of every proposal in one batch, so that all workers are busy
+        legs.solve(legs.task(u, a, b) for _, new in proposals for u in scenario.uavs
+                   for a, b in zip(new[u.id][:-1], new[u.id][1:]))
+        round_best = None
+        for est_p0, new in proposals:
             plans = _plan_routes(scenario, new, legs)
             p0 = _planned_p0(scenario, plans)
+            accepted = p0 < best.planned_p0 - 1e-6 and (round_best is None or p0 < round_best.planned_p0)
             log.append({"stage": f"round {rnd + 1}", "estimated_p0": est_p0, "planned_p0": p0,
-                        "accepted": p0 < best.planned_p0 - 1e-6})
-            if p0 < best.planned_p0 - 1e-6:
-                best = _Candidate(new, f"round {rnd + 1} move", est_p0, p0, plans)
-                improved = True
-                break
-        if not improved:
+                        "accepted": accepted})
+            if accepted:
+                round_best = _Candidate(new, f"round {rnd + 1} move", est_p0, p0, plans)
+        if round_best is None:
             break
+        best = round_best
     return best
 
 
