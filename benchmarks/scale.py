@@ -4,14 +4,14 @@
     python benchmarks/scale.py --sizes 20x2,200x10 --workers 2 --runs 3
     python benchmarks/scale.py --stages --sizes 40x4,100x6,200x10     # stage times of the planner, no legs
     python benchmarks/scale.py --profile 200x10                         # cProfile of one plan, top functions
-    python benchmarks/scale.py --sizes 200x10 --workers 2 --matrix-moves  # with the proposed move scan
+    python benchmarks/scale.py --sizes 200x10 --workers 2 --rate-memo     # with the proposed rate memo
 
 Each timed run is a fresh process (``--one``) planning a seeded random paper-like scenario (2 km map scaled
 so that the point density stays that of the paper, K = 40 on 2 km) with ``plan_fleet(strategy="ebtas")``, outer
 loop on.  Printed per size and worker count (median of ``--runs``): wall time, the planner's own split (leg
 solving vs everything else), legs solved (each once: the planner's leg cache is keyed by ends, positions and Q)
 against the legs of the final plan (the difference is what the outer loop's candidates cost), and the peak
-resident memory of the planning process and of its largest pool worker.  ``--matrix-moves`` measures the
+resident memory of the planning process and of its largest pool worker.  ``--rate-memo`` measures the
 proposed planner change below.
 
 ``--stages`` times the planner's stages before any leg is solved: EBTAS assignment with its restarts, the
@@ -54,114 +54,9 @@ def scenario(k: int, n: int, seed: int = 0):
 
 
 # --------------------------------------------------------------------------------------------- proposal
-# A measured PROPOSAL for ebtas_mav/planner.py (the lead's file; not applied there): leg-cost matrices and a
-# vectorised single-point move scan for the outer loop's estimated local search.  ``--matrix-moves`` installs it
-# in the timed process so its effect is measured end to end; tests of the planner are unaffected.
-class LegCostMatrix:
-    """The straight-leg estimate (``estimate_straight_legs``) of every leg a -> b over [start, points, end] of
-    one UAV class (same start and end), in one vectorised call; ``mats(uav) -> (E, T)`` [J], [s], hover
-    included as in ``planner.LegEstimator``."""
-
-    def __init__(self, scenario):
-        self.s = scenario
-        self.cache = {}
-
-    def index(self, uav):
-        return {uav.start_id: 0, **{pid: i + 1 for i, pid in enumerate(self.s.point_ids)},
-                uav.end_id: self.s.n_points + 1}
-
-    def mats(self, uav):
-        key = (uav.start, uav.end)
-        if key not in self.cache:
-            from ebtas_mav.physics.propulsion import hover_power
-            from ebtas_mav.routing.estimate import estimate_straight_legs
-
-            s = self.s
-            xy = np.vstack([np.array(uav.start, float), s.point_xy, np.array(uav.end, float)])
-            q = np.concatenate([[0.0], s.q_bits, [0.0]])
-            hover = np.concatenate([[0.0], [p.hover_s for p in s.cruise_points], [0.0]])
-            legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], s.gbs_xy, s.params)
-            e = np.asarray(legs.energy_j) + hover_power(s.params) * hover[:, None]
-            t = np.asarray(legs.time_s) + hover[:, None]
-            self.cache[key] = (e, t)
-        return self.cache[key]
-
-
-def matrix_single_point_moves(scenario, mat: LegCostMatrix, routes, limit=None):
-    """The moves of ``planner._single_point_moves`` (removal + cheapest insertion, ``c_max``, estimated P0, best
-    first), with the insertion deltas of all points x all positions of a destination route in one numpy
-    expression and the P0 of every candidate move from per-route totals (O(K N L) numpy work per scan instead
-    of O(K N L^2) scalar leg look-ups)."""
-    p = scenario.params
-    uids = list(routes)
-    uav = {u: scenario.uav(u) for u in uids}
-    idx = {u: mat.index(uav[u]) for u in uids}
-    r = {u: np.array([idx[u][n] for n in routes[u]]) for u in uids}
-    E = {u: mat.mats(uav[u])[0] for u in uids}
-    T = {u: mat.mats(uav[u])[1] for u in uids}
-    tot_e = np.array([E[u][r[u][:-1], r[u][1:]].sum() for u in uids])
-    tot_t = np.array([T[u][r[u][:-1], r[u][1:]].sum() for u in uids])
-
-    def p0(te, tt):  # rows = candidate moves
-        return (te + p.phi_time_weight * tt + p.lambda_balance * np.abs(tt - tt.mean(axis=1, keepdims=True))).sum(1)
-
-    base = p0(tot_e[None], tot_t[None])[0]
-    moves = []
-    for si, src in enumerate(uids):
-        rs = r[src]
-        if len(rs) <= 3:
-            continue
-        prev, pts, nxt = rs[:-2], rs[1:-1], rs[2:]
-        rem_e = E[src][prev, nxt] - E[src][prev, pts] - E[src][pts, nxt]
-        rem_t = T[src][prev, nxt] - T[src][prev, pts] - T[src][pts, nxt]
-        for di, dst in enumerate(uids):
-            rd = r[dst]
-            if dst == src or len(rd) - 2 >= scenario.c_max:
-                continue
-            x, y = rd[:-1], rd[1:]
-            Ed, Td = E[dst], T[dst]
-            ins_e = Ed[x[:, None], pts[None, :]] + Ed[pts[None, :], y[:, None]] - Ed[x, y][:, None]   # (L, P)
-            ins_t = Td[x[:, None], pts[None, :]] + Td[pts[None, :], y[:, None]] - Td[x, y][:, None]
-            cost = (tot_e[di] + ins_e) + p.lambda_balance * (tot_t[di] + ins_t)
-            best = np.argmin(cost, axis=0)                     # first minimum, as the scalar loop
-            cols = np.arange(len(pts))
-            te = np.repeat(tot_e[None], len(pts), axis=0)
-            tt = np.repeat(tot_t[None], len(pts), axis=0)
-            te[:, si] += rem_e
-            tt[:, si] += rem_t
-            te[:, di] += ins_e[best, cols]
-            tt[:, di] += ins_t[best, cols]
-            vals = p0(te, tt)
-            for j in np.flatnonzero(vals < base - 1e-9):
-                point = routes[src][j + 1]
-                new = dict(routes)
-                new[src] = routes[src][:j + 1] + routes[src][j + 2:]
-                new[dst] = routes[dst][:best[j] + 1] + (point,) + routes[dst][best[j] + 1:]
-                moves.append((float(vals[j]), new))
-    moves.sort(key=lambda m: m[0])
-    return moves[:limit] if limit else moves
-
-
-def install_matrix_moves():
-    """Route the planner's *estimated* move scans (the outer loop's local search) through the matrices; the
-    calibrated scans (solved legs) keep the planner's own code.  Benchmark only: a measured proposal."""
-    from ebtas_mav import planner
-
-    original = planner._single_point_moves
-    mats = {}
-
-    def patched(scenario, est, routes, limit=None):
-        if est.legs is not None:  # calibrated estimator (solved legs): keep the original path
-            return original(scenario, est, routes, limit)
-        key = id(scenario)
-        if key not in mats:
-            mats[key] = LegCostMatrix(scenario)
-        return matrix_single_point_moves(scenario, mats[key], routes, limit)
-
-    planner._single_point_moves = patched
-    return original
-
-
+# A measured PROPOSAL for the planner (not applied there): memoise the straight-line processing rate of each leg
+# for the visit-order weights.  (The leg-cost matrices and vectorised move scan proposed here earlier are now in
+# ebtas_mav/planner.py.)
 def install_rate_memo():
     """Memoise ``mean_processing_rate`` per leg (exact: same values) for the visit-order weights
     (``routing.weights.hybrid_weights``), which the outer loop recomputes for every re-ordered group."""
@@ -186,12 +81,10 @@ def install_rate_memo():
     return original
 
 
-def run_one(k: int, n: int, workers: int, seed: int, matrix_moves: bool = False, rate_memo: bool = False) -> dict:
+def run_one(k: int, n: int, workers: int, seed: int, rate_memo: bool = False) -> dict:
     """Plan in this process and return the figures (called in a fresh process by :func:`measure`)."""
     from ebtas_mav.planner import plan_fleet
 
-    if matrix_moves:
-        install_matrix_moves()
     if rate_memo:
         install_rate_memo()
     sc = scenario(k, n, seed)
@@ -205,12 +98,10 @@ def run_one(k: int, n: int, workers: int, seed: int, matrix_moves: bool = False,
             "rss_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
 
 
-def measure(k: int, n: int, workers: int, seed: int, matrix_moves: bool, rate_memo: bool,
+def measure(k: int, n: int, workers: int, seed: int, rate_memo: bool,
             timeout_s: float) -> dict | None:
     """One fresh-process run; ``None`` if it did not finish within ``timeout_s``."""
     cmd = [sys.executable, __file__, "--one", f"{k}x{n}", "--workers", str(workers), "--seed", str(seed)]
-    if matrix_moves:
-        cmd.append("--matrix-moves")
     if rate_memo:
         cmd.append("--rate-memo")
     try:
@@ -220,12 +111,11 @@ def measure(k: int, n: int, workers: int, seed: int, matrix_moves: bool, rate_me
     return json.loads(out.strip().splitlines()[-1])
 
 
-def stage_times(k: int, n: int, seed: int = 0, matrix_moves: bool = False, rate_memo: bool = False) -> dict:
+def stage_times(k: int, n: int, seed: int = 0, rate_memo: bool = False) -> dict:
     """Seconds spent in each pre-solve stage of the outer loop (planner internals, no leg solved)."""
     from ebtas_mav import planner
     from ebtas_mav.assignment import get_strategy
 
-    original = install_matrix_moves() if matrix_moves else None
     if rate_memo:
         install_rate_memo()
     sc = scenario(k, n, seed)
@@ -250,11 +140,9 @@ def stage_times(k: int, n: int, seed: int = 0, matrix_moves: bool = False, rate_
         planner._local_search(sc, est, r)
         t_first = t_first or time.perf_counter() - s
     t3 = time.perf_counter()
-    if original is not None:
-        planner._single_point_moves = original
     return {"K": k, "N": n, "restarts": len(assignments), "assign_s": t1 - t0, "order_s": t2 - t1,
             "local_search_s": t3 - t2, "first_local_search_s": t_first, "route_estimates": calls["route"],
-            "memo_legs": len(est.memo)}
+            "estimated_leg_matrices": len(est._base)}
 
 
 def profile(k: int, n: int, workers: int, top: int) -> None:
@@ -290,8 +178,6 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--stages", action="store_true", help="time the pre-solve stages of the planner instead")
     ap.add_argument("--profile", metavar="KxN", default=None, help="cProfile one plan (2 workers) and print the top")
-    ap.add_argument("--matrix-moves", action="store_true",
-                    help="install the proposed leg-cost matrices + vectorised move scan (see the proposal section)")
     ap.add_argument("--rate-memo", action="store_true",
                     help="install the proposed per-leg memo of the visit-order weights' processing rates")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per timed run before it is reported as "
@@ -301,7 +187,7 @@ def main() -> None:
 
     if args.one is not None:
         k, n = parse_sizes(args.one)[0]
-        print(json.dumps(run_one(k, n, int(args.workers), args.seed, args.matrix_moves, args.rate_memo)))
+        print(json.dumps(run_one(k, n, int(args.workers), args.seed, args.rate_memo)))
         return
     if args.profile is not None:
         k, n = parse_sizes(args.profile)[0]
@@ -313,11 +199,11 @@ def main() -> None:
     if args.stages:
         rows = []
         for k, n in sizes:
-            s = stage_times(k, n, args.seed, args.matrix_moves, args.rate_memo)
+            s = stage_times(k, n, args.seed, args.rate_memo)
             rows.append([s["K"], s["N"], s["restarts"], s["assign_s"], s["order_s"], s["local_search_s"],
-                         s["first_local_search_s"], s["route_estimates"], s["memo_legs"]])
+                         s["first_local_search_s"], s["route_estimates"], s["estimated_leg_matrices"]])
             print_table(["K", "N", "restarts", "assign_s", "order_s", "local_search_s", "first_ls_s",
-                         "route_estimates", "memo_legs"], rows)
+                         "route_estimates", "leg_matrices"], rows)
             print(flush=True)
         return
     workers = [int(w) for w in args.workers.split(",")]
@@ -326,7 +212,7 @@ def main() -> None:
     rows = []
     for k, n in sizes:
         for w in workers:
-            runs = [measure(k, n, w, args.seed, args.matrix_moves, args.rate_memo, args.timeout) for _ in range(args.runs)]
+            runs = [measure(k, n, w, args.seed, args.rate_memo, args.timeout) for _ in range(args.runs)]
             if any(r is None for r in runs):
                 rows.append([k, n, round(map_side_m(k)), w, len(runs), f"> {args.timeout:.0f}", "", "", "", "", "",
                              ""])
