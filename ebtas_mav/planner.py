@@ -46,7 +46,10 @@ class PlannerOptions:
 
     outer_loop: bool = True          #: run the assignment/trajectory outer loop (ebtas strategy only)
     candidates_planned: int = 2      #: best EBTAS candidates (by estimated P0) planned in full, scored by planned P0
-    plain_slack: float = 0.03        #: plan the plain best-P1 assignment too if its estimate is within this
+    #: plan the plain best-P1 assignment too when its estimated P0 is within this fraction of the best candidate's
+    #: (default: always — its solved legs also calibrate the estimate the refinement rounds use; on the 4-UAV
+    #: paper scenario 0.03 skipped it and ended 0.9 % higher in P0)
+    plain_slack: float = float("inf")
     max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
     moves_per_round: int = 3         #: most promising single-point moves tried per round
     trajectory_options: object | None = None   #: passed to ``optimise_segment``
