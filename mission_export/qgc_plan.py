@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
-from .errors import MissionFileError
+from .errors import MissionFileError, read_mission_text
 from .items import FRAME_GLOBAL, KNOWN_FRAMES, NAV_WAYPOINT, MissionItem, is_known_command
 from .qgc_wpl import atomic_write_text
 
@@ -226,14 +226,7 @@ def parse_plan_document(text: str, source: str = "<plan>") -> PlanDocument:
 
 def read_plan_document(path: str | Path) -> PlanDocument:
     """Read a ``.plan`` file with its fence and rally points."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissionFileError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc}") from None
-    return parse_plan_document(text, str(path))
+    return parse_plan_document(read_mission_text(path), str(path))
 
 
 def read_plan_file(path: str | Path) -> list[MissionItem]:

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import MissionFileError
+from .errors import MissionFileError, read_mission_text
 from .items import KNOWN_FRAMES, MissionItem, is_known_command
 
 HEADER = "QGC WPL 110"
@@ -121,11 +121,4 @@ def parse_waypoints(text: str, source: str = "<waypoints>") -> list[MissionItem]
 
 def read_waypoints(path: str | Path) -> list[MissionItem]:
     """Read a QGC WPL 100/110 file; errors are :class:`MissionFileError` with the line number."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissionFileError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc}") from None
-    return parse_waypoints(text, str(path))
+    return parse_waypoints(read_mission_text(path), str(path))
