@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -29,7 +27,7 @@ sys.path.insert(0, str(ROOT / "tests" / "sitl_mock"))
 import pymap3d  # noqa: E402
 
 from ebtas_mav.scenario import load_scenario  # noqa: E402
-from gcs import Gcs, M, item  # noqa: E402  (the tests' independent pymavlink client)
+from gcs import Gcs, M, free_port_block, item  # noqa: E402  (the tests' independent pymavlink client)
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
 
 SCENARIO = ROOT / "examples" / "paper-4uav-fig11.toml"
@@ -39,24 +37,6 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 def process_cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS   # utime + stime
-
-
-def free_port_block(n: int) -> int:
-    for _ in range(100):
-        base = random.randint(20000, 60000)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free block of UDP ports")
 
 
 def patrol_mission(sc, uav_index: int) -> list[dict]:

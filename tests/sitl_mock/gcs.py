@@ -3,6 +3,8 @@ independent of the vehicle's code (it shares no module with sitl_mock)."""
 from __future__ import annotations
 
 import os
+import random
+import socket
 import time
 
 os.environ["MAVLINK20"] = "1"
@@ -123,3 +125,22 @@ class Gcs:
 
 def item(command: int, x: int = 0, y: int = 0, z: float = 0.0, frame: int = 6, **params) -> dict:
     return {"command": command, "frame": frame, "x": x, "y": y, "z": z, **params}
+
+
+def free_port_block(n: int) -> int:
+    """A base port with ``n`` consecutive free UDP ports on 127.0.0.1 (for vehicles started as processes)."""
+    for _ in range(100):
+        base = random.randint(20000, 60000)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free block of UDP ports")

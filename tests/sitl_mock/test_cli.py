@@ -1,8 +1,6 @@
 """``ebtas mock`` as a user runs it: a subprocess, one line per vehicle, Ctrl-C ends it cleanly."""
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -11,27 +9,9 @@ from pathlib import Path
 import pymap3d
 
 from ebtas_mav.scenario import load_scenario
-from gcs import Gcs
+from gcs import Gcs, free_port_block
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def free_port_block(n):
-    for _ in range(50):
-        base = random.randint(20000, 60000)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port block")
 
 
 def start(args):
