@@ -4,15 +4,13 @@
     python benchmarks/scale.py --sizes 20x2,200x10 --workers 2 --runs 3
     python benchmarks/scale.py --stages --sizes 40x4,100x6,200x10     # stage times of the planner, no legs
     python benchmarks/scale.py --profile 200x10                         # cProfile of one plan, top functions
-    python benchmarks/scale.py --sizes 200x10 --workers 2 --rate-memo     # with the proposed rate memo
 
 Each timed run is a fresh process (``--one``) planning a seeded random paper-like scenario (2 km map scaled
 so that the point density stays that of the paper, K = 40 on 2 km) with ``plan_fleet(strategy="ebtas")``, outer
 loop on.  Printed per size and worker count (median of ``--runs``): wall time, the planner's own split (leg
 solving vs everything else), legs solved (each once: the planner's leg cache is keyed by ends, positions and Q)
 against the legs of the final plan (the difference is what the outer loop's candidates cost), and the peak
-resident memory of the planning process and of its largest pool worker.  ``--rate-memo`` measures the
-proposed planner change below.
+resident memory of the planning process and of its largest pool worker.
 
 ``--stages`` times the planner's stages before any leg is solved: EBTAS assignment with its restarts, the
 visit order of each group, and the estimated single-point local search the outer loop runs on each candidate
@@ -30,7 +28,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -53,40 +50,10 @@ def scenario(k: int, n: int, seed: int = 0):
 
 
 
-# --------------------------------------------------------------------------------------------- proposal
-# A measured PROPOSAL for the planner (not applied there): memoise the straight-line processing rate of each leg
-# for the visit-order weights.  (The leg-cost matrices and vectorised move scan proposed here earlier are now in
-# ebtas_mav/planner.py.)
-def install_rate_memo():
-    """Memoise ``mean_processing_rate`` per leg (exact: same values) for the visit-order weights
-    (``routing.weights.hybrid_weights``), which the outer loop recomputes for every re-ordered group."""
-    from ebtas_mav.routing import estimate, weights
-
-    original = estimate.mean_processing_rate
-    memo: dict[tuple, float] = {}
-
-    def memoised(a_xy, b_xy, gbs_xy, params=estimate.DEFAULT_PARAMS, spacing_m=None):
-        a, b = np.broadcast_arrays(np.asarray(a_xy, float), np.asarray(b_xy, float))
-        shape = a.shape[:-1]
-        a, b = a.reshape(-1, 2), b.reshape(-1, 2)
-        prefix = (np.asarray(gbs_xy, float).tobytes(), params, spacing_m)
-        keys = [prefix + (ax, ay, bx, by) for (ax, ay), (bx, by) in zip(a.tolist(), b.tolist())]
-        missing = [i for i, k in enumerate(keys) if k not in memo]
-        if missing:
-            values = original(a[missing], b[missing], gbs_xy, params, spacing_m)
-            memo.update(zip((keys[i] for i in missing), values.tolist()))
-        return np.array([memo[k] for k in keys]).reshape(shape)
-
-    weights.mean_processing_rate = memoised
-    return original
-
-
-def run_one(k: int, n: int, workers: int, seed: int, rate_memo: bool = False) -> dict:
+def run_one(k: int, n: int, workers: int, seed: int) -> dict:
     """Plan in this process and return the figures (called in a fresh process by :func:`measure`)."""
     from ebtas_mav.planner import plan_fleet
 
-    if rate_memo:
-        install_rate_memo()
     sc = scenario(k, n, seed)
     started = time.perf_counter()
     plan = plan_fleet(sc, "ebtas", seed=seed, workers=workers)
@@ -98,12 +65,10 @@ def run_one(k: int, n: int, workers: int, seed: int, rate_memo: bool = False) ->
             "rss_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
 
 
-def measure(k: int, n: int, workers: int, seed: int, rate_memo: bool,
+def measure(k: int, n: int, workers: int, seed: int,
             timeout_s: float) -> dict | None:
     """One fresh-process run; ``None`` if it did not finish within ``timeout_s``."""
     cmd = [sys.executable, __file__, "--one", f"{k}x{n}", "--workers", str(workers), "--seed", str(seed)]
-    if rate_memo:
-        cmd.append("--rate-memo")
     try:
         out = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=timeout_s).stdout
     except subprocess.TimeoutExpired:
@@ -111,21 +76,19 @@ def measure(k: int, n: int, workers: int, seed: int, rate_memo: bool,
     return json.loads(out.strip().splitlines()[-1])
 
 
-def stage_times(k: int, n: int, seed: int = 0, rate_memo: bool = False) -> dict:
+def stage_times(k: int, n: int, seed: int = 0) -> dict:
     """Seconds spent in each pre-solve stage of the outer loop (planner internals, no leg solved)."""
     from ebtas_mav import planner
     from ebtas_mav.assignment import get_strategy
 
-    if rate_memo:
-        install_rate_memo()
     sc = scenario(k, n, seed)
     strategy = get_strategy("ebtas", seed=seed)
     t0 = time.perf_counter()
     assignments = strategy.assign_all(sc)
     t1 = time.perf_counter()
-    routes = [planner._order(sc, a.groups) for a in assignments]
-    t2 = time.perf_counter()
     est = planner.LegEstimator(sc, None)
+    routes = [planner._order(sc, a.groups, est) for a in assignments]   # includes the leg matrices
+    t2 = time.perf_counter()
     calls = {"route": 0}
     original = est.route
 
@@ -178,8 +141,6 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--stages", action="store_true", help="time the pre-solve stages of the planner instead")
     ap.add_argument("--profile", metavar="KxN", default=None, help="cProfile one plan (2 workers) and print the top")
-    ap.add_argument("--rate-memo", action="store_true",
-                    help="install the proposed per-leg memo of the visit-order weights' processing rates")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per timed run before it is reported as "
                                                                  "not finished (default 900)")
     ap.add_argument("--one", metavar="KxN", default=None, help=argparse.SUPPRESS)
@@ -187,7 +148,7 @@ def main() -> None:
 
     if args.one is not None:
         k, n = parse_sizes(args.one)[0]
-        print(json.dumps(run_one(k, n, int(args.workers), args.seed, args.rate_memo)))
+        print(json.dumps(run_one(k, n, int(args.workers), args.seed)))
         return
     if args.profile is not None:
         k, n = parse_sizes(args.profile)[0]
@@ -199,7 +160,7 @@ def main() -> None:
     if args.stages:
         rows = []
         for k, n in sizes:
-            s = stage_times(k, n, args.seed, args.rate_memo)
+            s = stage_times(k, n, args.seed)
             rows.append([s["K"], s["N"], s["restarts"], s["assign_s"], s["order_s"], s["local_search_s"],
                          s["first_local_search_s"], s["route_estimates"], s["estimated_leg_matrices"]])
             print_table(["K", "N", "restarts", "assign_s", "order_s", "local_search_s", "first_ls_s",
@@ -212,7 +173,7 @@ def main() -> None:
     rows = []
     for k, n in sizes:
         for w in workers:
-            runs = [measure(k, n, w, args.seed, args.rate_memo, args.timeout) for _ in range(args.runs)]
+            runs = [measure(k, n, w, args.seed, args.timeout) for _ in range(args.runs)]
             if any(r is None for r in runs):
                 rows.append([k, n, round(map_side_m(k)), w, len(runs), f"> {args.timeout:.0f}", "", "", "", "", "",
                              ""])

@@ -192,9 +192,17 @@ class LegEstimator:
         self.scenario = scenario
         self.legs = legs
         self._base: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._straight_time: dict[tuple, np.ndarray] = {}
+        self._index: dict[tuple, dict[str, int]] = {}
         self._current: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self.energy_ratio = 1.0
         self.time_ratio = 1.0
+
+    def with_solved_legs(self, legs: LegSolver) -> "LegEstimator":
+        """An estimator over the same base matrices (not recomputed) that calibrates to and uses ``legs``."""
+        other = LegEstimator(self.scenario, legs)
+        other._base, other._straight_time, other._index = self._base, self._straight_time, self._index
+        return other
 
     @staticmethod
     def _key(uav: Uav) -> tuple:
@@ -202,8 +210,12 @@ class LegEstimator:
 
     def index(self, uav: Uav) -> dict[str, int]:
         """Matrix row of each route node of ``uav``."""
-        s = self.scenario
-        return {uav.start_id: 0, **{pid: i + 1 for i, pid in enumerate(s.point_ids)}, uav.end_id: s.n_points + 1}
+        key = self._key(uav)
+        if key not in self._index:
+            s = self.scenario
+            self._index[key] = {uav.start_id: 0, **{pid: i + 1 for i, pid in enumerate(s.point_ids)},
+                                uav.end_id: s.n_points + 1}
+        return self._index[key]
 
     def _base_matrices(self, uav: Uav) -> tuple[np.ndarray, np.ndarray]:
         key = self._key(uav)
@@ -218,7 +230,31 @@ class LegEstimator:
             legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], s.gbs_xy, s.params)
             energy = np.asarray(legs.energy_j, float) + hover_power(s.params) * hover[:, None]
             self._base[key] = (energy, np.asarray(legs.time_s, float) + hover[:, None])
+            self._straight_time[key] = np.asarray(legs.time_s, float)
         return self._base[key]
+
+    def route_weights(self, uav: Uav, point_ids: Sequence[str]) -> np.ndarray:
+        """The visit-order weights ``W`` over ``(start, point_ids..., end)`` from the base matrices: ``W =
+        P(v_ref) max(L / v_ref, Q / rbar)`` is the reference power times the straight-leg time
+        (:mod:`ebtas_mav.routing.weights`), so the matrix is a sub-matrix here, not a new integration."""
+        from .physics.propulsion import propulsion_power, reference_speed
+
+        self._base_matrices(uav)
+        idx = self.index(uav)
+        rows = np.array([0] + [idx[pid] for pid in point_ids] + [self.scenario.n_points + 1])
+        p = self.scenario.params
+        w = float(propulsion_power(reference_speed(p), p)) * self._straight_time[self._key(uav)][np.ix_(rows, rows)]
+        np.fill_diagonal(w, np.inf)
+        w[:, 0] = np.inf
+        w[-1, :] = np.inf
+        return w
+
+    def order(self, uav: Uav, point_ids: Sequence[str]) -> tuple[str, ...]:
+        """The visit order (P2) of ``point_ids`` for ``uav``, as route nodes, with :meth:`route_weights`."""
+        from .routing import order_points
+
+        ids = list(point_ids)
+        return tuple(order_points(self.scenario, uav, ids, weights=self.route_weights(uav, ids)).nodes)
 
     def matrices(self, uav: Uav) -> tuple[np.ndarray, np.ndarray]:
         """``(E, T)``: the estimated (calibrated, solved where known) cost of every leg ``i -> j`` of ``uav``."""
@@ -274,9 +310,13 @@ def _p0_of_routes(scenario: Scenario, est: LegEstimator, routes: Mapping[str, Se
     return p0_objective([c[1] for c in costs], [c[0] for c in costs], scenario.params)
 
 
-def _order(scenario: Scenario, groups: Mapping[str, Sequence[str]]) -> dict[str, tuple[str, ...]]:
+def _order(scenario: Scenario, groups: Mapping[str, Sequence[str]],
+           est: LegEstimator | None = None) -> dict[str, tuple[str, ...]]:
+    """Every UAV's visit order (P2); with ``est``, the weights come from its leg matrices."""
     from .routing import order_points
 
+    if est is not None:
+        return {u.id: est.order(u, groups[u.id]) for u in scenario.uavs}
     return {u.id: tuple(order_points(scenario, u, list(groups[u.id])).nodes) for u in scenario.uavs}
 
 
@@ -342,8 +382,6 @@ def _single_point_moves(scenario: Scenario, est: LegEstimator, routes: dict[str,
 def _local_search(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple[str, ...]],
                   max_moves: int = 200) -> dict[str, tuple[str, ...]]:
     """Greedy descent on the estimated P0 by single-point moves, re-ordering the two changed routes."""
-    from .routing import order_points
-
     current = dict(routes)
     current_p0 = _p0_of_routes(scenario, est, current)
     for _ in range(max_moves):
@@ -353,7 +391,7 @@ def _local_search(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple
         _, new = moves[0]
         for uid in new:
             if new[uid] != current[uid]:
-                new[uid] = tuple(order_points(scenario, scenario.uav(uid), list(new[uid][1:-1])).nodes)
+                new[uid] = est.order(scenario.uav(uid), new[uid][1:-1])
         p0 = _p0_of_routes(scenario, est, new)
         if p0 >= current_p0 - 1e-9:
             break
@@ -389,7 +427,7 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
     candidates = []
     seen = set()
     for n, a in enumerate(assignments):
-        routes = _local_search(scenario, est, _order(scenario, a.groups))
+        routes = _local_search(scenario, est, _order(scenario, a.groups, est))
         key = tuple(sorted(tuple(sorted(r[1:-1])) for r in routes.values()))
         if key in seen:
             continue
@@ -400,7 +438,7 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
     # the plain best-P1 assignment is planned too unless the estimate already puts it clearly behind (the
     # estimate tracks the planned P0 to a few per cent with a consistent bias), so the loop does not end worse
     # than EBTAS without it
-    plain_routes = _order(scenario, assignments[0].groups)
+    plain_routes = _order(scenario, assignments[0].groups, est)
     plain = _Candidate(plain_routes, "best P1, no moves", _p0_of_routes(scenario, est, plain_routes))
     shortlist = candidates[:max(1, options.candidates_planned)]
     planned = [c for c in shortlist if c.routes != plain.routes]
@@ -413,16 +451,14 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
                     "planned_p0": c.planned_p0})
     best = min(planned, key=lambda c: c.planned_p0)
 
-    calibrated = LegEstimator(scenario, legs)
-    from .routing import order_points
-
+    calibrated = est.with_solved_legs(legs)
     for rnd in range(options.max_rounds):
         calibrated.calibrate()
         proposals = []
         for est_p0, new in _single_point_moves(scenario, calibrated, best.routes, limit=options.moves_per_round):
             for uid in new:
                 if new[uid] != best.routes[uid]:
-                    new[uid] = tuple(order_points(scenario, scenario.uav(uid), list(new[uid][1:-1])).nodes)
+                    new[uid] = calibrated.order(scenario.uav(uid), new[uid][1:-1])
             proposals.append((est_p0, new))
         if not proposals:
             break

@@ -45,8 +45,13 @@ def _resolve_uav(scenario, uav):
     return scenario.uav(uav) if isinstance(uav, str) else uav
 
 
-def route_weights(scenario, uav, point_ids: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Node positions (start, points..., end) and the weight matrix ``W`` of :func:`hybrid_weights` for them."""
+def route_weights(scenario, uav, point_ids: Sequence[str],
+                  weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Node positions (start, points..., end) and the weight matrix ``W`` of :func:`hybrid_weights` for them.
+
+    ``weights``, if given, is that matrix already computed (the planner takes it from its leg matrices,
+    :meth:`ebtas_mav.planner.LegEstimator.route_weights`); only its shape is checked.
+    """
     uav = _resolve_uav(scenario, uav)
     ids = list(point_ids)
     seen: set[str] = set()
@@ -57,20 +62,27 @@ def route_weights(scenario, uav, point_ids: Sequence[str]) -> tuple[np.ndarray, 
     idx = [scenario.point_index(pid) for pid in ids]
     xy = np.vstack([np.asarray(uav.start, dtype=float)[None, :], scenario.point_xy[idx].reshape(-1, 2),
                     np.asarray(uav.end, dtype=float)[None, :]])
+    if weights is not None:
+        if np.shape(weights) != (len(xy), len(xy)):
+            raise ValueError(f"weights has shape {np.shape(weights)} for {len(xy)} route nodes")
+        return xy, np.asarray(weights, dtype=float)
     q = np.concatenate([[0.0], scenario.q_bits[idx], [0.0]])
     return xy, hybrid_weights(xy, q, scenario.gbs_xy, scenario.params, start=0, end=len(xy) - 1)
 
 
-def order_points(scenario, uav, point_ids: Sequence[str], method: str = "auto") -> Route:
+def order_points(scenario, uav, point_ids: Sequence[str], method: str = "auto",
+                 weights: np.ndarray | None = None) -> Route:
     """Order ``point_ids`` for ``uav`` (a :class:`~ebtas_mav.scenario.Uav` or its id) by problem P2.
 
     Exact (Held–Karp) up to :data:`~ebtas_mav.routing.tsp.EXACT_MAX_INNER` points, LKH-3 + Or-opt/2-opt beyond
-    (``method`` as in :func:`solve_open_path`).  Raises :class:`~ebtas_mav.errors.AssignmentError` for a point
-    listed twice and :class:`~ebtas_mav.errors.ScenarioError` for an unknown point id.
+    (``method`` as in :func:`solve_open_path`).  ``weights`` is the ``W`` matrix over (start, points..., end)
+    when the caller already has it (see :func:`route_weights`).  Raises
+    :class:`~ebtas_mav.errors.AssignmentError` for a point listed twice and
+    :class:`~ebtas_mav.errors.ScenarioError` for an unknown point id.
     """
     uav = _resolve_uav(scenario, uav)
     ids = list(point_ids)
-    xy, weights = route_weights(scenario, uav, ids)
+    xy, weights = route_weights(scenario, uav, ids, weights)
     order = solve_open_path(weights, 0, len(xy) - 1, method=method)
     names = [uav.start_id] + ids + [uav.end_id]
     lengths = pairwise_lengths(xy)

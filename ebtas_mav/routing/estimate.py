@@ -46,6 +46,8 @@ from ..physics.propulsion import propulsion_power, reference_speed
 MAX_SAMPLES_PER_LEG = 1024
 #: Bound on the number of (sample x GBS) rate evaluations held in memory at once.
 _CHUNK_ELEMENTS = 2_000_000
+#: Line samples integrated at once (bounds the memory of the leg matrices: ~10 arrays of this many floats).
+_SAMPLES_PER_CHUNK = 500_000
 
 
 class LegEstimate(NamedTuple):
@@ -103,25 +105,44 @@ def _rate_falls_with_distance(params: SystemParams) -> bool:
     return params.chi2 >= 0 and params.chi4 >= 0
 
 
+class _NearestGbs:
+    """Distance from any position to its nearest GBS: a k-d tree over the GBSs (``scipy.spatial.cKDTree``), built
+    once per GBS set.  Exact (the same minimum as the brute-force distance to every GBS) at ``O(log G)`` a
+    query instead of ``O(G)``: at K = 500 the planner's leg matrices query some 50 million line samples."""
+
+    _trees: dict[bytes, object] = {}
+
+    @classmethod
+    def distance(cls, pts: np.ndarray, gbs_xy: np.ndarray) -> np.ndarray:
+        from scipy.spatial import cKDTree
+
+        key = gbs_xy.tobytes()
+        tree = cls._trees.get(key)
+        if tree is None:
+            if len(cls._trees) > 16:     # scenarios come and go in one process (sweeps, tests)
+                cls._trees.clear()
+            tree = cls._trees[key] = cKDTree(gbs_xy)
+        return tree.query(pts.reshape(-1, 2))[0].reshape(pts.shape[:-1])
+
+
 def _offload_rates(a: np.ndarray, b: np.ndarray, n: int, gbs_xy: np.ndarray,
                    params: SystemParams) -> tuple[np.ndarray, np.ndarray]:
     """Best-GBS channel rate R (eq. 3, TDMA best GBS) and processed offload rate ``min(R, f_g/C_U)`` at the
-    ``n`` midpoints of each line, shape (P, n) [bit/s], evaluated in chunks that bound memory.
+    ``n`` midpoints of each line, shape (P, n) [bit/s].
 
-    When the rate falls with distance the best GBS is the nearest, so only the nearest distance goes through the
-    rate formula (the same value as :func:`~ebtas_mav.physics.channel.best_gbs_rate`, at a fraction of the cost).
+    When the rate falls with distance the best GBS is the nearest, so only the nearest distance (a k-d tree
+    query, :class:`_NearestGbs`) goes through the rate formula — the value of
+    :func:`~ebtas_mav.physics.channel.best_gbs_rate` at a fraction of the cost.  Otherwise every GBS is
+    evaluated (in chunks that bound memory).
     """
-    rate = np.empty((len(a), n))
-    per_chunk = max(1, _CHUNK_ELEMENTS // max(1, n * len(gbs_xy)))
-    nearest = _rate_falls_with_distance(params)
-    for lo in range(0, len(a), per_chunk):
-        hi = lo + per_chunk
-        pts = _line_samples(a[lo:hi], b[lo:hi], n)
-        if nearest:
-            d2 = ((pts[..., None, 0] - gbs_xy[:, 0]) ** 2 + (pts[..., None, 1] - gbs_xy[:, 1]) ** 2).min(axis=-1)
-            rate[lo:hi] = rate_from_geometry(np.sqrt(d2), params)
-        else:
-            rate[lo:hi] = best_gbs_rate(pts, gbs_xy, params)[0]
+    if _rate_falls_with_distance(params):
+        rate = rate_from_geometry(_NearestGbs.distance(_line_samples(a, b, n), gbs_xy), params)
+    else:
+        rate = np.empty((len(a), n))
+        per_chunk = max(1, _CHUNK_ELEMENTS // max(1, n * len(gbs_xy)))
+        for lo in range(0, len(a), per_chunk):
+            hi = lo + per_chunk
+            rate[lo:hi] = best_gbs_rate(_line_samples(a[lo:hi], b[lo:hi], n), gbs_xy, params)[0]
     return rate, np.minimum(rate, params.gbs_bits_per_s_max)
 
 
@@ -170,30 +191,62 @@ def _least_energy_split(q_bits: np.ndarray, time_s: np.ndarray, rate: np.ndarray
 
 def _integrate(a: np.ndarray, b: np.ndarray, q: np.ndarray, gbs_xy: np.ndarray, params: SystemParams,
                spacing_m: float, split: bool) -> dict[str, np.ndarray]:
-    """The shared integration over flat arrays of legs (P,): ``rbar``, time and (optionally) the energy split."""
+    """The shared integration over flat arrays of legs (P,): ``rbar``, time and (optionally) the energy split.
+
+    The rate samples of a line do not depend on its direction (the midpoints of ``a -> b`` are those of
+    ``b -> a``; the split sorts them), so each undirected line is sampled once: a leg matrix over n nodes costs
+    n(n-1)/2 line evaluations, not n(n-1).  Only the data ``Q`` (and so the time and the split) is per leg.
+    """
     length = np.linalg.norm(b - a, axis=-1)
     v_ref = reference_speed(params)
     out = {name: np.zeros(len(a)) for name in ("rbar", "time", "onboard", "offload", "airtime")}
-    n_samples = samples_for_length(length, spacing_m)
+    lines, leg_line = _undirected_lines(a, b)
+    line_len = np.zeros(len(lines))
+    line_len[leg_line] = length
+    n_samples = samples_for_length(line_len, spacing_m)
+    line_slot = np.full(len(lines), -1)
     for n in np.unique(n_samples):
-        idx = np.flatnonzero(n_samples == n)
-        rate, capped = _offload_rates(a[idx], b[idx], int(n), gbs_xy, params)
-        rbar = params.uav_bits_per_s_max + capped.mean(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            data_time = np.where(q[idx] > 0, q[idx] / rbar, 0.0)
-        time = np.maximum(length[idx] / v_ref, data_time)
-        out["rbar"][idx] = rbar
-        out["time"][idx] = time
-        if split:
-            finite = np.isfinite(time)
-            onboard, offload, airtime = (np.full(len(idx), np.nan) for _ in range(3))
-            if finite.any():
-                f = finite
-                onboard[f], offload[f], airtime[f] = _least_energy_split(q[idx][f], time[f], rate[f], capped[f],
-                                                                         params)
-            out["onboard"][idx], out["offload"][idx], out["airtime"][idx] = onboard, offload, airtime
+        same_n = np.flatnonzero(n_samples == n)
+        per_chunk = max(1, _SAMPLES_PER_CHUNK // int(n))
+        for chunk in (same_n[lo:lo + per_chunk] for lo in range(0, len(same_n), per_chunk)):
+            line_slot[chunk] = np.arange(len(chunk))
+            legs = np.flatnonzero(line_slot[leg_line] >= 0)
+            rate, capped = _offload_rates(lines[chunk, :2], lines[chunk, 2:], int(n), gbs_xy, params)
+            slot = line_slot[leg_line[legs]]
+            _integrate_legs(q, legs, rate[slot], capped[slot], length, v_ref, params, split, out)
+            line_slot[chunk] = -1
     out["length"] = length
     return out
+
+
+def _undirected_lines(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct undirected lines among the legs ``a -> b``: ``(lines (U, 4) as [x0, y0, x1, y1] with the
+    lexicographically smaller end first, the line of each leg (P,))``."""
+    swap = (a[:, 0] > b[:, 0]) | ((a[:, 0] == b[:, 0]) & (a[:, 1] > b[:, 1]))
+    ends = np.where(swap[:, None], np.hstack([b, a]), np.hstack([a, b]))
+    if len(ends) == 0:
+        return ends, np.zeros(0, dtype=int)
+    lines, leg_line = np.unique(ends, axis=0, return_inverse=True)
+    return lines, leg_line.reshape(-1)
+
+
+def _integrate_legs(q: np.ndarray, idx: np.ndarray, rate: np.ndarray, capped: np.ndarray, length: np.ndarray,
+                    v_ref: float, params: SystemParams, split: bool, out: dict[str, np.ndarray]) -> None:
+    """:func:`_integrate` for the legs ``idx`` given their sampled rates ``(len(idx), n)``; writes into ``out``."""
+    rbar = params.uav_bits_per_s_max + capped.mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        data_time = np.where(q[idx] > 0, q[idx] / rbar, 0.0)
+    time = np.maximum(length[idx] / v_ref, data_time)
+    out["rbar"][idx] = rbar
+    out["time"][idx] = time
+    if split:
+        finite = np.isfinite(time)
+        onboard, offload, airtime = (np.full(len(idx), np.nan) for _ in range(3))
+        if finite.any():
+            f = finite
+            onboard[f], offload[f], airtime[f] = _least_energy_split(q[idx][f], time[f], rate[f], capped[f],
+                                                                     params)
+        out["onboard"][idx], out["offload"][idx], out["airtime"][idx] = onboard, offload, airtime
 
 
 def mean_processing_rate(a_xy: np.ndarray, b_xy: np.ndarray, gbs_xy: np.ndarray,

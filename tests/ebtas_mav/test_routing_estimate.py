@@ -195,3 +195,30 @@ def test_bad_data_volume_is_rejected():
         straight_leg_estimate([0, 0], [1, 1], -1.0, GBS, P)
     with pytest.raises(ValueError, match="q_bits"):
         hybrid_weights(np.zeros((2, 2)) + [[0, 0], [5, 5]], [np.nan, 0.0], GBS, P)
+
+
+def test_leg_matrix_with_both_directions_equals_one_leg_at_a_time():
+    # the integration samples each undirected line once and shares it between a -> b and b -> a; the split
+    # (and so the energy) must still be the one of each directed leg with its own Q
+    rng = np.random.default_rng(21)
+    xy = rng.uniform(0, 2000, (7, 2))
+    xy[4] = xy[2]                                   # a zero-length pair in the matrix too
+    q = rng.uniform(0, 600, 7) * MBIT
+    q[1] = 0.0
+    legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], GBS, P)
+    for i in range(7):
+        for j in range(7):
+            one = estimate_straight_legs(xy[i], xy[j], q[i], GBS, P)
+            assert float(one.energy_j) == pytest.approx(legs.energy_j[i, j], rel=1e-12)
+            assert float(one.airtime_s) == pytest.approx(legs.airtime_s[i, j], rel=1e-12, abs=1e-12)
+            assert float(one.mean_rate_bps) == pytest.approx(legs.mean_rate_bps[j, i], rel=1e-12)
+
+
+def test_nearest_gbs_distance_is_the_brute_force_minimum_for_each_gbs_set():
+    from ebtas_mav.routing.estimate import _NearestGbs
+
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-200, 2200, (50, 3, 2))
+    for gbs in (GBS, rng.uniform(0, 2000, (9, 2)), GBS[:4]):   # a new set must not reuse another's tree
+        brute = np.sqrt(((pts[..., None, :] - gbs[None, None, :, :]) ** 2).sum(-1)).min(-1)
+        np.testing.assert_allclose(_NearestGbs.distance(pts, gbs), brute, rtol=1e-12)

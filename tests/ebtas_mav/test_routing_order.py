@@ -108,3 +108,20 @@ def test_route_command(tmp_path, capsys):
     assert "sI -> " in text and "total:" in text
     assert main(["route", str(path), "--strategy", "no-such-strategy"]) == 2
     assert "no-such-strategy" in capsys.readouterr().err
+
+
+def test_planner_weights_from_its_leg_matrices_equal_the_hybrid_weights():
+    # the planner orders with W taken from its straight-leg matrices instead of integrating again: the same
+    # matrix as routing.route_weights, so the same visit order
+    from ebtas_mav.generate import random_scenario
+    from ebtas_mav.planner import LegEstimator
+
+    s = random_scenario(30, 3, seed=4)
+    est = LegEstimator(s)
+    uav = s.uavs[1]
+    ids = list(s.point_ids[3:17:2]) + [s.point_ids[0]]
+    _, expected = route_weights(s, uav, ids)
+    np.testing.assert_allclose(est.route_weights(uav, ids), expected, rtol=1e-12)
+    assert est.order(uav, ids) == order_points(s, uav, ids).nodes
+    with pytest.raises(ValueError, match="shape"):
+        order_points(s, uav, ids, weights=expected[:-1, :-1])
