@@ -237,17 +237,12 @@ class LegEstimator:
         """The visit-order weights ``W`` over ``(start, point_ids..., end)`` from the base matrices: ``W =
         P(v_ref) max(L / v_ref, Q / rbar)`` is the reference power times the straight-leg time
         (:mod:`ebtas_mav.routing.weights`), so the matrix is a sub-matrix here, not a new integration."""
-        from .physics.propulsion import propulsion_power, reference_speed
+        from .routing.weights import weights_from_leg_times
 
         self._base_matrices(uav)
         idx = self.index(uav)
         rows = np.array([0] + [idx[pid] for pid in point_ids] + [self.scenario.n_points + 1])
-        p = self.scenario.params
-        w = float(propulsion_power(reference_speed(p), p)) * self._straight_time[self._key(uav)][np.ix_(rows, rows)]
-        np.fill_diagonal(w, np.inf)
-        w[:, 0] = np.inf
-        w[-1, :] = np.inf
-        return w
+        return weights_from_leg_times(self._straight_time[self._key(uav)][np.ix_(rows, rows)], self.scenario.params)
 
     def order(self, uav: Uav, point_ids: Sequence[str]) -> tuple[str, ...]:
         """The visit order (P2) of ``point_ids`` for ``uav``, as route nodes, with :meth:`route_weights`."""

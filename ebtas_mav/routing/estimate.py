@@ -33,6 +33,7 @@ length), the sample count rounded up to a power of two so that legs of similar l
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -105,24 +106,21 @@ def _rate_falls_with_distance(params: SystemParams) -> bool:
     return params.chi2 >= 0 and params.chi4 >= 0
 
 
-class _NearestGbs:
-    """Distance from any position to its nearest GBS: a k-d tree over the GBSs (``scipy.spatial.cKDTree``), built
-    once per GBS set.  Exact (the same minimum as the brute-force distance to every GBS) at ``O(log G)`` a
-    query instead of ``O(G)``: at K = 500 the planner's leg matrices query some 50 million line samples."""
+@lru_cache(maxsize=16)
+def _gbs_tree(gbs_bytes: bytes):
+    """k-d tree (``scipy.spatial.cKDTree``) over a GBS set given as the bytes of its (G, 2) float array; cached,
+    as a scenario's GBSs are queried for every leg matrix."""
+    from scipy.spatial import cKDTree
 
-    _trees: dict[bytes, object] = {}
+    return cKDTree(np.frombuffer(gbs_bytes, dtype=float).reshape(-1, 2))
 
-    @classmethod
-    def distance(cls, pts: np.ndarray, gbs_xy: np.ndarray) -> np.ndarray:
-        from scipy.spatial import cKDTree
 
-        key = gbs_xy.tobytes()
-        tree = cls._trees.get(key)
-        if tree is None:
-            if len(cls._trees) > 16:     # scenarios come and go in one process (sweeps, tests)
-                cls._trees.clear()
-            tree = cls._trees[key] = cKDTree(gbs_xy)
-        return tree.query(pts.reshape(-1, 2))[0].reshape(pts.shape[:-1])
+def nearest_gbs_distance(pts: np.ndarray, gbs_xy: np.ndarray) -> np.ndarray:
+    """Distance from each position ``(..., 2)`` to its nearest GBS [m], shape ``(...)``.  Exact (the brute-force
+    minimum over every GBS) at ``O(log G)`` a query instead of ``O(G)``: at K = 500 the planner's leg matrices
+    query some 50 million line samples."""
+    tree = _gbs_tree(np.ascontiguousarray(gbs_xy, dtype=float).tobytes())
+    return tree.query(pts.reshape(-1, 2))[0].reshape(pts.shape[:-1])
 
 
 def _offload_rates(a: np.ndarray, b: np.ndarray, n: int, gbs_xy: np.ndarray,
@@ -131,12 +129,12 @@ def _offload_rates(a: np.ndarray, b: np.ndarray, n: int, gbs_xy: np.ndarray,
     ``n`` midpoints of each line, shape (P, n) [bit/s].
 
     When the rate falls with distance the best GBS is the nearest, so only the nearest distance (a k-d tree
-    query, :class:`_NearestGbs`) goes through the rate formula — the value of
+    query, :func:`nearest_gbs_distance`) goes through the rate formula — the value of
     :func:`~ebtas_mav.physics.channel.best_gbs_rate` at a fraction of the cost.  Otherwise every GBS is
     evaluated (in chunks that bound memory).
     """
     if _rate_falls_with_distance(params):
-        rate = rate_from_geometry(_NearestGbs.distance(_line_samples(a, b, n), gbs_xy), params)
+        rate = rate_from_geometry(nearest_gbs_distance(_line_samples(a, b, n), gbs_xy), params)
     else:
         rate = np.empty((len(a), n))
         per_chunk = max(1, _CHUNK_ELEMENTS // max(1, n * len(gbs_xy)))

@@ -50,7 +50,18 @@ def hybrid_weights(node_xy: np.ndarray, q_bits: np.ndarray, gbs_xy: np.ndarray,
     length = pairwise_lengths(xy)
     with np.errstate(divide="ignore", invalid="ignore"):
         data_time = np.where(q[:, None] > 0, q[:, None] / rbar, 0.0)
-    weights = float(propulsion_power(v_ref, params)) * np.maximum(length / v_ref, data_time)
+    return weights_from_leg_times(np.maximum(length / v_ref, data_time), params, start, end)
+
+
+def weights_from_leg_times(leg_time_s: np.ndarray, params: SystemParams = DEFAULT_PARAMS, start: int | None = 0,
+                           end: int | None = -1) -> np.ndarray:
+    """``W = P(v_ref) * T`` (n, n) [J] from the straight-leg times ``T = max(L / v_ref, Q / rbar)`` of every
+    ordered pair (module docstring), with the diagonal, column ``start`` and row ``end`` set to ``inf``.
+
+    The planner calls this with the times of its leg matrices
+    (:func:`~ebtas_mav.routing.estimate.estimate_straight_legs`), which hold the same ``T``.
+    """
+    weights = float(propulsion_power(reference_speed(params), params)) * np.array(leg_time_s, dtype=float)
     np.fill_diagonal(weights, np.inf)
     if start is not None:
         weights[:, start] = np.inf

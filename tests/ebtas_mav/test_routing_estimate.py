@@ -215,10 +215,10 @@ def test_leg_matrix_with_both_directions_equals_one_leg_at_a_time():
 
 
 def test_nearest_gbs_distance_is_the_brute_force_minimum_for_each_gbs_set():
-    from ebtas_mav.routing.estimate import _NearestGbs
+    from ebtas_mav.routing.estimate import nearest_gbs_distance
 
     rng = np.random.default_rng(5)
     pts = rng.uniform(-200, 2200, (50, 3, 2))
     for gbs in (GBS, rng.uniform(0, 2000, (9, 2)), GBS[:4]):   # a new set must not reuse another's tree
         brute = np.sqrt(((pts[..., None, :] - gbs[None, None, :, :]) ** 2).sum(-1)).min(-1)
-        np.testing.assert_allclose(_NearestGbs.distance(pts, gbs), brute, rtol=1e-12)
+        np.testing.assert_allclose(nearest_gbs_distance(pts, gbs), brute, rtol=1e-12)
