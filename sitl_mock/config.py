@@ -66,6 +66,14 @@ class VehicleConfig:
     mission_first_timeout_s: float = 1.5
     mission_item_timeout_s: float = 0.25
     mission_retries: int = 5
+    # real-autopilot behaviours of the ArduPilot flavour (ArduCopter 4.5.6, ../shared/ardupilot-sitl/README.md)
+    #: MISSION_COUNT is answered MAV_MISSION_NO_SPACE until this many simulated seconds after boot (0: never)
+    mission_refuse_until_s: float = 0.0
+    #: how the vehicle flies: "ardupilot" (the navigation model of ebtas_mav.vehicle, fitted to ArduCopter) or
+    #: "point-mass" (the idealised kinematics of sitl_mock.kinematics, for comparison)
+    nav_model: str = "ardupilot"
+    #: the vehicle profile flown by the "ardupilot" model (default: the scenario's, else the calibration vehicle)
+    profile: "VehicleProfile | None" = None
     params: SystemParams | None = None  #: default: the scenario's, else SystemParams()
 
     def __post_init__(self) -> None:
@@ -82,6 +90,10 @@ class VehicleConfig:
         for name in ("telemetry_hz", "status_hz", "named_value_hz", "heartbeat_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.nav_model not in ("ardupilot", "point-mass"):
+            raise ValueError(f"nav_model: 'ardupilot' or 'point-mass', got {self.nav_model!r}")
+        if not self.mission_refuse_until_s >= 0:
+            raise ValueError(f"mission_refuse_until_s: must be >= 0, got {self.mission_refuse_until_s!r}")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError(f"signing_key: MAVLink 2 keys are 32 bytes, got {len(self.signing_key)}")
 
