@@ -144,7 +144,17 @@ class MissionService:
 
     def __init__(self, send: Callable, timing: MissionTiming = MissionTiming(),
                  on_change: Callable[[int], None] | None = None,
-                 on_set_current: Callable[[int], bool] | None = None):
+                 on_set_current: Callable[[int], bool] | None = None,
+                 flavour: str = "px4", refuse_until_s: float = 0.0,
+                 home: Callable[[], tuple[float, float, float]] | None = None,
+                 clock: Callable[[], float] | None = None):
+        # flavour "ardupilot": store and return items as ArduCopter 4.5.6 does; refuse_until_s: MISSION_COUNT is
+        # answered MAV_MISSION_NO_SPACE until clock() (simulated s since boot) reaches it; home(): (lat, lon,
+        # alt AMSL) of the vehicle's home, returned as item 0 on download (ArduPilot).  TODO(helper): implement.
+        self.flavour = flavour
+        self.refuse_until_s = refuse_until_s
+        self.home = home
+        self.clock = clock or (lambda: 0.0)
         self._send = send
         self.timing = timing
         self.on_change = on_change or (lambda _t: None)

@@ -83,7 +83,9 @@ class MockVehicle:
         self.missions = MissionService(self.send, MissionTiming(config.mission_first_timeout_s,
                                                                 config.mission_item_timeout_s,
                                                                 config.mission_retries),
-                                       on_change=self._mission_changed, on_set_current=self.set_current)
+                                       on_change=self._mission_changed, on_set_current=self.set_current,
+                                       flavour=config.autopilot, refuse_until_s=config.mission_refuse_until_s,
+                                       home=lambda: self.home, clock=lambda: self.sim_time)
         self.commands = CommandService(self)
         self.telemetry = Telemetry(self)
         # autopilot state
