@@ -163,7 +163,7 @@ def main() -> None:
                                                            "(default bounds-quick.csv / bounds-full.csv)")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
-    from ebtas_mav.cli.common import print_table
+    from ebtas_mav.tables import print_table
 
     if args.results is not None:
         rows = read_results(args.results)

@@ -112,7 +112,7 @@ def absolute_table(rows, reference: str = REFERENCE):
 
 
 def print_tables(rows, out=sys.stdout) -> None:
-    from ebtas_mav.cli.common import print_table
+    from ebtas_mav.tables import print_table
 
     print("EBTAS (outer loop), medians per size:", file=out)
     print_table(["size", "n", "P0_J", "energy_J", "avg_T_s", "max_T_s", "plan_s", "legs"], absolute_table(rows),

@@ -154,7 +154,7 @@ def main() -> None:
         k, n = parse_sizes(args.profile)[0]
         profile(k, n, int(args.workers.split(",")[-1]), 35)
         return
-    from ebtas_mav.cli.common import print_table
+    from ebtas_mav.tables import print_table
 
     sizes = parse_sizes(args.sizes)
     if args.stages:

@@ -572,7 +572,7 @@ def format_report(report: FlightReport) -> str:
     """The readable tables: one line per UAV, then each UAV's legs, then the failed checks."""
     import io
 
-    from ebtas_mav.cli.common import print_table
+    from ebtas_mav.tables import print_table
 
     out = io.StringIO()
     rows = []
