@@ -22,14 +22,12 @@ Coordinates stay float64 degrees (exact); the fly helper sends them as ``MISSION
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from .geodesy import horizontal_to_geodetic
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .timing import TimedPath
+from .timed_path import TimedPath
 
 # MAV_CMD ids (MAVLINK.md)
 NAV_WAYPOINT = 16
@@ -130,7 +128,7 @@ def renumber(items: Sequence[MissionItem]) -> list[MissionItem]:
     return [replace(it, seq=i, current=1 if i == 0 else 0) for i, it in enumerate(items)]
 
 
-def build_items(path: "TimedPath", home_xy: np.ndarray, altitude_m: float, origin, options: ItemOptions) -> list[
+def build_items(path: TimedPath, home_xy: np.ndarray, altitude_m: float, origin, options: ItemOptions) -> list[
         MissionItem]:
     """The mission for one timed path (flown from ``path.xy[0]``, which is the start point over home).
 

@@ -97,3 +97,32 @@ def test_item_budget_warns_and_fit_budget_tightens():
 def test_bad_options_name_the_field(field, value):
     with pytest.raises(ExportError, match=field):
         ExportOptions(**{field: value})
+
+
+def test_items_and_timing_import_one_way_only():
+    """No import circle: items (and the shared TimedPath module) never import timing; timing imports items.
+    Checked on the source (TYPE_CHECKING imports count too) and in a fresh interpreter."""
+    import ast
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import mission_export
+
+    root = Path(mission_export.__file__).parent
+
+    def imported(module: str) -> set[str]:
+        tree = ast.parse((root / f"{module}.py").read_text())
+        return {(n.module or "").lstrip(".") for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level}
+
+    assert "timing" not in imported("items") and "timing" not in imported("timed_path")
+    assert "items" not in imported("timed_path")
+    assert "items" in imported("timing")
+    code = ("import sys, mission_export.items; "
+            "print('mission_export.timing' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+    from mission_export.items import TimedPath as from_items
+    from mission_export.timing import TimedPath as from_timing
+
+    assert from_items is from_timing
