@@ -3,7 +3,11 @@
 ``build_missions(plan, options)`` runs, for every UAV: :func:`~.timing.timed_path_from_plan` ->
 :func:`~.timing.simplify_path` (cross-track ``tolerance_m``) -> :func:`~.timing.command_speeds` ->
 :func:`~.items.build_items`; ``export_plan(plan, out_dir, formats)`` writes ``uav-<id>.waypoints``,
-``uav-<id>.plan``, ``uav-<id>.geojson`` and ``uav-<id>.csv`` atomically.
+``uav-<id>.plan``, ``uav-<id>.geojson``, ``uav-<id>.csv`` and ``uav-<id>.parm`` atomically.  The ``.parm``
+(Mission Planner parameter file, :mod:`.param_file`; written by default and, in ``ebtas export``, with every
+``.waypoints``) holds the autopilot parameters the plan assumes: those of its vehicle profile (``plan.vehicle``,
+else the scenario's, else the calibration vehicle; ArduPilot names, PX4 names for a ``px4`` profile).
+``ebtas fly --set-params`` applies it before the upload.
 
 Item budget: ArduPilot stores at most 700 mission items on many boards.  A mission above ``item_budget`` gets a
 :class:`MissionBudgetWarning` (also listed in ``Mission.warnings``); with ``fit_budget`` the simplification is
@@ -26,7 +30,9 @@ from .items import ItemOptions, MissionItem, build_items
 from .timing import (SpeedOptions, TimedPath, command_speeds, mission_timing, simplify_path,
                      timed_path_from_plan)
 
-FORMATS = ("waypoints", "plan", "geojson", "csv")
+FORMATS = ("waypoints", "plan", "geojson", "csv", "parm")
+#: What ``export_plan`` writes by default: each mission, the parameters it assumes, the QGC plan.
+DEFAULT_FORMATS = ("waypoints", "parm", "plan")
 END_ACTIONS = ("land", "rtl")
 TIGHTEN_FACTOR = 1.5
 MAX_TIGHTEN_STEPS = 40
@@ -95,6 +101,7 @@ class Mission:
     warnings: tuple[str, ...] = ()
     fence_polygon: list[tuple[float, float]] = field(default_factory=list)
     rally_points: list[tuple[float, float, float]] = field(default_factory=list)
+    vehicle: object = None  #: the plan's VehicleProfile (None: the calibration vehicle)
 
     @property
     def flight_time_s(self) -> float:
@@ -139,7 +146,48 @@ def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
     end_lat, end_lon = horizontal_to_geodetic(np.array(uav.end, float), plan.origin)
     rally = [(float(end_lat[0]), float(end_lon[0]), float(params.h_uav_m))]
     return Mission(uav_plan.id, items, (home.x, home.y, home.z), flown, float(full.flight_time_s),
-                   float(params.h_uav_m), plan.origin, tolerance, tuple(notes), fence, rally)
+                   float(params.h_uav_m), plan.origin, tolerance, tuple(notes), fence, rally, plan_vehicle(plan))
+
+
+def plan_vehicle(plan):
+    """The plan's :class:`~ebtas_mav.vehicle.VehicleProfile`: ``plan.vehicle``, else ``plan.scenario.vehicle``,
+    else the calibration vehicle."""
+    from ebtas_mav.vehicle import VehicleProfile
+
+    return (getattr(plan, "vehicle", None) or getattr(getattr(plan, "scenario", None), "vehicle", None)
+            or VehicleProfile())
+
+
+def highest_commanded_speed(items) -> float | None:
+    """The highest DO_CHANGE_SPEED speed (param2, m/s) of a mission, or None without any."""
+    speeds = [float(it.param2) for it in items if int(it.command) == 178 and float(it.param2) > 0]
+    return max(speeds) if speeds else None
+
+
+def parameter_file_comments(mission: Mission) -> list[str]:
+    """The header of ``uav-<id>.parm``: what the file is for, the speed it allows against the speed commanded."""
+    from ebtas_mav.vehicle import VehicleProfile
+
+    profile = mission.vehicle or VehicleProfile()
+    wp = mission_file_name(mission.uav_id, "waypoints")
+    top = highest_commanded_speed(mission.items)
+    autopilot = {"ardupilot": "ArduPilot", "px4": "PX4"}.get(profile.autopilot, profile.autopilot)
+    lines = [f"ebtas-mav: the {autopilot} parameters UAV {mission.uav_id} must have to fly {wp} as planned",
+             "(its vehicle profile, in the autopilot's units). Apply them before the upload:",
+             "`ebtas fly PLANDIR --connect URL --set-params`,",
+             "or Mission Planner: Config > Full Parameter List > Load from file.",
+             f"With these the vehicle holds {profile.hold_speed_mps:.2f} m/s (ANGLE_MAX {profile.angle_max_cdeg:g} cdeg)"
+             + (f"; the mission commands up to {top:.2f} m/s." if top is not None else ".")]
+    return lines
+
+
+def write_parameter_file(mission: Mission, target: Path) -> Path:
+    from ebtas_mav.vehicle import VehicleProfile
+
+    from .param_file import write_param_file
+
+    profile = mission.vehicle or VehicleProfile()
+    return write_param_file(profile.parameters(), target, parameter_file_comments(mission))
 
 
 def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list[tuple[float, float]]:
@@ -180,13 +228,24 @@ def write_mission(mission: Mission, out_dir: Path, fmt: str, options: ExportOpti
         return write_track_geojson(mission.timed_path, mission.origin, mission.altitude_m, mission.uav_id, target)
     if fmt == "csv":
         return write_track_csv(mission.timed_path, mission.origin, mission.altitude_m, target)
+    if fmt == "parm":
+        return write_parameter_file(mission, target)
     raise ExportError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
 
 
-def export_plan(plan, out_dir: str | Path, formats: Sequence[str] = ("waypoints", "plan"),
+def with_parameter_file(formats: Sequence[str]) -> tuple[str, ...]:
+    """``formats`` plus ``"parm"`` right after ``"waypoints"`` (every ``.waypoints`` gets its ``.parm``)."""
+    out = list(dict.fromkeys(formats))
+    if "waypoints" in out and "parm" not in out:
+        out.insert(out.index("waypoints") + 1, "parm")
+    return tuple(out)
+
+
+def export_plan(plan, out_dir: str | Path, formats: Sequence[str] = DEFAULT_FORMATS,
                 options: ExportOptions | None = None) -> list[Path]:
     """Write every UAV's mission in each of ``formats`` to ``out_dir`` (created if needed) as
-    ``uav-<id>.<ext>``; each file is written atomically.  Returns the paths in (UAV, format) order."""
+    ``uav-<id>.<ext>``; each file is written atomically.  The default writes the ``.waypoints``, the ``.parm``
+    beside it (the parameters the plan assumes) and the ``.plan``.  Returns the paths in (UAV, format) order."""
     options = options or ExportOptions()
     unknown = [f for f in formats if f not in FORMATS]
     if unknown:

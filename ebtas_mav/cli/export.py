@@ -17,10 +17,14 @@ from .common import print_json, print_table
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a saved plan as MAVLink missions (.waypoints, .plan) and map files",
                        description="Export a plan.json as one mission per UAV: QGC WPL 110 (.waypoints), QGC "
-                                   ".plan, and the timed path as GeoJSON / CSV.  Files are uav-<id>.<ext>.")
+                                   ".plan, and the timed path as GeoJSON / CSV.  Files are uav-<id>.<ext>.  Every "
+                                   ".waypoints comes with uav-<id>.parm: the autopilot parameters the plan assumes "
+                                   "(its vehicle profile: WPNAV_SPEED, ANGLE_MAX, ...; Mission Planner's NAME,VALUE "
+                                   "format), for `ebtas fly --set-params` or a ground station's parameter load.")
     p.add_argument("plan", type=Path, help="plan.json (or a folder holding one)")
     p.add_argument("--format", dest="formats", action="append", metavar="FMT",
-                   help="waypoints, plan, geojson or csv; repeat or comma-separate (default: waypoints,plan)")
+                   help="waypoints, plan, geojson, csv or parm; repeat or comma-separate (default: waypoints,plan; "
+                        "parm is added with waypoints)")
     p.add_argument("--out", required=True, type=Path, help="output folder (created if needed)")
     add_export_options(p)
     p.set_defaults(func=cmd_export)
@@ -65,12 +69,15 @@ def export_options_from_args(args: argparse.Namespace):
 
 
 def _formats(raw: list[str] | None) -> tuple[str, ...]:
+    """The formats asked for; a ``.waypoints`` always gets its ``.parm`` (the parameters it is timed for)."""
+    from mission_export.export import with_parameter_file
+
     if not raw:
-        return ("waypoints", "plan")
+        return with_parameter_file(("waypoints", "plan"))
     out: list[str] = []
     for chunk in raw:
         out.extend(f.strip() for f in chunk.split(",") if f.strip())
-    return tuple(dict.fromkeys(out))
+    return with_parameter_file(out)
 
 
 def cmd_export(args: argparse.Namespace) -> int:

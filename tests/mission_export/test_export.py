@@ -150,7 +150,7 @@ def test_cli_export_and_mission_show(tmp_path):
                   tmp_path / "m")
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in (tmp_path / "m").iterdir()) == sorted(
-        f"uav-{u.id}.{e}" for u in plan.uavs for e in ("waypoints", "plan", "geojson"))
+        f"uav-{u.id}.{e}" for u in plan.uavs for e in ("waypoints", "parm", "plan", "geojson"))
     missions = build_missions(plan)
     u = plan.uavs[0]
     for ext in ("waypoints", "plan"):
