@@ -34,6 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="vehicle addresses, one per UAV in plan order: udp:HOST:PORT (the vehicle listens "
                              "there), udpin:HOST:PORT (it sends to us) or tcp:HOST:PORT")
     _flight_options(f)
+    f.add_argument("--set-params", action="store_true",
+                   help="before the upload, set each vehicle's navigation parameters to what the plan assumes "
+                        "(PLANDIR/uav-<id>.parm from `ebtas export`, else the plan's vehicle profile), read them "
+                        "back and stop with an error if one differs.  Without it the pre-flight check only reads "
+                        "them: before arming it stops (exit 2) when the mission commands a speed the vehicle's "
+                        "ANGLE_MAX cannot hold, and warns about every other parameter that differs from the plan's "
+                        "profile.  Parameters always go through pymavlink, also with --client mavsdk")
     f.set_defaults(func=cmd_fly)
 
     r = sub.add_parser("report", help="rebuild the flight report from PLANDIR/flight/*.tlog",
@@ -133,6 +140,19 @@ def load_missions(plan, plandir: Path) -> dict[str, list]:
     return {uid: m.items for uid, m in build_missions(plan).items()}
 
 
+def _preflight(plan, plandir: Path, missions: dict, addresses: dict, set_params: bool) -> None:
+    """Set (``--set-params``) and check every vehicle's navigation parameters before the flight
+    (:func:`mission_export.vehicle_params.prepare_fleet`): one line per UAV; raises on what cannot be flown."""
+    from mission_export.export import plan_vehicle
+    from mission_export.vehicle_params import prepare_fleet
+
+    for r in prepare_fleet(plan_vehicle(plan), missions, addresses, plandir, set_params):
+        if r.warnings:
+            print(f"ebtas: warning: pre-flight: {r.line()}", file=sys.stderr, flush=True)
+        else:
+            print(f"fly: pre-flight: {r.line()}", flush=True)
+
+
 def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
     from mission_export.flight import FlightOptions, fly_fleet
     from mission_export.report import build_report, format_report, plot_report, write_report
@@ -165,6 +185,7 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
           + (f", loss {args.loss:g}" if args.loss else "") + "): "
           + ", ".join(f"{u} -> {addresses[u]} ({len(missions[u])} items)" for u in uav_ids), flush=True)
     try:
+        _preflight(plan, plandir, missions, addresses, getattr(args, "set_params", False))  # issue 14: parameters
         outcomes = fly_fleet(missions, addresses, flight_dir, options, expected, show_progress=progress_enabled())
     finally:
         if fleet is not None:
