@@ -10,15 +10,22 @@ the client talks to the relay, the relay to the vehicle, and every frame the veh
 :func:`read_flight_log` reads a tlog with pymavlink's own reader and extracts the time series the report needs,
 on the **vehicle's clock** (``time_boot_ms``; a mock flying at a speedup runs its clock faster than the wall):
 
-* the track: ``GLOBAL_POSITION_INT`` -> east/north (via :mod:`mission_export.geodesy`, WGS84) and height above
-  home;
-* energy: ``BATTERY_STATUS.energy_consumed`` (hJ, so 100 J resolution), timed by the last ``time_boot_ms`` seen;
-* every ``NAMED_VALUE_FLOAT`` stream by name (the mock's exact energy, link rate and data model);
-* ``MISSION_ITEM_REACHED`` / ``MISSION_CURRENT``, armed state (HEARTBEAT) and landed state (EXTENDED_SYS_STATE).
+* the track: ``GLOBAL_POSITION_INT`` -> east/north (via :mod:`mission_export.geodesy`, WGS84), height above
+  home and the velocities (horizontal ground speed, climb rate); a log without any ``GLOBAL_POSITION_INT`` falls
+  back to ``LOCAL_POSITION_NED`` about the EKF origin (``GPS_GLOBAL_ORIGIN``, else derived from
+  ``HOME_POSITION``, else assumed to be the scenario origin — :attr:`FlightLog.position_source` says which);
+* energy: ``BATTERY_STATUS.energy_consumed`` (hJ, so 100 J resolution) and the battery power ``current x voltage``,
+  timed by the last ``time_boot_ms`` seen — on a real vehicle these are the vehicle's own battery model;
+* every ``NAMED_VALUE_FLOAT`` stream by name (the mock's exact energy, link rate and data model; a real autopilot
+  sends none of these);
+* ``MISSION_ITEM_REACHED``, ``STATUSTEXT`` "Reached command #N" (ArduPilot; reliable where its
+  MISSION_ITEM_REACHED sometimes names the DO item after a waypoint), armed state (HEARTBEAT) and landed state
+  (EXTENDED_SYS_STATE).
 """
 from __future__ import annotations
 
 import os
+import re
 import select
 import socket
 import struct
@@ -38,6 +45,10 @@ from ebtas_mav.errors import EbtasError  # noqa: E402
 
 mavlink = mavutil.mavlink
 HJ = 100.0  #: BATTERY_STATUS.energy_consumed unit [J]
+#: ArduPilot's STATUSTEXT when a mission command completes (e.g. "Reached command #12").
+REACHED_TEXT = re.compile(r"Reached command #\s*(\d+)")
+#: BATTERY_STATUS.voltages entry that means "no value".
+NO_VOLTAGE = 65535
 
 
 class TelemetryError(EbtasError):
@@ -237,6 +248,10 @@ class FlightLog:
     message_count: int
     message_types: dict[str, int] = field(default_factory=dict)
     wall_span_s: float = 0.0         #: tlog timestamps last - first [s]
+    climb_mps: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: vertical speed, up positive [m/s]
+    battery_power: Series = field(default_factory=lambda: Series(np.zeros(0), np.zeros(0)))  #: V x I [W]
+    commands_reached: list[tuple[float, int]] = field(default_factory=list)  #: (t_s, N) of "Reached command #N"
+    position_source: str = "GLOBAL_POSITION_INT"  #: the message the track came from (and the frame's origin)
 
     @property
     def xy(self) -> np.ndarray:
@@ -249,6 +264,16 @@ class FlightLog:
     def position_at(self, t: float | np.ndarray) -> np.ndarray:
         """Interpolated east/north at time(s) ``t``."""
         return np.stack([np.interp(t, self.t_s, self.east_m), np.interp(t, self.t_s, self.north_m)], axis=-1)
+
+    @property
+    def vertical_speed_mps(self) -> np.ndarray:
+        """Climb rate at each track sample [m/s, up positive]: the vehicle's own (``vz``) when the log has it,
+        else the time derivative of the height."""
+        if len(self.climb_mps) == len(self.t_s):
+            return self.climb_mps
+        if len(self.t_s) < 2:
+            return np.zeros(len(self.t_s))
+        return np.gradient(self.up_m, self.t_s)
 
 
 def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None) -> FlightLog:
@@ -266,7 +291,12 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
         mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on unreadable files
         raise TelemetryError(f"{path}: cannot open as a tlog: {exc}") from None
-    pos_t, lat, lon, up, spd = [], [], [], [], []
+    pos_t, lat, lon, up, spd, climb = [], [], [], [], [], []
+    local: list[tuple[float, float, float, float, float, float, float]] = []  # t, x, y, z, vx, vy, vz (NED)
+    ekf_origin: tuple[float, float, float] | None = None
+    home: tuple[float, float, float, float, float, float] | None = None  # lat, lon, alt, x, y, z
+    pw_t, pw = [], []
+    commands: dict[int, float] = {}
     en_t, en = [], []
     named_raw: dict[str, tuple[list, list]] = {}
     reached: dict[int, float] = {}
@@ -305,10 +335,27 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
                 lon.append(msg.lon / 1e7)
                 up.append(msg.relative_alt / 1000.0)
                 spd.append(float(np.hypot(msg.vx, msg.vy)) / 100.0)
+                climb.append(-msg.vz / 100.0)
+            elif mtype == "LOCAL_POSITION_NED":
+                local.append((clock, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+            elif mtype == "GPS_GLOBAL_ORIGIN":
+                ekf_origin = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+            elif mtype == "HOME_POSITION":
+                home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0, msg.x, msg.y, msg.z)
             elif mtype == "BATTERY_STATUS":
                 if msg.energy_consumed >= 0:
                     en_t.append(clock)
                     en.append(msg.energy_consumed * HJ)
+                volts = [v for v in list(msg.voltages) + list(getattr(msg, "voltages_ext", []) or [])
+                         if 0 < v < NO_VOLTAGE]
+                if msg.current_battery >= 0 and volts:
+                    pw_t.append(clock)
+                    pw.append(sum(volts) / 1000.0 * msg.current_battery / 100.0)
+            elif mtype == "STATUSTEXT":
+                text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+                m = REACHED_TEXT.search(text)
+                if m:
+                    commands.setdefault(int(m.group(1)), clock)
             elif mtype == "NAMED_VALUE_FLOAT":
                 name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode().rstrip("\x00")
                 ts, vs = named_raw.setdefault(name, ([], []))
@@ -328,8 +375,11 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
         mlog.close()
     if system_id is None:
         raise TelemetryError(f"{path}: no autopilot HEARTBEAT in the log")
+    source = "GLOBAL_POSITION_INT"
     if pos_t:
         xy = geodetic_to_horizontal(np.array(lat), np.array(lon), origin)
+    elif local:
+        pos_t, xy, up, spd, climb, source = _local_track(local, ekf_origin, home, origin)
     else:
         xy = np.zeros((0, 2))
     arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
@@ -339,7 +389,42 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
                      items_reached=sorted((t, s) for s, t in reached.items()),
                      armed=Series(arr(arm_t), arr(arm_v)), landed_state=Series(arr(land_t), arr(land_v)),
                      message_count=count, message_types=types,
-                     wall_span_s=float(wall_last - wall_first) if wall_first is not None else 0.0)
+                     wall_span_s=float(wall_last - wall_first) if wall_first is not None else 0.0,
+                     climb_mps=arr(climb), battery_power=Series(arr(pw_t), arr(pw)),
+                     commands_reached=sorted((t, n) for n, t in commands.items()), position_source=source)
+
+
+@dataclass(frozen=True)
+class _Geo:
+    lat: float
+    lon: float
+    alt_m: float
+
+
+def _local_track(local, ekf_origin, home, origin) -> tuple[list, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                           str]:
+    """The track from ``LOCAL_POSITION_NED`` (north/east/down about the EKF origin) in the scenario's frame.
+
+    The EKF origin is ``GPS_GLOBAL_ORIGIN`` when the log has it, else the home position moved back by home's own
+    local coordinates (``HOME_POSITION`` x/y/z), else the scenario origin (assumed).  Height is above home when
+    ``HOME_POSITION`` gives home's local ``z``, else above the EKF origin.
+    """
+    from .geodesy import enu_to_geodetic, geodetic_to_horizontal
+
+    a = np.asarray(local, float)
+    t, x, y, z, vx, vy, vz = (a[:, k] for k in range(7))
+    if ekf_origin is not None:
+        geo, where = _Geo(*ekf_origin), "EKF origin from GPS_GLOBAL_ORIGIN"
+    elif home is not None:
+        h = _Geo(*home[:3])
+        lat0, lon0, alt0 = enu_to_geodetic(-home[4], -home[3], home[5], h)
+        geo, where = _Geo(float(lat0), float(lon0), float(alt0)), "EKF origin from HOME_POSITION"
+    else:
+        geo, where = _Geo(origin.lat, origin.lon, origin.alt_m), "EKF origin assumed at the scenario origin"
+    lat, lon, _ = enu_to_geodetic(y, x, np.zeros(len(t)), geo)
+    xy = geodetic_to_horizontal(lat, lon, origin)
+    home_down = home[5] if home is not None else 0.0
+    return (list(t), xy, -(z - home_down), np.hypot(vx, vy), -vz, f"LOCAL_POSITION_NED ({where})")
 
 
 def link_loss(path: str | Path) -> dict[tuple[int, int], tuple[int, int]]:

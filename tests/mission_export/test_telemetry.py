@@ -135,3 +135,65 @@ def test_relay_forwards_both_ways_and_records_the_vehicle(tmp_path):
         relay.close()
         vehicle.close()
         client.close()
+
+
+def local_flight(path: Path, gps_origin=None, home=None, n: int = 20) -> dict:
+    """A flight reported only by LOCAL_POSITION_NED (north x, east y, down z about the EKF origin), 1 Hz, with a
+    BATTERY_STATUS of known current and voltage (no energy_consumed) and ArduPilot's reached texts."""
+    enc = Frames()
+    x = 5.0 + np.arange(n) * 3.0       # north, 3 m/s
+    y = -7.0 + np.arange(n) * 4.0      # east, 4 m/s
+    z = np.full(n, -60.0)              # 60 m above the EKF origin
+    with TlogRecorder(path) as rec:
+        def put(m, i):
+            rec.write(enc.make(m), unix_time_s=1.7e9 + i)
+
+        put(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                              mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 3, 4, 3), 0)
+        if gps_origin is not None:
+            put(mavlink.MAVLink_gps_global_origin_message(int(round(gps_origin[0] * 1e7)),
+                                                          int(round(gps_origin[1] * 1e7)), int(gps_origin[2] * 1e3)), 0)
+        if home is not None:
+            lat, lon, alt, hx, hy, hz = home
+            put(mavlink.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)), int(alt * 1e3),
+                                                      hx, hy, hz, [1, 0, 0, 0], 0, 0, 0), 0)
+        for i in range(n):
+            put(mavlink.MAVLink_local_position_ned_message(i * 1000, x[i], y[i], z[i], 3.0, 4.0, -0.5), i)
+            put(mavlink.MAVLink_battery_status_message(0, 0, 1, 32767, [11000, 1600] + [65535] * 8, 2500, -1, -1,
+                                                       90, 0, 1), i)
+            if i in (4, 9):
+                put(mavlink.MAVLink_statustext_message(6, f"Reached command #{i}".encode()), i)
+    return {"north": x, "east": y, "up": -z}
+
+
+@pytest.mark.parametrize("frame", ["gps_origin", "home", "assumed"])
+def test_local_position_ned_is_used_when_there_is_no_global_position(tmp_path, frame):
+    from mission_export.geodesy import enu_to_geodetic
+
+    off_e, off_n = 30.0, -20.0  # the EKF origin, in the scenario frame [m]
+    lat0, lon0, _ = enu_to_geodetic(off_e, off_n, 0.0, ORIGIN)
+    gps = (float(lat0), float(lon0), ORIGIN.alt_m) if frame == "gps_origin" else None
+    # home 2 m north, 1 m east and 0.5 m below the EKF origin (NED z = +0.5)
+    h_lat, h_lon, _ = enu_to_geodetic(off_e + 1.0, off_n + 2.0, 0.0, ORIGIN)
+    home = (float(h_lat), float(h_lon), ORIGIN.alt_m - 0.5, 2.0, 1.0, 0.5) if frame != "assumed" else None
+    info = local_flight(tmp_path / "l.tlog", gps, home)
+    log = read_flight_log(tmp_path / "l.tlog", ORIGIN)
+    assert log.position_source.startswith("LOCAL_POSITION_NED")
+    e0, n0 = (0.0, 0.0) if frame == "assumed" else (off_e, off_n)
+    np.testing.assert_allclose(log.east_m, e0 + info["east"], atol=0.05)
+    np.testing.assert_allclose(log.north_m, n0 + info["north"], atol=0.05)
+    np.testing.assert_allclose(log.up_m, info["up"] + (0.5 if home else 0.0), atol=1e-4)  # above home
+    np.testing.assert_allclose(log.speed_mps, 5.0, rtol=1e-6)
+    np.testing.assert_allclose(log.vertical_speed_mps, 0.5, rtol=1e-6)
+    # battery: no energy_consumed, power = (11.0 + 1.6) V x 25 A; ArduPilot's reached texts by number
+    assert len(log.energy) == 0
+    np.testing.assert_allclose(log.battery_power.value, 12.6 * 25.0)
+    assert log.commands_reached == [(4.0, 4), (9.0, 9)]
+
+
+def test_global_position_climb_rate_is_read(tmp_path):
+    fake_flight(tmp_path / "f.tlog")
+    log = read_flight_log(tmp_path / "f.tlog", ORIGIN)
+    np.testing.assert_allclose(log.vertical_speed_mps, 0.0)   # vz = 0 in fake_flight
+    assert log.position_source == "GLOBAL_POSITION_INT"
+    np.testing.assert_allclose(log.battery_power.value, 22.2 * 1.0)   # 22.2 V, 100 cA
