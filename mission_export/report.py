@@ -9,16 +9,33 @@ clock, independently of what the vehicle says about itself where possible:
 * **Arrival at a route node**: the first pass of the flown track (linearly interpolated between telemetry samples)
   within ``reach_m`` of the node, at its closest approach.  Cruise points are searched in the planned order, so
   ``points_reached`` counts the points visited in order.
-* **Energy**: ``BATTERY_STATUS.energy_consumed`` (100 J resolution) interpolated at the window ends; the vehicle's
-  exact ``E_mission`` (``NAMED_VALUE_FLOAT``) is a cross-check.
+  Leg boundaries come from the track alone, never from the vehicle's reached-item seqs (ArduCopter's
+  MISSION_ITEM_REACHED sometimes names the DO item after a waypoint).
+* **Energy** — the source depends on the vehicle, and the report names it (:attr:`UavReport.sources`):
+
+  - ``mock meter``: the mock's ``BATTERY_STATUS.energy_consumed`` (100 J resolution; the mock meters our own
+    propulsion, transmission and computing model) interpolated at the window ends; the vehicle's exact
+    ``E_mission`` (``NAMED_VALUE_FLOAT``) is a cross-check.  Used whenever the tlog has the mock's streams.
+  - ``propulsion model on flown track``: any other vehicle (a real autopilot streams none of the mock's values):
+    MODEL.md eq. 7 at the flown horizontal ground speed plus the climb term ``W max(v_up, 0)`` (as the mock
+    meters it; hover is eq. 7 at 0 m/s, nothing on the ground), integrated over the track samples.  It is
+    compared with the plan's *flight* energy; transmission and computing (a fraction of a percent) depend on a
+    data schedule nobody measured.
+  - ``vehicle battery (its own model)``: ``BATTERY_STATUS`` energy (or ``current x voltage`` integrated) of a
+    real vehicle — its own motor and battery model (ArduCopter SITL's is about 4x ours), shown beside the other
+    figures and never compared with the plan.
+  The model figure is computed for the mock too, as a cross-check of the meter.
 * **Data per leg**: ``q_bits`` captured at ``from`` must be processed before ``to`` is reached (MODEL.md, latency
-  rule).  The amount comes from the vehicle's ``leg_proc`` event at the arrival (or, if that frame was lost or
-  the vehicle's arrival differs from ours, from the cumulative ``proc_mbit`` at our arrival time, oldest point
-  first), cross-checked by recomputing eq. 3 along the flown track: the vehicle's ``link_mbps``
-  must match the rate to its serving GBS at the flown position, and no leg may process more than the on-board CPU
-  plus the channel can carry along that track, ``int (f_U/C_U + R_best(q(t))) dt`` (TDMA: one GBS at a time;
-  causality, eq. 4: a GBS processes only what it received — several GBSs may work in parallel, so the GBS CPU cap
-  does not bound the sum).
+  rule).  With the mock's streams (``mock stream``) the amount comes from the vehicle's ``leg_proc`` event at the
+  arrival (or, if that frame was lost or the vehicle's arrival differs from ours, from the cumulative
+  ``proc_mbit`` at our arrival time, oldest point first), cross-checked by recomputing eq. 3 along the flown
+  track: the vehicle's ``link_mbps`` must match the rate to its serving GBS at the flown position, and no leg may
+  process more than the best schedule along the flown track (:func:`achievable_bits`) or the on-board CPU plus
+  the channel can carry along it, ``int (f_U/C_U + R_best(q(t))) dt`` (TDMA: one GBS at a time; causality, eq. 4:
+  a GBS processes only what it received — several GBSs may work in parallel, so the GBS CPU cap does not bound
+  the sum).  Without them (``best schedule along flown track``) the amount *is* :func:`achievable_bits`: a leg is
+  late only where the flown positions and times could not carry its data before the next point
+  (``data late: track``).
 """
 from __future__ import annotations
 
@@ -29,7 +46,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ebtas_mav.params import SystemParams
 from ebtas_mav.physics.channel import best_gbs_rate, rate_per_gbs
+from ebtas_mav.physics.propulsion import propulsion_power
 from ebtas_mav.plan import FleetPlan, UavPlan
 
 from .telemetry import FlightLog, Series, TelemetryError, read_flight_log
@@ -39,6 +58,22 @@ REPORT_FILE = "report.json"
 PLOT_FILE = "report.png"
 #: MAV_LANDED_STATE_ON_GROUND
 ON_GROUND = 1
+#: Below this height above home the vehicle counts as on the ground (draws no propulsion power) [m].
+GROUND_M = 0.2
+
+#: NAMED_VALUE_FLOAT streams only the mock sends: energy meter, data model (sitl_mock.energy.NAMED_VALUES).
+MOCK_ENERGY_STREAMS = ("E_total", "E_mission", "E_flight", "E_msn_fly", "T_mission")
+MOCK_DATA_STREAMS = ("proc_mbit", "leg_idx", "leg_proc", "link_mbps")
+
+#: Where each figure came from (the report prints these words).
+TIME_TRACK = "flown track ({source}): closest approach to each route node"
+ENERGY_MOCK = "mock meter"
+ENERGY_MODEL = "propulsion model on flown track"
+ENERGY_BATTERY = "vehicle battery (its own model)"
+DATA_MOCK = "mock stream"
+DATA_BEST = "best schedule along flown track"
+#: LegReport.data_source of a leg whose amount is the best schedule's
+LEG_DATA_BEST = "best schedule"
 
 
 @dataclass(frozen=True)
@@ -86,12 +121,20 @@ class LegReport:
     rate_samples: int = 0
     ok: bool = False
     status: str = "not flown"           #: "ok", "data late: scheduling|track", "inconsistent", "not flown"
+    planned_flight_energy_j: float | None = None  #: the propulsion part of planned_energy_j (flight + hover)
+    model_energy_j: float | None = None   #: propulsion model on the flown track over the leg [J]
+    vehicle_battery_j: float | None = None  #: the vehicle's own BATTERY_STATUS energy over the leg [J]
+    time_s: tuple[float, float] | None = None  #: (start, end) of the leg on the vehicle clock [s since boot]
 
     def to_dict(self) -> dict[str, Any]:
         return {"from": self.from_id, "to": self.to_id, "q_bits": self.q_bits, "processed_bits": self.processed_bits,
                 "ok": self.ok, "status": self.status, "reached": self.reached,
                 "planned_time_s": self.planned_time_s, "flown_time_s": self.flown_time_s,
                 "planned_energy_j": self.planned_energy_j, "flown_energy_j": self.flown_energy_j,
+                "planned_flight_energy_j": self.planned_flight_energy_j, "model_energy_j": self.model_energy_j,
+                "vehicle_battery_j": self.vehicle_battery_j,
+                "start_s": None if self.time_s is None else self.time_s[0],
+                "end_s": None if self.time_s is None else self.time_s[1],
                 "data_source": self.data_source, "capacity_bits": self.capacity_bits,
                 "achievable_bits": self.achievable_bits,
                 "rate_error_rel": self.rate_error_rel, "rate_samples": self.rate_samples}
@@ -111,6 +154,13 @@ class UavReport:
     vehicle_energy_j: float | None = None   #: the vehicle's own exact E_mission
     battery_final_j: float | None = None    #: last BATTERY_STATUS energy_consumed [J]
     exact_final_j: float | None = None      #: the exact E_total stream at that sample's time [J]
+    planned_flight_energy_j: float | None = None  #: propulsion part of the plan (flight + hover) [J]
+    energy_compared_j: float | None = None  #: the planned figure flown_energy_j is compared with [J]
+    model_energy_j: float | None = None     #: propulsion model on the flown track, mission window [J]
+    vehicle_battery_j: float | None = None  #: the vehicle's own BATTERY_STATUS energy, mission window [J]
+    window_s: tuple[float, float] | None = None  #: mission window on the vehicle clock [s since boot]
+    #: where each figure came from: "time", "energy", "data", "battery" (see the module docstring)
+    sources: dict[str, str] = field(default_factory=dict)
     takeoff: dict[str, float | None] = field(default_factory=dict)
     landing: dict[str, float | None] = field(default_factory=dict)
     legs: list[LegReport] = field(default_factory=list)
@@ -134,6 +184,10 @@ class UavReport:
                 "planned_energy_j": self.planned_energy_j, "flown_energy_j": self.flown_energy_j,
                 "vehicle_time_s": self.vehicle_time_s, "vehicle_energy_j": self.vehicle_energy_j,
                 "battery_final_j": self.battery_final_j, "exact_final_j": self.exact_final_j,
+                "planned_flight_energy_j": self.planned_flight_energy_j,
+                "energy_compared_j": self.energy_compared_j, "model_energy_j": self.model_energy_j,
+                "vehicle_battery_j": self.vehicle_battery_j, "sources": self.sources,
+                "window_s": None if self.window_s is None else list(self.window_s),
                 "points_reached": self.points_reached, "points_planned": self.points_planned,
                 "takeoff": self.takeoff, "landing": self.landing, "tlog": self.tlog, "messages": self.messages,
                 "link_loss": self.link_loss,
@@ -227,6 +281,56 @@ def _energy_between(energy: Series, t0: float | None, t1: float | None) -> float
     if t0 is None or t1 is None or len(energy) == 0:
         return None
     return float(energy.at(t1) - energy.at(t0))
+
+
+# ------------------------------------------------------------------------------------------- energy sources
+def has_mock_energy(log: FlightLog) -> bool:
+    """Whether the tlog carries the mock's streams, so its BATTERY_STATUS is the mock's meter of our model."""
+    return any(len(log.named.get(name, ())) for name in MOCK_ENERGY_STREAMS + MOCK_DATA_STREAMS)
+
+
+def has_mock_data(log: FlightLog) -> bool:
+    """Whether the tlog carries the mock's data model (processed bits, leg events, link rate)."""
+    return any(len(log.named.get(name, ())) for name in MOCK_DATA_STREAMS)
+
+
+def model_power_w(log: FlightLog, params: SystemParams) -> np.ndarray:
+    """Propulsion power at each track sample [W]: eq. 7 at the horizontal ground speed plus the climb term
+    ``W max(v_up, 0)`` (``params.uav_weight_newtons``; descending recovers nothing), 0 on the ground
+    (height <= ``GROUND_M``).  The same power the mock meters, without its transmission and computing terms."""
+    speed = np.asarray(log.speed_mps, float)
+    climb = np.asarray(log.vertical_speed_mps, float)
+    power = propulsion_power(speed, params) + params.uav_weight_newtons * np.maximum(climb, 0.0)
+    return np.where(log.up_m > GROUND_M, power, 0.0)
+
+
+def model_energy(log: FlightLog, params: SystemParams) -> Series:
+    """Cumulative propulsion-model energy along the flown track [J] (trapezoid rule over the track samples)."""
+    t = np.asarray(log.t_s, float)
+    if len(t) == 0:
+        return Series(t, t)
+    p = model_power_w(log, params)
+    e = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t))])
+    return Series(t, e)
+
+
+def vehicle_battery(log: FlightLog) -> tuple[Series, str]:
+    """The vehicle's own cumulative battery energy [J] and what it came from: ``BATTERY_STATUS.energy_consumed``,
+    else ``current x voltage`` integrated (trapezoid); empty when the log has neither."""
+    if len(log.energy):
+        return log.energy, "BATTERY_STATUS energy_consumed"
+    pw = log.battery_power
+    if len(pw) >= 2:
+        e = np.concatenate([[0.0], np.cumsum(0.5 * (pw.value[1:] + pw.value[:-1]) * np.diff(pw.t_s))])
+        return Series(pw.t_s, e), "BATTERY_STATUS current x voltage, integrated"
+    return Series(np.zeros(0), np.zeros(0)), ""
+
+
+def _flight_part(energy_j: float, breakdown: Mapping[str, float] | None) -> float:
+    """The propulsion part of a planned energy: flight + hover of its breakdown (all of it without one)."""
+    if not breakdown:
+        return float(energy_j)
+    return float(breakdown.get("flight", 0.0) + breakdown.get("hover", 0.0))
 
 
 def _landing_time(log: FlightLog, after_s: float, ground_m: float = 0.1) -> float | None:
@@ -380,14 +484,32 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     uav = scenario.uav(uav_plan.id)
     rep = UavReport(id=uav_plan.id, status=status or "incomplete", planned_time_s=uav_plan.time_s,
                     planned_energy_j=uav_plan.energy_j, points_planned=len(uav_plan.points), error=error)
-    legs = [LegReport(s.from_id, s.to_id, s.q_bits, None, s.hover_s + s.duration_s, None, s.energy_j, None, False)
+    legs = [LegReport(s.from_id, s.to_id, s.q_bits, None, s.hover_s + s.duration_s, None, s.energy_j, None, False,
+                      planned_flight_energy_j=_flight_part(s.energy_j, s.energy_breakdown_j))
             for s in uav_plan.segments]
     rep.legs = legs
+    rep.planned_flight_energy_j = _flight_part(uav_plan.energy_j, uav_plan.energy_breakdown_j)
     if log is None or len(log.t_s) < 2:
         rep.checks.append(Check("telemetry", False, detail=error or "no position telemetry in the tlog"))
         _mark_unflown(rep, 0)
         return rep
     rep.tlog, rep.messages = str(log.path), log.message_count
+    mock_energy, mock_data = has_mock_energy(log), has_mock_data(log)
+    model = model_energy(log, plan.params)
+    battery, battery_from = vehicle_battery(log)
+    energy = log.energy if mock_energy else model     # the figure compared with the plan
+    rep.energy_compared_j = uav_plan.energy_j if mock_energy else rep.planned_flight_energy_j
+    rep.sources = {
+        "time": TIME_TRACK.format(source=log.position_source),
+        "energy": (f"{ENERGY_MOCK} (the mock's BATTERY_STATUS), compared with the plan's total energy" if mock_energy
+                   else f"{ENERGY_MODEL} (eq. 7 at the flown ground speed + climb), compared with the plan's "
+                        "flight energy (transmission and computing not measured)"),
+        "data": f"{DATA_MOCK} (leg_proc / proc_mbit)" if mock_data else
+                f"{DATA_BEST} (LP over the flown positions and times)",
+        "battery": ("" if not battery_from else
+                    f"{ENERGY_MOCK} ({battery_from})" if mock_energy else
+                    f"{ENERGY_BATTERY}: {battery_from}; not compared with the plan"),
+    }
 
     t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
     reach_m = tol.reach_m
@@ -404,8 +526,11 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     rep.points_reached = min(reached_nodes, len(uav_plan.points))
     t_start, t_end = times[0], times[-1]
     if t_start is not None and t_end is not None:
+        rep.window_s = (t_start, t_end)
         rep.flown_time_s = t_end - t_start
-        rep.flown_energy_j = _energy_between(log.energy, t_start, t_end)
+        rep.flown_energy_j = _energy_between(energy, t_start, t_end)
+        rep.model_energy_j = _energy_between(model, t_start, t_end)
+        rep.vehicle_battery_j = _energy_between(battery, t_start, t_end)
     if "T_mission" in log.named and len(log.named["T_mission"]):
         rep.vehicle_time_s = float(log.named["T_mission"].value[-1])
     if "E_mission" in log.named and len(log.named["E_mission"]):
@@ -416,10 +541,10 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
         rep.exact_final_j = float(log.named["E_total"].at(log.energy.t_s[-1]))
     t_arm = _lift_off_time(log, t_start)
     rep.takeoff = {"time_s": None if t_arm is None or t_start is None else t_start - t_arm,
-                   "energy_j": _energy_between(log.energy, t_arm, t_start)}
+                   "energy_j": _energy_between(energy, t_arm, t_start)}
     t_land = _landing_time(log, t_end) if t_end is not None else None
     rep.landing = {"time_s": None if t_land is None else t_land - t_end,
-                   "energy_j": _energy_between(log.energy, t_end, t_land)}
+                   "energy_j": _energy_between(energy, t_end, t_land)}
 
     events = _leg_events(log)
     captured_before = 0.0
@@ -429,10 +554,17 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
             _mark_unflown(rep, k)
             break
         leg.reached = True
+        leg.time_s = (t0, t1)
         leg.flown_time_s = t1 - t0
-        leg.flown_energy_j = _energy_between(log.energy, t0, t1)
+        leg.flown_energy_j = _energy_between(energy, t0, t1)
+        leg.model_energy_j = _energy_between(model, t0, t1)
+        leg.vehicle_battery_j = _energy_between(battery, t0, t1)
         if seg.q_bits <= 0:
             leg.processed_bits, leg.data_source = 0.0, ""
+        elif not mock_data:  # a vehicle without the mock's data model: what the best schedule could do here
+            leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
+            leg.achievable_bits = achievable_bits(plan, log, t0, t1, seg.q_bits)
+            leg.processed_bits, leg.data_source = leg.achievable_bits, LEG_DATA_BEST
         else:
             idx = scenario.point_index(seg.from_id) if seg.from_id in scenario.point_ids else None
             event = events.get(idx) if idx is not None else None
@@ -453,6 +585,8 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
         leg.ok = data_ok and consistent
         if leg.ok:
             leg.status = "ok"
+        elif leg.data_source == LEG_DATA_BEST and not np.isfinite(leg.processed_bits):
+            leg.status = "data unknown: the best-schedule LP failed"
         elif not consistent:
             leg.status = "inconsistent"
         elif leg.achievable_bits is not None and leg.achievable_bits >= seg.q_bits * (1 - tol.data_rel):
@@ -477,6 +611,10 @@ def _mark_unflown(rep: UavReport, first_leg: int) -> None:
         leg.reached, leg.ok, leg.status = False, False, "not flown"
 
 
+def _fmt_j(v: float | None) -> str:
+    return "-" if v is None else f"{v:.0f} J"
+
+
 def _rel(flown: float | None, planned: float) -> float | None:
     if flown is None:
         return None
@@ -493,9 +631,14 @@ def _uav_checks(rep: UavReport, tol: Tolerances) -> list[Check]:
     dt = _rel(rep.flown_time_s, rep.planned_time_s)
     checks.append(Check("mission time within tolerance", dt is not None and dt <= tol.time_rel, dt, tol.time_rel,
                         f"flown {rep.flown_time_s} s, planned {rep.planned_time_s:.1f} s"))
-    de = _rel(rep.flown_energy_j, rep.planned_energy_j)
+    planned_e = rep.energy_compared_j if rep.energy_compared_j is not None else rep.planned_energy_j
+    de = _rel(rep.flown_energy_j, planned_e)
+    source = rep.sources.get("energy", "").split(" (")[0] or "flown"
+    detail = f"{source} {_fmt_j(rep.flown_energy_j)}, planned {planned_e:.0f} J"
+    if rep.vehicle_battery_j is not None and not source.startswith(ENERGY_MOCK):
+        detail += f" (vehicle battery, its own model, not compared: {rep.vehicle_battery_j:.0f} J)"
     checks.append(Check("mission energy within tolerance", de is not None and de <= tol.energy_rel, de,
-                        tol.energy_rel, f"flown {rep.flown_energy_j} J, planned {rep.planned_energy_j:.0f} J"))
+                        tol.energy_rel, detail))
     late = [l for l in rep.legs if l.reached and not l.ok]  # noqa: E741
     checks.append(Check("data processed before the next point", not late and all(l.reached for l in rep.legs),
                         detail=", ".join(f"{l.from_id}->{l.to_id}: {l.status}" for l in late)))
@@ -569,7 +712,9 @@ def write_report(report: FlightReport, flight_dir: str | Path) -> Path:
 
 
 def format_report(report: FlightReport) -> str:
-    """The readable tables: one line per UAV, then each UAV's legs, then the failed checks."""
+    """The readable tables: one line per UAV, where each figure came from, then each UAV's legs and failed
+    checks.  ``plan_kJ`` is the planned figure ``flown_kJ`` is compared with (the total for the mock's meter, the
+    flight part for the propulsion model); ``battery_kJ`` is the vehicle's own BATTERY_STATUS."""
     import io
 
     from ebtas_mav.tables import print_table
@@ -577,25 +722,48 @@ def format_report(report: FlightReport) -> str:
     out = io.StringIO()
     rows = []
     for u in report.uavs:
+        planned_e = u.energy_compared_j if u.energy_compared_j is not None else u.planned_energy_j
         rows.append([u.id, u.status, f"{u.points_reached}/{u.points_planned}", u.planned_time_s,
-                     _num(u.flown_time_s), _pct(u.flown_time_s, u.planned_time_s), u.planned_energy_j / 1e3,
-                     _num(u.flown_energy_j, 1e-3), _pct(u.flown_energy_j, u.planned_energy_j),
-                     f"{sum(l.ok for l in u.legs)}/{len(u.legs)}", _num(u.takeoff.get("time_s")),
-                     _num(u.landing.get("time_s")), "PASS" if u.ok else "FAIL"])
-    print_table(["uav", "status", "points", "plan_s", "flown_s", "dt", "plan_kJ", "flown_kJ", "dE", "legs_ok",
-                 "takeoff_s", "landing_s", "result"], rows, out=out)
+                     _num(u.flown_time_s), _pct(u.flown_time_s, u.planned_time_s), _ratio(u.flown_time_s,
+                                                                                          u.planned_time_s),
+                     planned_e / 1e3, _num(u.flown_energy_j, 1e-3), _pct(u.flown_energy_j, planned_e),
+                     _num(u.vehicle_battery_j, 1e-3), f"{sum(l.ok for l in u.legs)}/{len(u.legs)}",
+                     _num(u.takeoff.get("time_s")), _num(u.landing.get("time_s")), "PASS" if u.ok else "FAIL"])
+    print_table(["uav", "status", "points", "plan_s", "flown_s", "dt", "flown/plan", "plan_kJ", "flown_kJ", "dE",
+                 "battery_kJ", "legs_ok", "takeoff_s", "landing_s", "result"], rows, out=out)
+    print("\nsources:", file=out)
+    for u in report.uavs:
+        if not u.sources:
+            continue
+        print(f"  UAV {u.id}: time: {u.sources['time']}", file=out)
+        print(f"         energy (flown_kJ): {u.sources['energy']}", file=out)
+        if u.model_energy_j is not None and not u.sources["energy"].startswith(ENERGY_MODEL):
+            print(f"           cross-check, {ENERGY_MODEL}: {u.model_energy_j / 1e3:.2f} kJ", file=out)
+        print(f"         data: {u.sources['data']}", file=out)
+        if u.sources.get("battery"):
+            print(f"         battery_kJ: {u.sources['battery']}", file=out)
     for u in report.uavs:
         print(f"\nUAV {u.id} legs:", file=out)
-        print_table(["leg", "q_Mbit", "processed_Mbit", "achievable_Mbit", "plan_s", "flown_s", "plan_kJ",
-                     "flown_kJ", "status"],
+        model = bool(u.sources) and u.sources["energy"].startswith(ENERGY_MODEL)
+        print_table(["leg", "q_Mbit", "processed_Mbit", "achievable_Mbit", "data_source", "plan_s", "flown_s",
+                     "dt", "plan_kJ", "flown_kJ", "battery_kJ", "status"],
                     [[f"{l.from_id}->{l.to_id}", l.q_bits / MBIT, _num(l.processed_bits, 1 / MBIT),
-                      _num(l.achievable_bits, 1 / MBIT), l.planned_time_s, _num(l.flown_time_s),
-                      l.planned_energy_j / 1e3, _num(l.flown_energy_j, 1e-3), l.status] for l in u.legs], out=out)
+                      _num(l.achievable_bits, 1 / MBIT), l.data_source or "-", l.planned_time_s,
+                      _num(l.flown_time_s), _pct(l.flown_time_s, l.planned_time_s),
+                      (l.planned_flight_energy_j if model and l.planned_flight_energy_j is not None
+                       else l.planned_energy_j) / 1e3, _num(l.flown_energy_j, 1e-3),
+                      _num(l.vehicle_battery_j, 1e-3), l.status] for l in u.legs], out=out)
         for c in u.failed_checks:
             print(f"  FAIL {c.name}: {c.detail}", file=out)
     print(f"\nresult: {'PASS' if report.ok else 'FAIL'} "
           f"({sum(u.ok for u in report.uavs)}/{len(report.uavs)} UAVs pass every check)", file=out)
     return out.getvalue()
+
+
+def _ratio(flown: float | None, planned: float) -> str:
+    if flown is None or planned <= 0:
+        return "-"
+    return f"{flown / planned:.3f}x"
 
 
 def _num(v: float | None, scale: float = 1.0) -> Any:

@@ -194,3 +194,121 @@ def test_achievable_bits_of_a_hover_match_the_closed_form(plan, offset_m):
     assert got == pytest.approx(expected, rel=1e-6)
     # and never more than the data there is
     assert achievable_bits(plan, hovering_log(xy, T), 0.0, T, q_bits=5e6, slot_s=slot) == pytest.approx(5e6)
+
+
+# ------------------------------------------------------------------------------------------- any vehicle
+def as_real_vehicle(log: FlightLog, battery_factor: float = 4.0) -> FlightLog:
+    """The same flight as a real autopilot reports it: none of the mock's NAMED_VALUE_FLOAT streams, and a battery
+    from the vehicle's own model (here ``battery_factor`` times ours, as ArduCopter SITL's is about 4x)."""
+    from dataclasses import replace
+
+    return replace(log, named={}, energy=Series(log.energy.t_s, battery_factor * log.energy.value))
+
+
+def test_a_real_vehicle_energy_is_the_propulsion_model_and_its_battery_is_shown_apart(plan):
+    mock = synthetic_log(plan, "a")
+    log = as_real_vehicle(mock)
+    rep = uav_report(plan, plan.uav("a"), log, Tolerances(), status="completed")
+    p = plan.params
+    t0, t1 = rep.window_s
+    # independently: speed from finite differences of the flown positions on a 100x finer grid, eq. 7 along it
+    ts = np.linspace(t0, t1, 200_001)
+    xy = log.position_at(ts)
+    v = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(ts)
+    expected = float(np.sum(propulsion_power(v, p) * np.diff(ts)))
+    assert rep.flown_energy_j == pytest.approx(expected, rel=2e-3)
+    assert rep.model_energy_j == rep.flown_energy_j
+    # compared with the plan's flight energy, which it matches: flown as planned
+    assert rep.energy_compared_j == pytest.approx(plan.uav("a").energy_breakdown_j["flight"])
+    assert "mission energy within tolerance" not in {c.name for c in rep.failed_checks}
+    # the vehicle's own battery (4x ours): reported, labelled, never compared
+    battery = 4.0 * float(mock.energy.at(t1) - mock.energy.at(t0))
+    assert rep.vehicle_battery_j == pytest.approx(battery, rel=1e-9)
+    assert rep.flown_energy_j == pytest.approx(battery / 4.0, rel=5e-3)
+    assert rep.sources["energy"].startswith("propulsion model on flown track")
+    assert rep.sources["battery"].startswith("vehicle battery (its own model)")
+    assert rep.sources["data"].startswith("best schedule along flown track")
+    # take-off: hovering while climbing 100 m in 40 s: P(0) + W * 2.5 m/s from lift-off to the window
+    climb = H / 40.0
+    t_lift = t0 - rep.takeoff["time_s"]
+    want = (float(propulsion_power(0.0, p)) + p.uav_weight_newtons * climb) * (t0 - t_lift)
+    assert rep.takeoff["energy_j"] == pytest.approx(want, rel=0.01)
+
+
+def test_a_mock_flight_keeps_the_meter_and_labels_its_sources(plan):
+    log = synthetic_log(plan, "a")
+    rep = uav_report(plan, plan.uav("a"), log, Tolerances(), status="completed")
+    t0, t1 = rep.window_s
+    assert rep.flown_energy_j == pytest.approx(float(log.energy.at(t1) - log.energy.at(t0)), rel=1e-12)
+    assert rep.energy_compared_j == plan.uav("a").energy_j
+    assert rep.sources["energy"].startswith("mock meter") and rep.sources["data"].startswith("mock stream")
+    assert {leg.data_source for leg in rep.legs if leg.q_bits > 0} == {"proc_mbit"}
+    # the model is a cross-check of the meter (the synthetic meter is eq. 7 too)
+    assert rep.model_energy_j == pytest.approx(rep.flown_energy_j, rel=5e-3)
+
+
+def leg_bounds(plan, log: FlightLog, t0: float, t1: float, dt: float = 0.01) -> tuple[float, float]:
+    """(lower, upper) bound of the bits any schedule processes between t0 and t1 on this track: on board
+    f_U/C_U all the time plus, for the lower one, transmitting to the best GBS all the time while it processes
+    min(R, f_g/C_U) (a feasible schedule); for the upper one, everything the channel carries."""
+    p = plan.params
+    ts = np.arange(t0, t1, dt) + dt / 2
+    r, _ = best_gbs_rate(log.position_at(ts), plan.scenario.gbs_xy, p)
+    lower = float(np.sum(p.uav_bits_per_s_max + np.minimum(r, p.gbs_bits_per_s_max)) * dt)
+    upper = float(np.sum(p.uav_bits_per_s_max + r) * dt)
+    return lower, upper
+
+
+def test_a_real_vehicle_leg_is_late_only_where_the_flown_track_cannot_carry_its_data(plan):
+    from dataclasses import replace
+
+    log = as_real_vehicle(synthetic_log(plan, "a"))
+    first = uav_report(plan, plan.uav("a"), log, Tolerances(), status="completed")
+    legs = {f"{l.from_id}->{l.to_id}": l for l in first.legs}
+    bounds = {k: leg_bounds(plan, log, *l.time_s) for k, l in legs.items() if l.q_bits > 0}
+    # p1 and p3: half what even a simple schedule processes on their legs; p2: twice what the channel carries
+    q = {"p1": 0.5 * bounds["p1->p2"][0], "p2": 2.0 * bounds["p2->p3"][1], "p3": 0.5 * bounds["p3->sF"][0]}
+    sc = plan.scenario
+    scenario = replace(sc, cruise_points=tuple(replace(c, q_mbit=q[c.id] / 1e6) if c.id in q else c
+                                               for c in sc.cruise_points))
+    heavy = straight_plan(scenario)
+    rep = uav_report(heavy, heavy.uav("a"), log, Tolerances(), status="completed")
+    status = {f"{l.from_id}->{l.to_id}": l for l in rep.legs}
+    assert [l.status for l in rep.legs] == ["ok", "ok", "data late: track", "ok"]
+    assert all(l.data_source == "best schedule" for l in rep.legs if l.q_bits > 0)
+    late = status["p2->p3"]
+    lo, hi = bounds["p2->p3"]
+    assert lo * 0.995 <= late.processed_bits <= hi * 1.005   # the best schedule lies between the two bounds
+    assert status["p1->p2"].processed_bits == pytest.approx(q["p1"])
+    assert "data processed before the next point" in {c.name for c in rep.failed_checks}
+    text = format_report(FlightReport("hand-made", [rep], Tolerances()))
+    assert "data late: scheduling" not in text
+    assert "vehicle battery (its own model)" in text and "propulsion model on flown track" in text
+    assert "best schedule along flown track" in text
+
+
+def test_library_code_never_imports_the_command_line():
+    """DESIGN.md: only ebtas_mav/cli imports ebtas_mav.cli (absolute or relative imports, anywhere in a file)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    offenders = []
+    for pkg in ("ebtas_mav", "mission_export", "sitl_mock"):
+        for f in (root / pkg).rglob("*.py"):
+            if f.is_relative_to(root / "ebtas_mav" / "cli"):
+                continue
+            for node in ast.walk(ast.parse(f.read_text())):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    mod = node.module or ""
+                    if node.level:  # resolve a relative import against the file's package
+                        base = f.relative_to(root).parent.parts[: len(f.relative_to(root).parent.parts)
+                                                                 - (node.level - 1)]
+                        mod = ".".join([*base, mod] if mod else base)
+                    names = [mod] + [f"{mod}.{a.name}" for a in node.names]
+                if any(n == "ebtas_mav.cli" or n.startswith("ebtas_mav.cli.") for n in names):
+                    offenders.append(f"{f.relative_to(root)}:{node.lineno}")
+    assert not offenders
