@@ -16,11 +16,31 @@
 * ``MISSION_CLEAR_ALL`` empties the list (``MAV_MISSION_TYPE_ALL`` clears all three lists) and ACKs.
 * ``MISSION_SET_CURRENT`` is forwarded to the vehicle (it answers with ``MISSION_CURRENT``).
 Mission, fence and rally lists are stored alike; only the mission list is flown.
+
+ArduPilot flavour (``flavour="ardupilot"``): the real-autopilot behaviours of ArduCopter 4.5.6 measured on its SITL
+(``../shared/ardupilot-sitl/README.md``, MAVLINK.md "What a real autopilot does"):
+
+* ``MISSION_COUNT`` is answered ``MAV_MISSION_NO_SPACE`` while ``clock()`` (simulated seconds since boot) is below
+  ``refuse_until_s``; the same upload is accepted afterwards (``refuse_until_s=0``: never refused).
+* The mission list is stored as ArduCopter stores it (:func:`ardupilot_stored`), so a download returns:
+  item 0 = the vehicle's home (``NAV_WAYPOINT``, frame 0, lat/lon/alt AMSL of ``home()``, params 0) whatever was
+  uploaded there; ``DO_CHANGE_SPEED`` with frame 0, params 1-3 kept (speed type as an integer) and no position;
+  ``NAV_WAYPOINT`` / ``NAV_LOITER_TIME`` with param 1 (hold) in whole seconds (truncated, as a 16-bit integer)
+  and params 2-4 returned 0 (the acceptance radius is ArduCopter's WPNAV_RADIUS, not the item's); ``NAV_LAND``
+  param 4 returned 1; ``NAV_TAKEOFF`` keeps param 1 only; ``NAV_DELAY`` keeps params 1-4; ``RTL`` nothing.
+  Positions: lat/lon as int32 degrees * 1e7 (as sent in ``MISSION_ITEM_INT``), altitude as whole centimetres
+  (truncated), the frame by its altitude reference (5 -> 0, 6 -> 3, 11 -> 10).  Params travel as float32.
+  What the vehicle flies (positions, whole-second holds, speeds) is kept; the fields dropped are those the
+  mock's flight never reads except the waypoint acceptance radius, which becomes the vehicle's own
+  (``VehicleConfig.acceptance_radius_m``, ArduCopter's WPNAV_RADIUS).  Fence and rally lists are kept as sent.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import Callable
+
+import numpy as np
 
 from ._mavlink import mavlink
 
@@ -112,6 +132,57 @@ def check_item(item: MissionItem) -> int:
     return mavlink.MAV_MISSION_ACCEPTED
 
 
+#: ArduPilot: which params (1-based) each command keeps; the others come back 0 (NAV_LAND's param 4 comes back 1).
+ARDUPILOT_PARAMS_KEPT = {16: (1,), 19: (1,), 20: (), 21: (1,), 22: (1,), 93: (1, 2, 3, 4), 178: (1, 2, 3)}
+#: ArduPilot: params stored as 16-bit whole seconds (truncated).
+ARDUPILOT_WHOLE_SECONDS = {16: (1,), 19: (1,)}
+#: ArduPilot: params stored as 8-bit integers (DO_CHANGE_SPEED speed type).
+ARDUPILOT_INTEGER_PARAMS = {178: (1,)}
+#: ArduPilot: commands whose x/y/z are a location (the rest return 0, 0, 0 in frame 0).
+ARDUPILOT_LOCATION_COMMANDS = frozenset({16, 19, 21, 22})
+#: The altitude reference of a frame as ArduPilot returns it (the _INT frames are the same references).
+ARDUPILOT_FRAME = {0: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}
+
+
+def _f32(value: float) -> float:
+    return float(np.float32(value))
+
+
+def _cm(z: float) -> float:
+    """An altitude as ArduPilot keeps it: float32 metres -> whole centimetres (truncated toward zero)."""
+    return math.trunc(float(np.float32(z) * np.float32(100.0))) / 100.0
+
+
+def ardupilot_stored(item: MissionItem, home: tuple[float, float, float] | None) -> MissionItem:
+    """``item`` as ArduCopter 4.5.6 stores it and returns it on download (see the module docstring)."""
+    if item.mission_type != 0:
+        return item
+    if item.seq == 0 and home is not None:
+        lat, lon, alt = home
+        return MissionItem(0, 0, 16, item.current, 1, 0.0, 0.0, 0.0, 0.0, int(round(lat * 1e7)),
+                           int(round(lon * 1e7)), _cm(alt))
+    cmd = item.command
+    kept = ARDUPILOT_PARAMS_KEPT.get(cmd)
+    params = [item.param1, item.param2, item.param3, item.param4]
+    if kept is not None:
+        params = [_f32(p) if i + 1 in kept else 0.0 for i, p in enumerate(params)]
+    for i in ARDUPILOT_WHOLE_SECONDS.get(cmd, ()):
+        params[i - 1] = float(min(max(math.trunc(params[i - 1]), 0), 65535)) if params[i - 1] == params[i - 1] \
+            else 0.0
+    for i in ARDUPILOT_INTEGER_PARAMS.get(cmd, ()):
+        params[i - 1] = float(min(max(math.trunc(params[i - 1]), 0), 255)) if params[i - 1] == params[i - 1] \
+            else 0.0
+    if cmd == 21:
+        params[3] = 1.0
+    if cmd in ARDUPILOT_LOCATION_COMMANDS or kept is None:
+        frame = ARDUPILOT_FRAME.get(item.frame, item.frame)
+        x, y, z = item.x, item.y, _cm(item.z)
+    else:
+        frame, x, y, z = 0, 0, 0, 0.0
+    return replace(item, frame=frame, param1=params[0], param2=params[1], param3=params[2], param4=params[3],
+                   x=x, y=y, z=z)
+
+
 @dataclass
 class _Upload:
     mission_type: int
@@ -150,7 +221,7 @@ class MissionService:
                  clock: Callable[[], float] | None = None):
         # flavour "ardupilot": store and return items as ArduCopter 4.5.6 does; refuse_until_s: MISSION_COUNT is
         # answered MAV_MISSION_NO_SPACE until clock() (simulated s since boot) reaches it; home(): (lat, lon,
-        # alt AMSL) of the vehicle's home, returned as item 0 on download (ArduPilot).  TODO(helper): implement.
+        # alt AMSL) of the vehicle's home, returned as item 0 on download (ArduPilot).  See the module docstring.
         self.flavour = flavour
         self.refuse_until_s = refuse_until_s
         self.home = home
@@ -163,7 +234,7 @@ class MissionService:
         self._upload: _Upload | None = None
         self._completed: tuple[int, int, tuple[int, int]] | None = None  # (type, last seq, peer) of last upload
         self.stats = {"uploads_accepted": 0, "uploads_failed": 0, "uploads_abandoned": 0, "re_requests": 0,
-                      "items_sent": 0}
+                      "items_sent": 0, "uploads_refused": 0}
 
     @property
     def mission(self) -> tuple[MissionItem, ...]:
@@ -212,6 +283,10 @@ class MissionService:
         if msg.count > MAX_ITEMS:
             self._ack(peer, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return
+        if self.flavour == "ardupilot" and self.clock() < self.refuse_until_s:
+            self.stats["uploads_refused"] += 1  # ArduCopter shortly after boot: "no space" at the item count
+            self._ack(peer, mavlink.MAV_MISSION_NO_SPACE, mtype)
+            return
         if msg.count == 0:
             self._upload = None
             self.lists[mtype] = ()
@@ -258,7 +333,7 @@ class MissionService:
         if len(up.items) < up.count:
             self._request(up, now)
             return
-        self.lists[mtype] = tuple(up.items)
+        self.lists[mtype] = self._stored(up.items)
         self._upload = None
         self._completed = (mtype, up.count - 1, peer)
         self.stats["uploads_accepted"] += 1
@@ -281,6 +356,13 @@ class MissionService:
         up.retries += 1
         self.stats["re_requests"] += 1
         self._request(up, now)
+
+    def _stored(self, items: list) -> tuple[MissionItem, ...]:
+        """The list as the vehicle keeps it: as sent (PX4), or as ArduCopter stores it."""
+        if self.flavour != "ardupilot":
+            return tuple(items)
+        home = self.home() if self.home is not None else None
+        return tuple(ardupilot_stored(it, home) for it in items)
 
     # --------------------------------------------------------------- download
     def _on_request(self, msg, peer, as_int: bool) -> None:

@@ -18,21 +18,35 @@ def many_items(n, alt=30.0):
     return items
 
 
-def same(downloaded, sent):
+def as_ardupilot_stores(want: dict, k: int) -> dict:
+    """What ArduCopter 4.5.6 returns for an uploaded item (measured, ../shared/ardupilot-sitl/README.md): item 0 is
+    its home (here the mock's default home), frames by altitude reference (6 -> 3), NAV_WAYPOINT param 2 is 0."""
+    if k == 0:
+        return item(16, LAT, LON, 488.0, frame=0)
+    want = dict(want, frame={5: 0, 6: 3, 11: 10}.get(want["frame"], want["frame"]))
+    if want["command"] == 16:
+        want["p2"] = 0.0
+    return want
+
+
+def same(downloaded, sent, flavour="ardupilot"):
     assert len(downloaded) == len(sent)
     for k, (got, want) in enumerate(zip(downloaded, sent)):
         assert got.seq == k
+        if flavour == "ardupilot":
+            want = as_ardupilot_stores(want, k)
         assert (got.frame, got.command, got.x, got.y) == (want["frame"], want["command"], want["x"], want["y"])
         assert got.z == pytest.approx(want["z"], abs=1e-4)          # float32 on the wire
         assert got.param1 == pytest.approx(want.get("p1", 0.0), abs=1e-6)
         assert got.param2 == pytest.approx(want.get("p2", 0.0), abs=1e-6)
 
 
-def test_upload_download_roundtrip_clear_and_count_zero(vehicle_and_gcs):
-    v, g = vehicle_and_gcs()
+@pytest.mark.parametrize("flavour", ["ardupilot", "px4"])
+def test_upload_download_roundtrip_clear_and_count_zero(vehicle_and_gcs, flavour):
+    v, g = vehicle_and_gcs(autopilot=flavour)
     items = many_items(40)
     assert g.upload(items) == M.MAV_MISSION_ACCEPTED
-    same(g.download(), items)
+    same(g.download(), items, flavour)
     # clear all
     g.conn.mav.mission_clear_all_send(g.target, 1, 0)
     assert g.recv("MISSION_ACK", timeout=2).type == M.MAV_MISSION_ACCEPTED
