@@ -231,11 +231,12 @@ def _closest_on_segments(xy: np.ndarray, target: np.ndarray) -> tuple[np.ndarray
 
 
 def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: float,
-                 eps_m: float = 0.05) -> float | None:
+                 closing_mps: float = 0.2) -> float | None:
     """Time of the first pass within ``reach_m`` of ``target`` after ``after_s``, at its closest approach.
 
     Between two samples ``a``, ``b`` (``dt`` apart) the track is the straight chord, and the pass ends where the
-    chord's distance stops falling by more than ``eps_m``.  A corner can hide between samples (a lost
+    chord's distance stops falling faster than ``closing_mps`` (a rate, so that it means the same at 4 Hz and at
+    a real autopilot's 40 Hz; a vehicle settling over a point creeps closer for seconds after it arrived).  A corner can hide between samples (a lost
     ``GLOBAL_POSITION_INT``), so a segment also counts when the vehicle *could* have flown through the target in
     ``dt``: ``|a - p| + |p - b| <= max(v_a, v_b) dt + reach_m`` (an ellipse with foci a and b); the arrival is
     then interpolated by distance along ``a -> p -> b``.
@@ -255,7 +256,7 @@ def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: fl
     if len(candidates) == 0:
         return None
     s = int(candidates[0])
-    while s + 1 < len(d) and near[s + 1] and d[s + 1] < d[s] - eps_m:
+    while s + 1 < len(d) and near[s + 1] and d[s + 1] < d[s] - closing_mps * dt[s + 1]:
         s += 1
     if near[s]:
         when = t[s] + u[s] * dt[s]
@@ -798,9 +799,18 @@ def plot_report(plan: FleetPlan, logs: Mapping[str, FlightLog], report: FlightRe
         if log is not None and len(log.t_s):
             ax_map.plot(log.east_m, log.north_m, "-", color=c, lw=2, alpha=0.6, label=f"UAV {up.id} flown")
             t0 = altitude_time(log, plan.params.h_uav_m - report.tolerances.altitude_tol_m) or 0.0
-            if len(log.energy):
-                ax_e.plot(log.energy.t_s - t0, (log.energy.value - log.energy.at(t0)) / 1e3, "-", color=c,
-                          label=f"UAV {up.id} flown (BATTERY_STATUS)")
+            if has_mock_energy(log):
+                if len(log.energy):
+                    ax_e.plot(log.energy.t_s - t0, (log.energy.value - log.energy.at(t0)) / 1e3, "-", color=c,
+                              label=f"UAV {up.id} flown ({ENERGY_MOCK})")
+            else:
+                model = model_energy(log, plan.params)
+                ax_e.plot(model.t_s - t0, (model.value - model.at(t0)) / 1e3, "-", color=c,
+                          label=f"UAV {up.id} flown ({ENERGY_MODEL})")
+                battery, _ = vehicle_battery(log)
+                if len(battery):
+                    ax_e.plot(battery.t_s - t0, (battery.value - battery.at(t0)) / 1e3, ":", color=c,
+                              label=f"UAV {up.id} {ENERGY_BATTERY}")
         t_plan = np.cumsum([0.0] + [s.hover_s + s.duration_s for s in up.segments])
         e_plan = np.cumsum([0.0] + [s.energy_j for s in up.segments]) / 1e3
         ax_e.plot(t_plan, e_plan, "--", color=c, label=f"UAV {up.id} planned")
