@@ -10,7 +10,10 @@ dataclasses with numpy views for the planner.  File layout::
     lon = 8.545594
     alt_m = 488.0                    # ground altitude AMSL
     [params]                         # optional overrides of SystemParams fields (and channel_preset)
-    v_max_mps = 20.0
+    v_max_mps = 18.0                 # default: the speed the vehicle holds (vehicle profile); more is an error
+    [vehicle]                        # optional: the vehicle profile (ebtas_mav.vehicle.VehicleProfile fields)
+    angle_max_cdeg = 6000.0          # ArduPilot ANGLE_MAX; the default profile is the calibration vehicle
+    wpnav_speed_cms = 2000.0
     [[cruise_points]]
     id = "s1"
     east_m = 120.0
@@ -44,6 +47,7 @@ import numpy as np
 
 from .errors import ScenarioError
 from .params import SystemParams
+from .vehicle.profile import ProfileError, VehicleProfile
 
 MBIT = 1.0e6
 MIN_POINT_SEPARATION_M = 1.0
@@ -105,6 +109,13 @@ class Scenario:
     params: SystemParams = field(default_factory=SystemParams)
     c_max_override: int | None = None
     description: str = ""
+    vehicle: VehicleProfile = field(default_factory=VehicleProfile)  #: what limits the flight (issue 14)
+
+    def __post_init__(self) -> None:
+        # The planner's V_max never exceeds what the vehicle holds (a file asking for more is refused on reading).
+        hold = self.vehicle.hold_speed_mps
+        if self.params.v_max_mps > hold:
+            object.__setattr__(self, "params", self.params.replace(v_max_mps=hold))
 
     # ------------------------------------------------------------------ derived views
     @cached_property
@@ -185,8 +196,13 @@ class Scenario:
             out["c_max"] = self.c_max_override
         out["origin"] = {"lat": self.origin.lat, "lon": self.origin.lon, "alt_m": self.origin.alt_m}
         overrides = self.params.overrides()
+        if overrides.get("v_max_mps") == self.vehicle.hold_speed_mps:  # derived from the vehicle on reading
+            del overrides["v_max_mps"]
         if overrides:
             out["params"] = overrides
+        vehicle = self.vehicle.to_dict()
+        if vehicle:
+            out["vehicle"] = vehicle
         out["cruise_points"] = []
         for p in self.cruise_points:
             item = {"id": p.id, "east_m": p.east_m, "north_m": p.north_m, "q_mbit": p.q_mbit}
@@ -200,7 +216,7 @@ class Scenario:
 
 
 # ---------------------------------------------------------------------- parsing and validation
-_TOP_KEYS = {"name", "description", "c_max", "origin", "params", "cruise_points", "gbs", "uavs"}
+_TOP_KEYS = {"name", "description", "c_max", "origin", "params", "vehicle", "cruise_points", "gbs", "uavs"}
 _POINT_KEYS = {"id": True, "east_m": True, "north_m": True, "q_mbit": True, "hover_s": False}
 _GBS_KEYS = {"id": True, "east_m": True, "north_m": True}
 _UAV_KEYS = {"id": True, "start": True, "end": True, "start_id": False, "end_id": False}
@@ -295,6 +311,21 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         params = SystemParams.from_overrides(raw_params, where="params")
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
+    raw_vehicle = data.get("vehicle", {})
+    if not isinstance(raw_vehicle, Mapping):
+        c.fail("vehicle", f"expected a table, got {raw_vehicle!r}")
+    try:
+        vehicle = VehicleProfile.from_dict(raw_vehicle, where="vehicle")
+    except ProfileError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+    # The planner's V_max comes from the vehicle: by default the speed it holds; asking for more is an error.
+    hold = vehicle.hold_speed_mps
+    if "v_max_mps" in raw_params:
+        if params.v_max_mps > hold * (1 + 1e-9):
+            c.fail("params.v_max_mps", f"{params.v_max_mps:g} m/s is more than the vehicle holds ({hold:.2f} m/s "
+                                       f"at ANGLE_MAX {vehicle.angle_max_cdeg:g} cdeg); lower it or change [vehicle]")
+    else:
+        params = params.replace(v_max_mps=hold)
 
     points = []
     for i, raw in enumerate(c.array(data["cruise_points"], "cruise_points")):
@@ -357,7 +388,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
                                           f"{points[i].id!r}; points must be at least "
                                           f"{MIN_POINT_SEPARATION_M:g} m apart")
     return Scenario(name=name, cruise_points=tuple(points), gbs=tuple(stations), uavs=tuple(uavs), origin=origin,
-                    params=params, c_max_override=c_max, description=description)
+                    params=params, c_max_override=c_max, description=description, vehicle=vehicle)
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -23,6 +23,7 @@ Each completed item is announced with ``MISSION_ITEM_REACHED``; ``MISSION_CURREN
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -38,6 +39,9 @@ from .kinematics import Limits, PointMass
 from .link import Link
 from .mission_service import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionService, MissionTiming
 from .telemetry import Telemetry
+
+from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.navigation import Navigator, NavItem
 
 M = mavlink
 #: Longest wall-clock wait of the loop between two looks at the socket [s].
@@ -93,7 +97,11 @@ class MockVehicle:
         self.armed = False
         self.landed = True
         self.mode = "LOITER" if config.autopilot == "ardupilot" else "GUIDED"
-        self.cruise_speed = min(config.default_speed_mps, self.limits.max_speed_mps)
+        self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
+        if config.nav_model == "ardupilot":
+            self.cruise_speed = self.initial_profile.default_speed_mps
+        else:
+            self.cruise_speed = min(config.default_speed_mps, self.limits.max_speed_mps)
         self.current_seq = 0
         self.mission_running = False
         self.mission_finished = False
@@ -101,6 +109,7 @@ class MockVehicle:
         self.status_log: list[tuple[int, str]] = []  #: every STATUSTEXT sent (severity, text)
         self.leg_reports: list = []           #: data-model LegReports, in order
         self._phase: dict | None = None       #: state of the item being executed
+        self._navigator: Navigator | None = None  #: the flight of the mission by the navigation model
         self._hold_up = 0.0
         self._takeoff_target: float | None = None
         self._rtl_phase: str | None = None
@@ -294,6 +303,7 @@ class MockVehicle:
             self.landed = True
         self.armed = False
         self.mission_running = False
+        self._navigator = None
         self._takeoff_target = None
         return True
 
@@ -309,6 +319,7 @@ class MockVehicle:
         self._land_phase_xy = None
         if previous == "AUTO":
             self.mission_running = False
+            self._navigator = None
         if mode == "AUTO":
             if self.config.autopilot == "px4" and self.armed:
                 return self.start_mission(None)
@@ -329,7 +340,7 @@ class MockVehicle:
             if not 0 <= first < n:
                 return False
             self.current_seq = first
-            self._phase = None
+            self._phase = self._navigator = None
         self.mode = "AUTO"
         self._begin_or_resume()
         return True
@@ -340,7 +351,7 @@ class MockVehicle:
             return
         if self.mission_finished or not self._first_index() <= self.current_seq < n:
             self.current_seq = self._first_index()
-            self._phase = None
+            self._phase = self._navigator = None
             self.mission_finished = False
         self.mission_running = True
         self._takeoff_target = None
@@ -359,7 +370,7 @@ class MockVehicle:
             self.statustext(M.MAV_SEVERITY_WARNING, f"mission set current {seq}: no such item (count {n})")
             return False
         self.current_seq = max(seq, self._first_index()) if n > 1 else seq
-        self._phase = None
+        self._phase = self._navigator = None
         self.mission_finished = False
         self.send(self.mission_current())
         return True
@@ -372,7 +383,7 @@ class MockVehicle:
         if mission_type != 0:
             return
         self.current_seq = self._first_index()
-        self._phase = None
+        self._phase = self._navigator = None
         self.mission_finished = False
         if not self.missions.mission:
             self.mission_running = False
@@ -385,6 +396,8 @@ class MockVehicle:
         was_airborne = not self.landed
         if self.landed and not self.armed:
             h_mean, v_mean = 0.0, 0.0
+        elif self.mode == "AUTO" and self.mission_running and self.config.nav_model == "ardupilot":
+            h_mean, v_mean = self._model_auto_step()
         elif self.mode == "AUTO" and self.mission_running:
             h_mean, v_mean = self._auto_step()
         elif self.mode == "LAND":
@@ -470,7 +483,96 @@ class MockVehicle:
             return h, vz
         return self._land_step(None)
 
-    # --- the mission executive
+    # --- the mission executive, ArduPilot navigation model (ebtas_mav.vehicle.navigation)
+    @property
+    def profile(self) -> VehicleProfile:
+        """The vehicle profile flown: the parameter service's current values, else the configured profile."""
+        service = getattr(self, "params_service", None)
+        if service is not None:
+            return service.profile()
+        return self.initial_profile
+
+    def _nav_items(self) -> list[NavItem]:
+        out = []
+        for item in self.missions.mission[self.current_seq:]:
+            has_xy = item.frame in GLOBAL_FRAMES and (item.x != 0 or item.y != 0)
+            e, n = self.item_en(item) if has_xy else (None, None)
+            up = self.item_up(item) if (has_xy or item.command == _CMD_TAKEOFF) else None
+            out.append(NavItem(item.seq, item.command, float(item.param1), float(item.param2), float(item.param3),
+                               float(item.param4), e, n, up))
+        return out
+
+    def _model_auto_step(self) -> tuple[float, float]:
+        """One step of the mission flown by the navigation model; announces reached items as ArduCopter does."""
+        mission = self.missions.mission
+        if self.current_seq >= len(mission):
+            self.mission_running = False
+            return self._hold_step()
+        body = self.body
+        if self._navigator is None:
+            self._navigator = Navigator(self._nav_items(), self.profile, (body.east, body.north, body.up),
+                                        vertical_speed=body.v_up, cruise_speed=self.cruise_speed,
+                                        home=self.home_en)
+            self.landed = False
+        nav = self._navigator
+        reached = nav.step(self.limits.dt_s)
+        body.east, body.north, body.up = nav.east, nav.north, max(nav.up, 0.0)
+        body.h_speed, body.v_up = nav.speed, nav.climb
+        if nav.speed > 1e-6:
+            body.heading = math.atan2(nav.v_east, nav.v_north)
+        self.cruise_speed = nav.cruise
+        for seq in reached:
+            self._announce_reached(mission[seq])
+        current = nav.current_seq
+        if current is not None and current != self.current_seq:
+            self.current_seq = current
+            self.send(self.mission_current())
+        if nav.landed:
+            body.land_on_ground()
+            self.landed = True
+            self.armed = False
+            self.mission_running = False
+            self.mission_finished = True
+            self.send(self.mission_current())
+        elif nav.done:
+            self.mission_running = False
+            self.mission_finished = True
+            self._hold_up = body.up
+            self.send(self.mission_current())
+        return nav.speed, nav.climb
+
+    def _announce_reached(self, item: MissionItem) -> None:
+        """ArduCopter 4.5.6: STATUSTEXT "Reached command #N", and MISSION_ITEM_REACHED naming the DO item that
+        follows a waypoint instead of the waypoint (ardupilot-sitl/README.md); then the data model's leg check."""
+        mission = self.missions.mission
+        self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")
+        reported = item.seq
+        if self.config.autopilot == "ardupilot" and item.seq + 1 < len(mission) and \
+                mission[item.seq + 1].command == _CMD_SPEED and item.command == _CMD_WAYPOINT:
+            reported = item.seq + 1
+        self.reached.append(item.seq)
+        self.send(M.MAVLink_mission_item_reached_message(reported))
+        if item.command == _CMD_TAKEOFF:
+            self.energy.mission_open = True
+        if item.command in (_CMD_WAYPOINT, _CMD_LOITER_TIME):
+            self._leg_check(item)
+
+    def _leg_check(self, item: MissionItem) -> None:
+        """At a waypoint: the data model's capture / leg check; the last waypoint closes the mission window."""
+        last = item.seq == self._last_waypoint_seq()
+        if self.data is not None:
+            radius = float(item.param2) if item.param2 > 0 else self.config.acceptance_radius_m
+            e, n = self.item_en(item)
+            point = self.data.match_point(e, n, radius)
+            if point is not None or last:
+                label = self.data.point_ids[point] if point is not None else f"final waypoint {item.seq}"
+                report = self.data.arrive(point, label)
+                if report is not None:
+                    self._leg_report(report)
+        if last:
+            self.energy.mission_open = False
+
+    # --- the mission executive, point mass (nav_model "point-mass")
     def _auto_step(self) -> tuple[float, float]:
         mission = self.missions.mission
         if self.current_seq >= len(mission):
@@ -595,19 +697,10 @@ class MockVehicle:
             self._advance()
 
     def _reached_point(self, item: MissionItem, ph: dict) -> None:
-        """Arrival at a waypoint: announce it, run the data model's capture / leg check, close the window."""
+        """Arrival at a waypoint (point mass): announce it, run the data model's leg check, close the window."""
         self.reached.append(item.seq)
         self.send(M.MAVLink_mission_item_reached_message(item.seq))
-        last = item.seq == self._last_waypoint_seq()
-        if self.data is not None:
-            point = self.data.match_point(ph["e"], ph["n"], ph["accept_radius"])
-            if point is not None or last:
-                label = self.data.point_ids[point] if point is not None else f"final waypoint {item.seq}"
-                report = self.data.arrive(point, label)
-                if report is not None:
-                    self._leg_report(report)
-        if last:
-            self.energy.mission_open = False
+        self._leg_check(item)
 
     def _leg_report(self, report) -> None:
         self.leg_reports.append(report)
@@ -626,7 +719,7 @@ class MockVehicle:
 
     def _advance(self) -> None:
         self.current_seq += 1
-        self._phase = None
+        self._phase = self._navigator = None
         if self.current_seq >= len(self.missions.mission):
             self.current_seq = len(self.missions.mission) - 1
             self.mission_running = False

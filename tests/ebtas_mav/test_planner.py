@@ -103,7 +103,7 @@ def test_plan_json_round_trip(small_plan, tmp_path):
     seg = data["uavs"][0]["segments"][0]
     for key in ("from", "to", "duration_s", "energy_j", "q_bits", "processed_bits", "waypoints_enu_m", "durations_s"):
         assert key in seg
-    assert data["params"]["v_max_mps"] == 20.0
+    assert data["params"]["v_max_mps"] == small_plan.scenario.vehicle.hold_speed_mps  # V_max from the vehicle
 
 
 @pytest.mark.slow

@@ -32,7 +32,8 @@ def run_until(v, cond, limit_s=2000.0):
 
 @pytest.fixture
 def vehicle():
-    v = MockVehicle(VehicleConfig(port=0))
+    v = MockVehicle(VehicleConfig(port=0, nav_model="point-mass"))  # the idealised kinematics; the ArduPilot
+    # navigation model is tested in tests/sitl_mock/test_ardupilot_flight.py
     yield v
     v.link.close()
 

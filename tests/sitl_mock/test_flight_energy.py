@@ -73,7 +73,7 @@ def fly(g, v, mission, timeout=30.0):
 
 
 def test_straight_1km_leg_energy_matches_propulsion_model(vehicle_and_gcs):
-    v, g = vehicle_and_gcs(speedup=200.0)
+    v, g = vehicle_and_gcs(speedup=200.0, nav_model="point-mass")
     mission, (x, y) = straight_leg_mission()
     reached, values, battery = fly(g, v, mission)
     assert reached == {1, 2, 3, 4}
@@ -108,7 +108,7 @@ def test_straight_1km_leg_energy_matches_propulsion_model(vehicle_and_gcs):
 def test_result_does_not_depend_on_speedup(vehicle_and_gcs):
     totals = []
     for speedup in (50.0, 200.0):
-        v, g = vehicle_and_gcs(speedup=speedup)
+        v, g = vehicle_and_gcs(speedup=speedup, nav_model="point-mass")
         mission, _ = straight_leg_mission(length_m=300.0, speed=12.0, alt=30.0)
         reached, values, _ = fly(g, v, mission)
         assert reached == {1, 2, 3, 4}
@@ -118,7 +118,7 @@ def test_result_does_not_depend_on_speedup(vehicle_and_gcs):
 
 def test_pass_through_waypoints_keep_speed_and_hold_stops(vehicle_and_gcs):
     """Three collinear waypoints at one speed fly like one straight leg; a hold time adds a stop and hover."""
-    v, g = vehicle_and_gcs(speedup=200.0)
+    v, g = vehicle_and_gcs(speedup=200.0, nav_model="point-mass")
     hx, hy = _xy(0, 0)
     pts = [_xy(200.0 * k, 0.0) for k in (1, 2, 3)]
     mission = [item(16, hx, hy, HOME[2], frame=0), item(22, z=50.0), item(178, p2=15.0)] + \
@@ -129,7 +129,7 @@ def test_pass_through_waypoints_keep_speed_and_hold_stops(vehicle_and_gcs):
     assert values["E_mission"] == pytest.approx(straight, rel=0.01)
     assert values["T_mission"] == pytest.approx(trapezoid_time(600.0, 15.0, 2.5), rel=0.01)
 
-    v, g = vehicle_and_gcs(speedup=200.0)
+    v, g = vehicle_and_gcs(speedup=200.0, nav_model="point-mass")
     mission[4] = item(16, *pts[1], 50.0, p1=5.0)   # hold 5 s at the middle point
     reached, values, _ = fly(g, v, mission)
     with_stop = expected_leg_energy(400.0, 15.0, 2.5) + expected_leg_energy(200.0, 15.0, 2.5) + \

@@ -1,0 +1,612 @@
+"""How an ArduCopter-like autopilot flies a mission: the track and its timing (issue 14; DESIGN.md, "The vehicle").
+
+Pure numpy, no MAVLink.  :class:`Navigator` steps the flight in fixed steps of simulated time (the mock vehicle
+calls it every tick); :func:`fly_mission` runs it to the end and returns the :class:`FlownTrack`.  The model was
+written from the flights recorded on ArduCopter 4.5.6 SITL (``ardupilot-sitl/``), not from the autopilot's code;
+``benchmarks/navigation.py`` prints its fit against every one of them.
+
+What the recordings show, and how the model reproduces it:
+
+* **Along-track motion is jerk- and acceleration-limited**: from a stop the vehicle needs ~10 s to reach 18 m/s.
+  The model moves along the mission's polyline with speed ``v``, acceleration ``a`` and jerk ``|da/dt| <= J``,
+  ``|a| <= A`` (``J``, ``A`` from ``WPNAV_JERK`` / ``WPNAV_ACCEL`` times fitted factors, :class:`Fit`).  Each step
+  it takes the largest acceleration that (1) approaches the cruise speed without overshoot
+  (``v + a^2 / 2J <= V``) and (2) still lets it meet every speed cap ahead with a jerk-limited braking manoeuvre
+  (:func:`braking_distance`).
+* **Cruise speed** of a leg: the last DO_CHANGE_SPEED (param 2, ground or air speed) executed before the leg,
+  else ``WPNAV_SPEED``; never more than the speed the airframe holds (``VehicleProfile.hold_speed_mps``: the
+  lean-angle limit).  DO items after a waypoint run when that waypoint is reached, so a speed change takes
+  effect *after* the waypoint (the vehicle passes it at the old speed).
+* **Short legs are slow**: the autopilot plans each straight leg as a rest-to-rest S-curve, so a leg of length
+  ``L`` is never flown faster than the peak of that curve, :func:`leg_peak_speed` (25 m: 5.1 m/s, 100 m:
+  12.9 m/s, whatever the commanded speed).  The speed entering a leg is capped by it too.
+* **Corners**: at a waypoint where the track turns by ``theta`` the speed is at most
+  :func:`corner_speed` (``g(theta) cot(theta/2)``, ``g`` fitted to the reach times: 20 deg 9.5 m/s, 45 deg 6.4,
+  90 deg 5.2, 135 deg 3.0, 180 deg 0; the recorded minimum speeds are lower, 9.7 / 5.6 / 2.9 / 1.3, but brief);
+  the vehicle passes within ~1 m of the point (the model: through it).
+* **Spline waypoints** (NAV_SPLINE_WAYPOINT, 82) carry no leg or corner cap; the speed is capped by the lateral
+  acceleration on the circle through the neighbouring waypoints, ``sqrt(A_lat R)``.
+* **Stops**: a waypoint with a hold time (param 1, seconds), the last waypoint before a LAND / LOITER / RTL /
+  the mission end, is a stop (speed 0); it counts as reached ``Fit.stop_settle_s`` after the stop, or, with a
+  hold, when the hold is over (as ArduCopter's "Reached command #N").
+* **Take-off** (NAV_TAKEOFF): a vertical jerk-limited climb at ``WPNAV_SPEED_UP`` to its altitude, then the
+  horizontal motion begins.  **Landing** (NAV_LAND): fly to its position if it has one, stop, descend at
+  ``WPNAV_SPEED_DN`` to ``LAND_ALT_LOW`` (10 m) and at ``LAND_SPEED`` below.  RTL: fly home, land.
+  NAV_LOITER_TIME: fly there, stop, hold param 1 s.  NAV_DELAY: hold param 1 s where it is.
+* A pass-through waypoint counts as reached when the vehicle passes it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .profile import VehicleProfile
+
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
+NAV_SPLINE_WAYPOINT, NAV_DELAY, DO_CHANGE_SPEED = 82, 93, 178
+NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, NAV_SPLINE_WAYPOINT,
+                          NAV_DELAY})
+WAYPOINT_COMMANDS = frozenset({NAV_WAYPOINT, NAV_SPLINE_WAYPOINT})
+#: Altitude [m] below which ArduCopter lands at LAND_SPEED instead of WPNAV_SPEED_DN (LAND_ALT_LOW default).
+LAND_ALT_LOW_M = 10.0
+#: Along-track distance [m] below which a stop target counts as arrived.
+ARRIVE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Fit:
+    """The constants fitted to the ArduCopter 4.5.6 SITL recordings (``benchmarks/navigation.py --fit``).
+
+    They scale the autopilot's own parameters to what the vehicle really does (its position controller lags the
+    S-curve it plans, so the effective limits are a little lower than the parameters).
+    """
+
+    accel_factor: float = 0.964         #: effective A = factor * WPNAV_ACCEL
+    jerk_factor: float = 0.699          #: effective J = factor * WPNAV_JERK
+    leg_jerk_factor: float = 0.882      #: jerk of the rest-to-rest leg curve that caps short legs
+    corner_knots_deg: tuple[float, ...] = (20.0, 45.0, 90.0, 135.0)
+    corner_gain: tuple[float, ...] = (1.676, 2.657, 5.197, 7.242)  #: g(theta) at the knots [m/s]
+    lateral_accel_factor: float = 1.0   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
+    spline_accel_factor: float = 0.302  #: along-track acceleration on spline legs = factor * effective A
+    stop_settle_s: float = 0.286        #: a stop counts as reached this long after the vehicle stops
+    vertical_accel_mps2: float = 0.728  #: take-off and landing vertical acceleration limit
+    vertical_jerk_mps3: float = 0.8     #: ... and jerk
+    speed_tau_s: float = 0.273          #: time constant of the last part of a speed change [s]
+
+DEFAULT_FIT = Fit()
+
+
+# ------------------------------------------------------------------------------------------------ 1-D kinematics
+def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: float) -> float:
+    """Shortest distance [m] in which a vehicle at speed ``v`` and acceleration ``a`` can slow to ``v_target``
+    with ``|da/dt| <= jerk`` and ``|a| <= accel`` (0 if it is already slower).
+
+    With ``a > 0`` the acceleration is first taken back to zero.  From ``a <= 0`` the fastest way down is: jerk
+    ``-J`` to a peak deceleration ``a_p`` (``<= A``, held as long as needed), then ``+J`` back to zero, with
+    ``a_p`` such that the speed ends at ``v_target``; if even an immediate ramp back to zero ends below the target
+    (it is braking harder than needed), the distance is where that ramp crosses ``v_target``.
+    """
+    if v <= v_target:
+        return 0.0
+    d0 = 0.0
+    if a > 0.0:
+        t0 = a / jerk
+        d0 = v * t0 + 0.5 * a * t0 * t0 - jerk * t0 ** 3 / 6.0
+        v = v + 0.5 * a * a / jerk
+        a = 0.0
+    b = -a  # current deceleration, >= 0
+    drop = v - v_target
+    if b * b / (2.0 * jerk) >= drop:  # ramping back to zero at once already gets there
+        disc = b * b - 2.0 * jerk * drop
+        tau = (b - math.sqrt(max(disc, 0.0))) / jerk
+        return d0 + v * tau - 0.5 * b * tau * tau + jerk * tau ** 3 / 6.0
+    a_p = math.sqrt(0.5 * (2.0 * jerk * drop + b * b))
+    t2 = 0.0
+    if a_p > accel:
+        a_p = max(accel, b)
+        t2 = max(0.0, (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p)
+    t1 = (a_p - b) / jerk
+    d1 = v * t1 - 0.5 * b * t1 * t1 - jerk * t1 ** 3 / 6.0
+    v1 = v - (a_p * a_p - b * b) / (2.0 * jerk)
+    d2 = v1 * t2 - 0.5 * a_p * t2 * t2
+    v2 = v1 - a_p * t2
+    t3 = a_p / jerk
+    d3 = v2 * t3 - 0.5 * a_p * t3 * t3 + jerk * t3 ** 3 / 6.0
+    return d0 + d1 + d2 + d3
+
+
+def leg_peak_speed(length_m: float, accel: float, jerk: float) -> float:
+    """Peak speed [m/s] of a rest-to-rest jerk-limited S-curve over ``length_m``: the most a straight leg of that
+    length is flown at.  Jerk-limited (``v < A^2/J``): ``L = 2 v sqrt(v/J)``; else ``L = v (v/A + A/J)``."""
+    if length_m <= 0.0:
+        return 0.0
+    v = (0.5 * length_m * math.sqrt(jerk)) ** (2.0 / 3.0)
+    if v * jerk <= accel * accel:
+        return v
+    b = accel / jerk
+    return (-b + math.sqrt(b * b + 4.0 * length_m / accel)) / (2.0 / accel)
+
+
+def corner_speed(turn_rad: float, fit: Fit = DEFAULT_FIT) -> float:
+    """Speed cap [m/s] at a waypoint where the track turns by ``turn_rad``: ``g(theta) cot(theta / 2)`` with
+    ``g`` interpolated between the fitted knots (constant beyond them); ``inf`` for a straight pass."""
+    if turn_rad <= 1e-6:
+        return math.inf
+    if turn_rad >= math.pi - 1e-9:
+        return 0.0
+    g = float(np.interp(math.degrees(turn_rad), fit.corner_knots_deg, fit.corner_gain))
+    return g / math.tan(0.5 * turn_rad)
+
+
+@dataclass
+class Axis:
+    """A 1-D jerk-limited mover: position ``s``, speed ``v``, acceleration ``a``."""
+
+    s: float = 0.0
+    v: float = 0.0
+    a: float = 0.0
+
+    def step(self, dt: float, v_cruise: float, caps: Sequence[tuple[float, float]], accel: float, jerk: float,
+             stop_at: float | None, tau: float = 0.0) -> None:
+        """Advance ``dt`` towards ``v_cruise`` while every cap ``(s_i, v_i)`` ahead (and a stop at ``stop_at``)
+        stays reachable; the target's along-track position is never passed."""
+        v, a = self.v, self.a
+        lo, hi = max(-accel, a - jerk * dt), min(accel, a + jerk * dt)
+        # the largest acceleration from which the speed still settles on v_cruise without overshoot at the end of
+        # the step: with v' = v + (a + a') dt / 2, solve v' + a'^2 / 2J = v_cruise for a' (mirrored from above)
+        sign = 1.0 if v_cruise >= v else -1.0
+        gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
+        disc = 0.25 * dt * dt + 2.0 * gap / jerk
+        want = sign * jerk * (-0.5 * dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
+        if tau > 0.0:  # the velocity loop's lag: the last part of a speed change is exponential
+            want = sign * min(sign * want, abs(v_cruise - v) / tau) if sign * want > 0 else want
+        a_next = min(max(want, lo), hi)
+        if not self._feasible(a_next, dt, caps, accel, jerk, stop_at):
+            good, bad = lo, a_next
+            if self._feasible(lo, dt, caps, accel, jerk, stop_at):
+                for _ in range(10):
+                    mid = 0.5 * (good + bad)
+                    if self._feasible(mid, dt, caps, accel, jerk, stop_at):
+                        good = mid
+                    else:
+                        bad = mid
+            a_next = good
+        v_next = v + 0.5 * (a + a_next) * dt
+        if v_next < 0.0:  # stopped inside the step
+            v_next, a_next = 0.0, 0.0
+        ds = 0.5 * (v + v_next) * dt
+        self.s += ds
+        self.v, self.a = v_next, a_next
+        if stop_at is not None and (self.s >= stop_at - ARRIVE_M or (self.v < 0.05 and stop_at - self.s < 0.05)):
+            self.s, self.v, self.a = stop_at, 0.0, 0.0
+
+    def _feasible(self, a_next: float, dt: float, caps, accel: float, jerk: float, stop_at: float | None) -> bool:
+        v1 = self.v + 0.5 * (self.a + a_next) * dt
+        if v1 < 0.0:
+            return True
+        s1 = self.s + 0.5 * (self.v + v1) * dt
+        reach = braking_distance(v1, a_next, 0.0, accel, jerk)
+        if stop_at is not None and s1 + reach > stop_at + 1e-6:
+            return False
+        for s_cap, v_cap in caps:
+            gap = s_cap - s1
+            if gap > reach:
+                break
+            if v1 > v_cap and braking_distance(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6:
+                return False
+        return True
+
+
+# ------------------------------------------------------------------------------------------------ missions
+@dataclass(frozen=True)
+class NavItem:
+    """One mission item in the local frame: east/north [m] about home, up [m] above home (``None`` where the
+    item has no position, e.g. DO_CHANGE_SPEED, or a LAND "here")."""
+
+    seq: int
+    command: int
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    east: float | None = None
+    north: float | None = None
+    up: float | None = None
+
+
+@dataclass
+class FlownTrack:
+    """What :func:`fly_mission` returns: samples every ``sample_s`` and the time each nav item was reached."""
+
+    t: np.ndarray
+    east: np.ndarray
+    north: np.ndarray
+    up: np.ndarray
+    speed: np.ndarray                 #: horizontal ground speed [m/s]
+    climb: np.ndarray                 #: vertical speed [m/s], up positive
+    reached: dict[int, float]         #: seq -> seconds since the start of the flight
+    landed_s: float | None = None     #: touch-down time, if the mission lands
+
+    def time_to(self, seq: int) -> float:
+        return self.reached[seq]
+
+
+@dataclass
+class _Run:
+    """A stretch of horizontal flight from ``start`` through waypoints to a stop."""
+
+    points: np.ndarray                 #: (n+1, 2): the start, then each waypoint
+    ups: np.ndarray                    #: altitude at each point
+    seqs: list[int]                    #: seq of each waypoint (points[1:])
+    s_points: np.ndarray               #: along-track position of each point
+    caps: list[tuple[float, float]]    #: (s, v_max) at the pass-through waypoints
+    leg_caps: np.ndarray               #: per leg: speed cap of the leg's own length (inf for splines)
+    spline_legs: np.ndarray            #: per leg: True where it ends at a spline waypoint
+    speeds: list[float | None]         #: per leg: DO_CHANGE_SPEED executed on reaching its start (None: keep)
+    holds: list[float]                 #: per waypoint: hold time [s] (stop) or -1 (pass through)
+    stop_index: int                    #: index in seqs of the waypoint where the run stops
+
+
+class Navigator:
+    """Flies a mission item list step by step (the mock vehicle's autopilot; :func:`fly_mission` runs it through).
+
+    ``start``: the vehicle's ``(east, north, up)`` when the mission starts; ``vertical_speed``: its climb rate
+    then.  ``step(dt)`` returns the seqs reached in that step (nav items, in order); :attr:`done` once the
+    mission is over (landed, or after its last item).
+    """
+
+    def __init__(self, items: Sequence[NavItem], profile: VehicleProfile, start: tuple[float, float, float],
+                 vertical_speed: float = 0.0, fit: Fit = DEFAULT_FIT, first: int | None = None,
+                 cruise_speed: float | None = None, home: tuple[float, float] = (0.0, 0.0)):
+        self.items = list(items)
+        self.profile = profile
+        self.fit = fit
+        self.accel = fit.accel_factor * profile.accel_mps2
+        self.jerk = fit.jerk_factor * profile.jerk_mps3
+        self.leg_jerk = fit.leg_jerk_factor * profile.jerk_mps3
+        self.lateral_accel = fit.lateral_accel_factor * profile.accel_mps2
+        self.home = home
+        self.east, self.north, self.up = map(float, start)
+        self.v_east = self.v_north = 0.0
+        self.vertical = Axis(self.up, vertical_speed, 0.0)
+        self.cruise = min(cruise_speed if cruise_speed is not None else profile.default_speed_mps,
+                          profile.hold_speed_mps)
+        self.index = 0 if first is None else next((k for k, it in enumerate(self.items) if it.seq >= first),
+                                                  len(self.items))
+        self.time = 0.0
+        self.done = False
+        self.landed = False
+        self.phase: str = "next"
+        self._run: _Run | None = None
+        self._axis: Axis | None = None
+        self._next_wp = 0
+        self._wait_until = 0.0
+        self._pending: list[int] = []
+        self._land_target = 0.0
+
+    # ------------------------------------------------------------------ state
+    @property
+    def current_seq(self) -> int | None:
+        """The nav item being flown (MISSION_CURRENT): the next waypoint of a run, else the item at ``index``."""
+        if self._run is not None and self._next_wp < len(self._run.seqs):
+            return self._run.seqs[self._next_wp]
+        if self.index < len(self.items):
+            return self.items[self.index].seq
+        return None
+
+    @property
+    def speed(self) -> float:
+        return math.hypot(self.v_east, self.v_north)
+
+    @property
+    def climb(self) -> float:
+        return self.vertical.v
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, dt: float) -> list[int]:
+        """Advance ``dt`` seconds; the seqs of the items reached in it."""
+        reached: list[int] = []
+        self.time += dt
+        if self.done:
+            return reached
+        guard = 0
+        while self.phase == "next" and not self.done and guard < 10_000:
+            guard += 1
+            reached += self._begin()
+        if self.done:
+            self.v_east = self.v_north = 0.0
+            return reached
+        handler = getattr(self, "_step_" + self.phase)
+        reached += handler(dt)
+        while self.phase == "next" and not self.done and guard < 10_000:  # items that complete at once
+            guard += 1
+            reached += self._begin()
+        return reached
+
+    def _item(self) -> NavItem | None:
+        return self.items[self.index] if self.index < len(self.items) else None
+
+    def _begin(self) -> list[int]:
+        """Start the item at ``index`` (DO items run at once); sets ``phase``."""
+        it = self._item()
+        if it is None:
+            self.done = True
+            return []
+        if it.command == DO_CHANGE_SPEED:
+            self._apply_speed(it)
+            self.index += 1
+            return []
+        if it.command == NAV_TAKEOFF:
+            target = it.up if it.up is not None and it.up > 0 else max(self.up, 1.0)
+            self._climb_to = max(target, self.up)
+            self.phase = "takeoff"
+            return []
+        if it.command in WAYPOINT_COMMANDS or it.command == NAV_LOITER_TIME:
+            self._start_run()
+            self.phase = "run"
+            return []
+        if it.command == NAV_DELAY:
+            self._wait_until = self.time + max(0.0, it.param1)
+            self.phase = "delay"
+            return []
+        if it.command in (NAV_LAND, NAV_RTL):
+            xy = (it.east, it.north) if it.command == NAV_LAND else self.home
+            if xy[0] is not None and xy[1] is not None and math.hypot(xy[0] - self.east, xy[1] - self.north) > 0.5:
+                self._start_run(target=(float(xy[0]), float(xy[1])))
+                self.phase = "run"
+            else:
+                self.phase = "land"
+            return []
+        # an item this model does not fly: skip it
+        self.index += 1
+        return [it.seq]
+
+    def _apply_speed(self, it: NavItem) -> None:
+        if int(it.param1) in (0, 1) and it.param2 > 0:
+            self.cruise = min(float(it.param2), self.profile.hold_speed_mps)
+
+    # ------------------------------------------------------------------ take-off, delay, land
+    def _step_takeoff(self, dt: float) -> list[int]:
+        ax = self.vertical
+        ax.step(dt, self.profile.climb_mps, (), self.fit.vertical_accel_mps2, self.fit.vertical_jerk_mps3,
+                self._climb_to)
+        self.up = ax.s
+        if ax.s >= self._climb_to - ARRIVE_M:
+            ax.v = ax.a = 0.0
+            seq = self._item().seq
+            self.index += 1
+            self.phase = "next"
+            return [seq]
+        return []
+
+    def _step_delay(self, dt: float) -> list[int]:
+        self.v_east = self.v_north = 0.0
+        if self.time >= self._wait_until - 1e-9:
+            seq = self._item().seq
+            self.index += 1
+            self.phase = "next"
+            return [seq]
+        return []
+
+    def _step_hold(self, dt: float) -> list[int]:
+        self.v_east = self.v_north = 0.0
+        if self.time >= self._wait_until - 1e-9:
+            self._finish_run()
+            return [self._hold_seq]
+        return []
+
+    def _step_land(self, dt: float) -> list[int]:
+        self.v_east = self.v_north = 0.0
+        it = self._item()
+        speed = self.profile.descent_mps if self.up > LAND_ALT_LOW_M else self.profile.land_mps
+        self.up = max(0.0, self.up - speed * dt)
+        self.vertical = Axis(self.up, -speed, 0.0)
+        if self.up <= 0.0:
+            self.up = 0.0
+            self.vertical = Axis(0.0, 0.0, 0.0)
+            self.landed = True
+            self.done = True
+            self.index += 1
+            return [it.seq]
+        return []
+
+    # ------------------------------------------------------------------ horizontal runs
+    def _start_run(self, target: tuple[float, float] | None = None) -> None:
+        """Collect the waypoints from ``index`` up to the next stop into a :class:`_Run`."""
+        pts = [(self.east, self.north)]
+        ups = [self.up]
+        seqs, holds, kinds, speeds = [], [], [], []
+        pending_speed: float | None = None
+        if target is not None:
+            it = self._item()
+            pts.append(target)
+            ups.append(self.up)
+            seqs.append(it.seq)
+            holds.append(0.0)
+            kinds.append(NAV_WAYPOINT)
+            speeds.append(None)
+            stop_index = 0
+        else:
+            k = self.index
+            stop_index = -1
+            while k < len(self.items):
+                it = self.items[k]
+                if it.command == DO_CHANGE_SPEED:
+                    if int(it.param1) in (0, 1) and it.param2 > 0:
+                        pending_speed = min(float(it.param2), self.profile.hold_speed_mps)
+                    k += 1
+                    continue
+                if it.command not in WAYPOINT_COMMANDS and it.command != NAV_LOITER_TIME:
+                    break
+                if it.east is None or it.north is None:
+                    break
+                pts.append((it.east, it.north))
+                ups.append(it.up if it.up is not None else ups[-1])
+                seqs.append(it.seq)
+                kinds.append(it.command)
+                speeds.append(pending_speed)
+                pending_speed = None
+                hold = max(0.0, float(it.param1)) if it.command != NAV_LOITER_TIME else max(0.0, float(it.param1))
+                is_stop = it.command == NAV_LOITER_TIME or hold > 0
+                holds.append(hold if is_stop else -1.0)
+                k += 1
+                if is_stop:
+                    break
+            stop_index = len(seqs) - 1
+            if holds and holds[-1] < 0:
+                holds[-1] = 0.0
+            if not seqs:  # a waypoint without a position: skip it
+                it = self._item()
+                self.index += 1
+                self.phase = "next"
+                self._pending.append(it.seq)
+                return
+        points = np.asarray(pts, float)
+        seg = np.diff(points, axis=0)
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        s_points = np.concatenate([[0.0], np.cumsum(lengths)])
+        spline_legs = np.array([kinds[j] == NAV_SPLINE_WAYPOINT for j in range(len(lengths))], bool)
+        leg_caps = np.array([math.inf if spline_legs[j] else leg_peak_speed(lengths[j], self.accel, self.leg_jerk)
+                             for j in range(len(lengths))])
+        caps = []
+        for j in range(len(seqs) - 1):  # the waypoint between leg j and leg j+1
+            if holds[j] >= 0:
+                caps.append((s_points[j + 1], 0.0))
+                continue
+            v = leg_caps[j + 1]
+            if kinds[j] == NAV_SPLINE_WAYPOINT:
+                v = min(v, self._spline_cap(points[j], points[j + 1], points[j + 2]))
+            else:
+                v = min(v, corner_speed(_turn(seg[j], seg[j + 1]), self.fit))
+            caps.append((s_points[j + 1], v))
+        self._run = _Run(points, np.asarray(ups, float), seqs, s_points, caps, leg_caps, spline_legs, speeds, holds,
+                         stop_index)
+        self._axis = Axis(0.0, self.speed, 0.0)
+        self._next_wp = 0
+        self._leg = 0
+
+    def _spline_cap(self, p0, p1, p2) -> float:
+        a, b, c = np.linalg.norm(p1 - p0), np.linalg.norm(p2 - p1), np.linalg.norm(p2 - p0)
+        cross = abs((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0]))
+        if cross < 1e-9:
+            return math.inf
+        radius = a * b * c / (2.0 * cross)
+        return math.sqrt(self.lateral_accel * radius)
+
+    def _step_run(self, dt: float) -> list[int]:
+        run, ax = self._run, self._axis
+        reached: list[int] = list(self._pending)
+        self._pending.clear()
+        if self._next_wp >= len(run.seqs):
+            self._finish_run()
+            return reached
+        leg = min(self._leg, len(run.leg_caps) - 1)
+        v_cruise = min(self.cruise, run.leg_caps[leg])
+        stop_s = run.s_points[run.stop_index + 1]
+        caps = [c for c in run.caps if c[0] > ax.s - 1e-9]
+        s_before = ax.s
+        accel = self.accel * (self.fit.spline_accel_factor if run.spline_legs[leg] else 1.0)
+        ax.step(dt, v_cruise, caps, accel, self.jerk, stop_s, self.fit.speed_tau_s)
+        # passed waypoints
+        while self._next_wp < len(run.seqs) and ax.s >= run.s_points[self._next_wp + 1] - ARRIVE_M:
+            j = self._next_wp
+            if run.holds[j] >= 0:  # the stop
+                if ax.v > 0.0:
+                    break
+                self._set_position(ax.s, 0.0)
+                self._stop_reached_at = self.time + self.fit.stop_settle_s
+                self.phase = "settle"
+                return reached
+            reached.append(run.seqs[j])
+            self._advance_leg(j)
+        self._set_position(ax.s, ax.v)
+        del s_before
+        return reached
+
+    def _advance_leg(self, j: int) -> None:
+        """Waypoint ``j`` of the run is passed: the DO items after it run now (speed change)."""
+        self._next_wp = j + 1
+        self._leg = j + 1
+        if j + 1 < len(self._run.speeds) and self._run.speeds[j + 1] is not None:
+            self.cruise = self._run.speeds[j + 1]
+        self.index = self._index_of(self._run.seqs[j]) + 1
+
+    def _step_settle(self, dt: float) -> list[int]:
+        self.v_east = self.v_north = 0.0
+        if self.time < self._stop_reached_at - 1e-9:
+            return []
+        run = self._run
+        j = self._next_wp
+        seq = run.seqs[j]
+        hold = run.holds[j]
+        self._advance_leg(j)
+        if self._item_by_seq(seq).command in (NAV_LAND, NAV_RTL):  # flew over to land: now descend
+            self.index = self._index_of(seq)
+            self._run = None
+            self.phase = "land"
+            return []
+        if hold > 0:  # ArduCopter reports the waypoint reached when its hold is over
+            self._wait_until = self.time + hold
+            self._hold_seq = seq
+            self.phase = "hold"
+            return []
+        self._finish_run()
+        return [seq]
+
+    def _finish_run(self) -> None:
+        self._run = None
+        self._axis = None
+        self.phase = "next"
+
+    def _set_position(self, s: float, v: float) -> None:
+        run = self._run
+        j = int(np.clip(np.searchsorted(run.s_points, s, side="right") - 1, 0, len(run.points) - 2))
+        length = run.s_points[j + 1] - run.s_points[j]
+        f = 0.0 if length <= 0 else min(1.0, max(0.0, (s - run.s_points[j]) / length))
+        p = run.points[j] + f * (run.points[j + 1] - run.points[j])
+        self.east, self.north = float(p[0]), float(p[1])
+        self.up = float(run.ups[j] + f * (run.ups[j + 1] - run.ups[j]))
+        direction = (run.points[j + 1] - run.points[j]) / length if length > 0 else np.zeros(2)
+        self.v_east, self.v_north = float(v * direction[0]), float(v * direction[1])
+
+    def _index_of(self, seq: int) -> int:
+        return next(k for k, it in enumerate(self.items) if it.seq == seq)
+
+    def _item_by_seq(self, seq: int) -> NavItem:
+        return self.items[self._index_of(seq)]
+
+
+def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
+    """Turn angle [rad] between two leg directions (0 straight on, pi a reversal)."""
+    n0, n1 = float(np.hypot(*d0)), float(np.hypot(*d1))
+    if n0 <= 0 or n1 <= 0:
+        return 0.0
+    c = float(np.dot(d0, d1)) / (n0 * n1)
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
+                start: tuple[float, float, float] = (0.0, 0.0, 0.0), vertical_speed: float = 0.0,
+                fit: Fit = DEFAULT_FIT, dt: float = 0.05, sample_s: float = 0.1, max_time_s: float = 36_000.0,
+                home: tuple[float, float] = (0.0, 0.0)) -> FlownTrack:
+    """Fly ``items`` from ``start`` to the end with the model and return the track (see the module docstring).
+
+    ``items`` start with the first item to fly (for ArduPilot: without item 0, home).
+    """
+    nav = Navigator(items, profile or VehicleProfile(), start, vertical_speed, fit, home=home)
+    every = max(1, int(round(sample_s / dt)))
+    rows = []
+    reached: dict[int, float] = {}
+    n = 0
+    while not nav.done and nav.time < max_time_s:
+        for seq in nav.step(dt):
+            reached.setdefault(seq, nav.time)
+        n += 1
+        if n % every == 0 or nav.done:
+            rows.append((nav.time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+    data = np.array(rows, float).reshape(-1, 6)
+    return FlownTrack(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], data[:, 5], reached,
+                      nav.time if nav.landed else None)

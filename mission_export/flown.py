@@ -1,0 +1,58 @@
+"""What the vehicle will fly: mission items -> the navigation model's track and timing (issue 14).
+
+:func:`nav_items` turns exported or downloaded :class:`~mission_export.items.MissionItem` rows (item 0 is home)
+into :class:`ebtas_mav.vehicle.navigation.NavItem` in metres about home; :func:`predict_flight` flies them with the
+model of :mod:`ebtas_mav.vehicle.navigation` for a :class:`~ebtas_mav.vehicle.VehicleProfile`.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+from ebtas_mav.scenario import Origin
+from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, FlownTrack, NavItem, fly_mission
+
+from .geodesy import geodetic_to_horizontal
+
+#: Frames whose altitude is AMSL (the others used here are relative to home).
+_AMSL_FRAMES = (0, 5)
+
+
+def nav_items(items: Sequence, home_index: int = 0) -> tuple[list[NavItem], Origin]:
+    """NavItems (east/north about home, up above home) of every item after home, and home as an Origin.
+
+    ``items``: objects with the MissionItem fields (``seq, frame, command, param1..4, x, y, z``; x, y in degrees).
+    An item without a position (x = y = 0) gets ``east = north = None``.
+    """
+    if not items:
+        raise ValueError("an empty mission has no items to fly")
+    home = items[home_index]
+    origin = Origin(float(home.x), float(home.y), float(home.z) if home.frame in _AMSL_FRAMES else 0.0)
+    rest = list(items[home_index + 1:])
+    with_pos = [it for it in rest if not (it.x == 0 and it.y == 0)]
+    xy = geodetic_to_horizontal([it.x for it in with_pos], [it.y for it in with_pos], origin) if with_pos else []
+    where = {id(it): xy[k] for k, it in enumerate(with_pos)}
+    out = []
+    for it in rest:
+        p = where.get(id(it))
+        up = float(it.z) - origin.alt_m if it.frame in _AMSL_FRAMES else float(it.z)
+        out.append(NavItem(int(it.seq), int(it.command), float(it.param1), float(it.param2), float(it.param3),
+                           float(it.param4), None if p is None else float(p[0]), None if p is None else float(p[1]),
+                           up if (p is not None or it.command == 22) else None))
+    return out, origin
+
+
+def predict_flight(items: Sequence, profile: VehicleProfile | None = None, start_up_m: float = 0.0,
+                   start_climb_mps: float = 0.0, fit: Fit = DEFAULT_FIT, dt: float = 0.05) -> FlownTrack:
+    """The track and reach times the vehicle flies for ``items`` (item 0 home), from home at ``start_up_m``."""
+    nav, _ = nav_items(items)
+    return fly_mission(nav, profile or VehicleProfile(), start=(0.0, 0.0, start_up_m),
+                       vertical_speed=start_climb_mps, fit=fit, dt=dt)
+
+
+def flight_time_s(track: FlownTrack) -> float:
+    """Seconds from the start to the last reached item."""
+    return max(track.reached.values()) if track.reached else 0.0
+
+
+__all__ = ["nav_items", "predict_flight", "flight_time_s"]

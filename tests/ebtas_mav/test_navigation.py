@@ -1,0 +1,124 @@
+"""The navigation model (ebtas_mav.vehicle.navigation): its kinematics against independent computations, its
+mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL (issue 14)."""
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
+from ebtas_mav.vehicle.navigation import (DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Axis, NavItem,
+                                          braking_distance, fly_mission, leg_peak_speed)
+
+ROOT = Path(__file__).resolve().parents[2]
+SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
+
+
+def _brake_by_simulation(v, a, v_target, accel, jerk, dt=1e-4):
+    """Brute force: the distance of the best bang-bang jerk braking from (v, a) down to v_target with zero
+    acceleration at the end, found by trying switching times on a grid (jerk -J until the switch, then +J until
+    a = 0); the earliest switch that ends at or below v_target is the shortest."""
+    best = math.inf
+    for switch in np.linspace(0.0, 30.0, 3001):
+        s, vv, aa, t = 0.0, v, a, 0.0
+        while True:
+            j = -jerk if t < switch else jerk
+            aa_new = max(-accel, aa + j * dt)
+            if t >= switch and aa_new >= 0.0:
+                break
+            vv_new = vv + 0.5 * (aa + aa_new) * dt
+            s += 0.5 * (vv + vv_new) * dt
+            vv, aa, t = vv_new, aa_new, t + dt
+        if vv <= v_target + 1e-3:
+            best = min(best, s)
+            break  # the first switch time that gets there is the shortest braking
+    return best
+
+
+@pytest.mark.parametrize("v,a,vt", [(15.0, 0.0, 0.0), (15.0, 1.5, 3.0), (10.0, -1.0, 2.0), (6.0, 0.0, 5.0)])
+def test_braking_distance_matches_a_brute_force_search(v, a, vt):
+    accel, jerk = 2.4, 0.7
+    assert braking_distance(v, a, vt, accel, jerk) == pytest.approx(_brake_by_simulation(v, a, vt, accel, jerk),
+                                                                     rel=0.02, abs=0.05)
+
+
+@pytest.mark.parametrize("length", [10.0, 25.0, 50.0, 100.0, 400.0])
+def test_leg_peak_speed_is_the_peak_of_a_rest_to_rest_s_curve(length):
+    accel, jerk = 2.4, 0.88
+    v = leg_peak_speed(length, accel, jerk)
+    # independent: an Axis flying to a stop at `length` from rest, with no speed limit, peaks at v
+    ax, peak = Axis(), 0.0
+    while ax.s < length - 1e-3 and ax.v >= 0:
+        ax.step(0.001, 1e9, (), accel, jerk, length)
+        peak = max(peak, ax.v)
+        if ax.v == 0.0 and ax.s >= length - 1e-3:
+            break
+    assert peak == pytest.approx(v, rel=0.01)
+
+
+def _line(points, speed=None, hold=None, up=50.0):
+    items = [NavItem(1, NAV_TAKEOFF, up=up)]
+    seq = 2
+    if speed is not None:
+        items.append(NavItem(seq, DO_CHANGE_SPEED, 1, speed, -1))
+        seq += 1
+    for k, (e, n) in enumerate(points):
+        items.append(NavItem(seq, NAV_WAYPOINT, (hold or {}).get(k, 0.0), 0, 0, 0, e, n, up))
+        seq += 1
+    return items
+
+
+def test_straight_top_speed_is_the_commanded_speed_capped_by_the_lean_limit():
+    track = fly_mission(_line([(2000.0, 0.0)], speed=18.4), STOCK_ARDUCOPTER, start=(0, 0, 50.0))
+    assert track.speed.max() == pytest.approx(STOCK_ARDUCOPTER.hold_speed_mps, abs=0.05)  # 10.3 m/s at 30 deg
+    track = fly_mission(_line([(2000.0, 0.0)], speed=12.0), VehicleProfile(), start=(0, 0, 50.0))
+    assert track.speed.max() == pytest.approx(12.0, abs=0.05)
+
+
+def test_a_speed_change_takes_effect_after_the_waypoint_it_follows():
+    items = _line([(600.0, 0.0)], speed=15.0) + [NavItem(4, DO_CHANGE_SPEED, 1, 5.0, -1),
+                                                 NavItem(5, NAV_WAYPOINT, 0, 0, 0, 0, 900.0, 0.0, 50.0)]
+    track = fly_mission(items, VehicleProfile(), start=(0, 0, 50.0))
+    at_wp = np.interp(track.reached[3], track.t, track.speed)
+    assert at_wp > 14.0                                  # passed at the old speed
+    late = track.speed[(track.east > 700) & (track.east < 850)]
+    assert late.max() == pytest.approx(5.0, abs=0.05)    # the new one after it
+
+
+def test_short_legs_are_never_flown_faster_than_their_own_s_curve():
+    pts = [(25.0 * k, 0.3 * k * k) for k in range(1, 30)]   # a gentle curve of ~25 m legs
+    track = fly_mission(_line(pts, speed=14.0), VehicleProfile(), start=(0, 0, 50.0))
+    from ebtas_mav.vehicle.navigation import DEFAULT_FIT
+    p = VehicleProfile()
+    cap = leg_peak_speed(25.0, DEFAULT_FIT.accel_factor * p.accel_mps2, DEFAULT_FIT.leg_jerk_factor * p.jerk_mps3)
+    assert track.speed.max() <= max(cap, leg_peak_speed(np.hypot(25, 0.3 * 29 * 29 - 0.3 * 28 * 28), 10, 10)) + 0.05
+    assert track.speed.max() < 8.0
+
+
+def test_hold_is_reported_after_the_hold_and_landing_descends_at_the_profile_rates():
+    items = _line([(200.0, 0.0), (400.0, 0.0)], speed=10.0, hold={0: 5.0}) + [NavItem(5, NAV_LAND, east=400.0,
+                                                                                        north=0.0, up=0.0)]
+    track = fly_mission(items, VehicleProfile(), start=(0, 0, 50.0))
+    stopped = track.t[(np.abs(track.east - 200.0) < 0.01)]
+    from ebtas_mav.vehicle.navigation import DEFAULT_FIT
+    assert track.reached[3] - stopped.min() == pytest.approx(DEFAULT_FIT.stop_settle_s + 5.0, abs=0.1)
+    p = VehicleProfile()
+    descent = (50.0 - 10.0) / p.descent_mps + 10.0 / p.land_mps
+    assert track.landed_s - track.reached[4] == pytest.approx(descent, rel=0.02)
+
+
+sys.path.insert(0, str(ROOT))
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
+def test_model_reach_times_match_every_waypoint_flight_within_3_percent():
+    from benchmarks.navigation import compare, load_flights, model_flight
+
+    rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED)]
+    plain = [r for r in rows if "spline" not in r["flight"]]
+    assert len(plain) == 21
+    bad = [(r["flight"], round(r["worst_pct"], 2)) for r in plain if not abs(r["worst_pct"]) <= 3.0]
+    assert not bad
+    # spline waypoints: a coarser fit (documented in the benchmark results)
+    assert all(abs(r["worst_pct"]) <= 12.0 for r in rows if "spline" in r["flight"])
