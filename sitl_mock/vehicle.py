@@ -38,6 +38,7 @@ from .faults import FaultConfig
 from .kinematics import Limits, PointMass
 from .link import Link
 from .mission_service import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionService, MissionTiming
+from .param_service import ParamService
 from .telemetry import Telemetry
 
 from ebtas_mav.vehicle import VehicleProfile
@@ -90,6 +91,9 @@ class MockVehicle:
                                        on_change=self._mission_changed, on_set_current=self.set_current,
                                        flavour=config.autopilot, refuse_until_s=config.mission_refuse_until_s,
                                        home=lambda: self.home, clock=lambda: self.sim_time)
+        self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
+        self.params_service = ParamService(self.send, self.initial_profile,
+                                           extra={"SYSID_THISMAV": float(config.system_id)})
         self.commands = CommandService(self)
         self.telemetry = Telemetry(self)
         # autopilot state
@@ -97,7 +101,6 @@ class MockVehicle:
         self.armed = False
         self.landed = True
         self.mode = "LOITER" if config.autopilot == "ardupilot" else "GUIDED"
-        self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
         if config.nav_model == "ardupilot":
             self.cruise_speed = self.initial_profile.default_speed_mps
         else:
@@ -249,9 +252,8 @@ class MockVehicle:
             self.missions.handle(msg, now)
         elif kind in CommandService.HANDLED:
             self.commands.handle(msg)
-        elif kind == "PARAM_REQUEST_LIST":
-            self.send(M.MAVLink_param_value_message(b"SYSID_THISMAV", float(self.config.system_id),
-                                                    M.MAV_PARAM_TYPE_REAL32, 1, 0))
+        elif kind in ParamService.HANDLED:
+            self.params_service.handle(msg)
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             self.send(M.MAVLink_timesync_message(int(time.monotonic() * 1e9), msg.ts1))
 
@@ -689,6 +691,8 @@ class MockVehicle:
         return None
 
     def _item_done(self, item: MissionItem, advance: bool = True) -> None:
+        if self.config.autopilot == "ardupilot" and item.command != _CMD_SPEED:
+            self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")
         self.reached.append(item.seq)
         self.send(M.MAVLink_mission_item_reached_message(item.seq))
         if item.command == _CMD_TAKEOFF:
@@ -698,6 +702,8 @@ class MockVehicle:
 
     def _reached_point(self, item: MissionItem, ph: dict) -> None:
         """Arrival at a waypoint (point mass): announce it, run the data model's leg check, close the window."""
+        if self.config.autopilot == "ardupilot":
+            self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")
         self.reached.append(item.seq)
         self.send(M.MAVLink_mission_item_reached_message(item.seq))
         self._leg_check(item)

@@ -1,0 +1,57 @@
+"""Fly a calibration mission on a mock vehicle (ArduPilot flavour) and read its reach times (benchmarks, tests).
+
+The vehicle is driven in-process, step by step on its own simulated clock (no wall-clock wait), through the same
+code the MAVLink loop runs: the stored mission, arming, a GUIDED take-off to the altitude the SITL flights
+switched to AUTO at (switching while it still climbs, as they did), then AUTO.  Reach times are those of its "Reached command #N" STATUSTEXTs, on the clock of
+the switch to AUTO.
+"""
+from __future__ import annotations
+
+import re
+
+from ebtas_mav.vehicle import VehicleProfile
+from sitl_mock.config import VehicleConfig
+from sitl_mock.mission_service import MissionItem
+from sitl_mock.vehicle import MockVehicle
+
+REACHED = re.compile(r"Reached command #(\d+)")
+
+
+def mock_reach_times(flight, profile: VehicleProfile | None = None, nav_model: str = "ardupilot",
+                     max_s: float = 2000.0) -> dict[int, float]:
+    """seq -> seconds since AUTO for ``flight`` (a :class:`benchmarks.navigation.Flight`) flown on the mock."""
+    from benchmarks.navigation import CALIBRATION_PROFILE
+
+    home = flight.items[0]
+    v = MockVehicle(VehicleConfig(port=0, home=(home.x, home.y, home.z), profile=profile or CALIBRATION_PROFILE,
+                                  nav_model=nav_model))
+    try:
+        v.missions.lists[0] = tuple(
+            MissionItem(it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
+                        int(round(it.x * 1e7)), int(round(it.y * 1e7)), it.z) for it in flight.items)
+        log: list[tuple[float, str]] = []
+        original = v.statustext
+
+        def record(severity, text):
+            log.append((v.sim_time, text))
+            original(severity, text)
+
+        v.statustext = record
+        up0 = float(flight.track["up_m"][0])  # the SITL switched to AUTO here, still climbing
+        takeoff_alt = next(it.z for it in flight.items if it.command == 22)
+        assert v.arm() and v.set_mode("GUIDED") and v.command_takeoff(takeoff_alt)
+        while v.body.up < up0 and v.sim_time < max_s:
+            v.step()
+        assert v.set_mode("AUTO") and v.start_mission(None)
+        t0 = v.sim_time
+        last = max(flight.reached)
+        while v.sim_time - t0 < max_s and not any(f"#{last}" in t for _, t in log) and v.mission_running:
+            v.step()
+        out = {}
+        for t, text in log:
+            m = REACHED.fullmatch(text)
+            if m:
+                out.setdefault(int(m.group(1)), t - t0 + float(flight.track["t_s"][0]))
+        return out
+    finally:
+        v.link.close()
