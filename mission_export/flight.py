@@ -6,10 +6,18 @@ it, then watch the telemetry until the vehicle has landed and disarmed.  Every m
 ``<out_dir>/uav-<id>.tlog`` as it arrives.  A vehicle that stops answering for ``link_timeout_s`` ends its own
 thread with status ``"lost"`` (the others fly on); a rejected mission ends it with ``"failed"`` and the error's
 message.  :func:`fly_fleet` returns one :class:`VehicleOutcome` per UAV and never hangs: each vehicle also has a
-wall-clock deadline derived from the plan's duration and the speedup.
+wall-clock deadline derived from the plan's duration and the speedup.  Every address is checked for the chosen
+client before anything flies (:func:`mission_export.link.parse_address`: an address kind the client cannot use is
+an :class:`~mission_export.link.AddressError` at once, not a timeout).
+
+Progress (:class:`MissionMonitor`) does not assume that a vehicle names every item it reaches: ArduCopter's
+``MISSION_ITEM_REACHED`` may name the DO item after the waypoint it reached, and its ``STATUSTEXT``
+"Reached command #N" and ``MISSION_CURRENT`` are the reliable signals.  Any of them counts, and reaching item N
+(or being at item N) means every item before it is done.
 """
 from __future__ import annotations
 
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -18,7 +26,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ebtas_mav.errors import EbtasError
 
-from .link import MissionItemLike, VehicleCommandError, VehicleLink, mavlink
+from .link import STARTUP_RETRY_S, MissionItemLike, VehicleCommandError, VehicleLink, mavlink, parse_address
 from .telemetry import TlogRecorder
 
 CLIENTS = ("pymavlink", "mavsdk")
@@ -36,6 +44,8 @@ STREAM_SPACING_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,
 }
 MAX_STREAM_HZ = 200.0
+#: ArduPilot's STATUSTEXT when a mission command completes ("Reached command #12").
+REACHED_TEXT = re.compile(r"Reached command #\s*(\d+)")
 
 
 def stream_intervals(speedup: float) -> dict[int, float]:
@@ -54,12 +64,15 @@ class FlightOptions:
     deadline_factor: float = 3.0       #: wall deadline = factor * expected mission seconds / speedup + margin
     deadline_margin_s: float = 60.0
     tail_s: float = 1.0                #: wall seconds of telemetry still recorded after touch-down
+    startup_retry_s: float = STARTUP_RETRY_S  #: wall seconds a transient reject of the item count is retried
 
     def __post_init__(self) -> None:
         if self.client not in CLIENTS:
             raise EbtasError(f"--client: choose {' or '.join(CLIENTS)}, got {self.client!r}")
         if not self.speedup > 0:
             raise EbtasError(f"--speedup: must be > 0, got {self.speedup!r}")
+        if not self.startup_retry_s >= 0:
+            raise EbtasError(f"--upload-retry: must be >= 0 s, got {self.startup_retry_s!r}")
 
     def deadline_s(self, expected_mission_s: float) -> float:
         return self.deadline_factor * expected_mission_s / self.speedup + self.deadline_margin_s
@@ -93,14 +106,20 @@ class VehicleOutcome:
 class MissionMonitor:
     """Follows a vehicle's mission from its messages (a listener): items reached, armed and landed states.
 
-    The mission is over when the vehicle, having been armed and in the air, is disarmed again or reports
-    ``MAV_LANDED_STATE_ON_GROUND`` after the last item was reached.
+    Progress comes from every signal a vehicle gives, none assumed exact: ``MISSION_ITEM_REACHED(seq)``,
+    ``STATUSTEXT`` "Reached command #N" (ArduPilot) and ``MISSION_CURRENT(seq)`` (items before the current one are
+    done).  Missions run in order, so :attr:`last_reached` is the highest item known done — a reached DO item
+    after a waypoint (ArduCopter's ``MISSION_ITEM_REACHED``) implies the waypoint.
+
+    The mission is over when the vehicle, having been armed, is disarmed again, or reports
+    ``MAV_LANDED_STATE_ON_GROUND`` after having been in the air while the last item was reached or current (the
+    final landing: a vehicle need not report reaching it).
     """
 
     def __init__(self, items_total: int, on_change: Callable[["MissionMonitor"], None] | None = None):
         self.items_total = items_total
         self.on_change = on_change
-        self.reached: set[int] = set()
+        self.reached: set[int] = set()       #: seqs named by MISSION_ITEM_REACHED or "Reached command #N"
         self.current_seq = -1
         self.armed = False
         self.was_armed = False
@@ -110,15 +129,27 @@ class MissionMonitor:
 
     @property
     def last_reached(self) -> int:
-        return max(self.reached) if self.reached else -1
+        """The highest item known to be done (-1: none)."""
+        named = max(self.reached) if self.reached else -1
+        return max(named, min(self.current_seq, self.items_total) - 1)
+
+    def _reach(self, seq: int) -> bool:
+        if not 0 <= seq < max(self.items_total, 1) or seq in self.reached:
+            return False
+        before = self.last_reached
+        self.reached.add(seq)
+        return self.last_reached != before
 
     def __call__(self, msg: Any) -> None:
         mtype = msg.get_type()
         changed = False
         if mtype == "MISSION_ITEM_REACHED":
-            if msg.seq not in self.reached:
-                self.reached.add(int(msg.seq))
-                changed = True
+            changed = self._reach(int(msg.seq))
+        elif mtype == "STATUSTEXT":
+            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+            match = REACHED_TEXT.search(text)
+            if match:
+                changed = self._reach(int(match.group(1)))
         elif mtype == "MISSION_CURRENT":
             if msg.seq != self.current_seq:
                 self.current_seq = int(msg.seq)
@@ -138,9 +169,12 @@ class MissionMonitor:
                 changed = True
         if self.was_armed and not self.finished.is_set():
             disarmed_after_flight = not self.armed
+            at_last_item = self.last_reached >= self.items_total - 1 or self.current_seq >= self.items_total - 1
             landed_at_end = (self.in_air_seen and self.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-                             and self.last_reached >= self.items_total - 1)
+                             and at_last_item)
             if disarmed_after_flight or landed_at_end:
+                if landed_at_end:  # the landing completed the final item, named or not
+                    self.reached.add(self.items_total - 1)
                 self.finished.set()
                 changed = True
         if changed and self.on_change is not None:
@@ -193,9 +227,11 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
         if options.client == "mavsdk":
             from .mavsdk_client import MavsdkVehicle
 
-            session = MavsdkVehicle(address, name=uav_id, on_message=[recorder, monitor])
+            session = MavsdkVehicle(address, name=uav_id, on_message=[recorder, monitor],
+                                    startup_retry_s=options.startup_retry_s)
         else:
-            session = VehicleLink(address, name=uav_id, on_message=[recorder, monitor])
+            session = VehicleLink(address, name=uav_id, on_message=[recorder, monitor],
+                                  startup_retry_s=options.startup_retry_s)
         with session:
             report("connecting")
             ident = session.wait_heartbeat(options.heartbeat_timeout_s)
@@ -256,6 +292,8 @@ def fly_fleet(missions: Mapping[str, Sequence[MissionItemLike]], addresses: Mapp
     missing = [u for u in missions if u not in addresses]
     if missing:
         raise EbtasError(f"no vehicle address for UAV(s) {', '.join(missing)}")
+    for uav in missions:  # a kind the client cannot use: one line at once (AddressError, exit 2), not a timeout
+        parse_address(addresses[uav], options.client)
     uav_ids = list(missions)
     progress = FleetProgress(uav_ids, enabled=show_progress)
     outcomes: dict[str, VehicleOutcome] = {}

@@ -11,8 +11,19 @@ after every message it sends (1500 ms for the first answer, 250 ms between items
 when it expires, doubling the wait up to 1500 ms; it gives up after at least 5 resends *and* 5 x 1500 ms of silence, because some vehicles (MAVSDK's
 mission server) ignore a repeated item and only re-request on their own, slower timer.  A timeout is not an
 error until then, an error ``MISSION_ACK`` is final and raises
-:class:`MissionUploadError` naming the vehicle, the item and the ``MAV_MISSION_RESULT``.  After an upload,
-:meth:`VehicleLink.verify_mission` downloads the mission and compares it field by field.
+:class:`MissionUploadError` naming the vehicle, the item and the ``MAV_MISSION_RESULT`` — except a
+*transient* reject of the item count (``NO_SPACE`` / ``DENIED`` / ``ERROR``: ArduCopter refuses uploads for some
+seconds after boot), which is retried every :data:`STARTUP_RETRY_INTERVAL_S` for ``startup_retry_s`` wall
+seconds (:data:`STARTUP_RETRY_S`) before it becomes that error.  After an upload,
+:meth:`VehicleLink.verify_mission` downloads the mission and compares what the autopilot stores
+(:func:`stored_differences`, one table shared with the MAVSDK client): on ArduPilot only the fields each command
+keeps, at its precision (:data:`ARDUPILOT_STORED`); on other autopilots every field, bit for bit.
+
+Addresses (:func:`parse_address`, shared with the MAVSDK client): ``udp:HOST:PORT`` / ``udp://`` / ``udpout:`` /
+``HOST:PORT`` (the vehicle listens there), ``udpin:HOST:PORT`` (we listen, the vehicle sends to us),
+``tcp:HOST:PORT`` / ``tcp://`` / ``tcpout://`` (the vehicle's TCP server, e.g. ArduPilot SITL on 5760 +
+10 * instance), and for pymavlink also ``tcpin:`` and serial devices.  Anything else is refused at once with
+:class:`AddressError` (exit 2), naming the address and the kinds the client takes.
 
 Starting a mission follows what MAVSDK does (MAVLINK.md, "Commands and telemetry"): for an ArduPilot-typed vehicle
 ``DO_SET_MODE(1, 3)`` (AUTO) then ``MISSION_START``; for a PX4-typed one ``DO_SET_MODE(1, 4, 4)`` (AUTO/MISSION);
@@ -41,6 +52,13 @@ ITEM_TIMEOUT_S = 0.25
 MAX_RETRIES = 5
 COMMAND_TIMEOUT_S = 1.0
 HEARTBEAT_WAIT_S = 10.0
+#: Wall seconds during which a transient reject of the item count is retried (ArduCopter: some seconds after boot).
+STARTUP_RETRY_S = 10.0
+#: Wall seconds between two attempts after a transient reject.
+STARTUP_RETRY_INTERVAL_S = 0.5
+#: Results of MISSION_COUNT that a vehicle still starting up gives (retried within ``startup_retry_s``).
+TRANSIENT_COUNT_RESULTS = frozenset({mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_DENIED,
+                                     mavlink.MAV_MISSION_ERROR})
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
@@ -78,25 +96,185 @@ class VehicleCommandError(EbtasError):
 
 
 def compare_downloaded(name: str, identity, items: Sequence[MissionItemLike], theirs: list,
-                       skip_home: bool | None = None) -> list:
-    """Compare a downloaded mission with the uploaded ``items`` field by field; raise on any difference.
+                       skip_home: bool | None = None, strict: bool | None = None) -> list:
+    """Compare a downloaded mission with the uploaded ``items``; raise :class:`MissionUploadError` on a real
+    difference, naming the vehicle, the item, its command and the field(s).
 
-    ``skip_home`` (default: for ArduPilot-typed vehicles, which overwrite item 0 with their real home) leaves
-    item 0 out of the comparison.  Shared by the pymavlink and the MAVSDK client.
+    What counts as the same depends on the autopilot (``identity`` from its heartbeat, see
+    :func:`stored_differences`): ArduPilot keeps only some fields of each command, at its precision
+    (:data:`ARDUPILOT_STORED`), and returns its home as item 0 (``skip_home``, default for ArduPilot, leaves item
+    0 out); any other autopilot (``strict``, the default for them) must return every field bit for bit.  Shared
+    by the pymavlink and the MAVSDK client.
     """
     ours = [WireItem.from_item(it) for it in items]
     if len(theirs) != len(ours):
         raise MissionUploadError(f"vehicle {name}: holds {len(theirs)} mission items, uploaded {len(ours)}")
+    ardupilot = identity is not None and identity.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     if skip_home is None:
-        skip_home = identity is not None and identity.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        skip_home = ardupilot
+    if strict is None:
+        strict = not ardupilot
     for a, b in zip(ours, theirs):
         if skip_home and a.seq == 0:
             continue
-        diff = a.differences(b)
+        diff = stored_differences(a, b, strict)
         if diff:
             raise MissionUploadError(f"vehicle {name}: item {a.seq} ({result_name('MAV_CMD', a.command)}) "
                                      f"differs after upload: {'; '.join(diff)}")
     return theirs
+
+
+@dataclass(frozen=True)
+class StoredFields:
+    """What an autopilot keeps of one command: the params compared (1-based), those kept as whole seconds
+    (truncated 16-bit integers) and whether the item's position (x, y, z and the frame's altitude reference) is
+    stored.  Fields not listed come back as the autopilot likes (0, 1, its own frame) and are not compared."""
+
+    params: tuple[int, ...] = (1, 2, 3, 4)
+    whole_seconds: tuple[int, ...] = ()
+    position: bool = True
+
+
+#: ArduPilot (ArduCopter 4.5.6, measured on its SITL: ../shared/ardupilot-sitl/README.md) per command.
+#: NAV_WAYPOINT: param 1 hold (whole s); param 2 (acceptance radius) comes back 0 - the vehicle uses WPNAV_RADIUS.
+#: NAV_LOITER_TIME: param 1 time (whole s).  NAV_LAND: param 1 (abort altitude); param 4 comes back 1.
+#: NAV_TAKEOFF: param 1 (pitch).  RTL: nothing.  NAV_DELAY: params 1-4 (seconds or hour/min/s).
+#: DO_CHANGE_SPEED: params 1-3 (speed type, m/s, throttle), no position, frame comes back 0.
+#: NAV_SPLINE_WAYPOINT: param 1 hold (whole s).  Commands not listed are compared field by field.
+ARDUPILOT_STORED: dict[int, StoredFields] = {
+    mavlink.MAV_CMD_NAV_WAYPOINT: StoredFields(params=(1,), whole_seconds=(1,)),
+    mavlink.MAV_CMD_NAV_LOITER_TIME: StoredFields(params=(1,), whole_seconds=(1,)),
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: StoredFields(params=(), position=False),
+    mavlink.MAV_CMD_NAV_LAND: StoredFields(params=(1,)),
+    mavlink.MAV_CMD_NAV_TAKEOFF: StoredFields(params=(1,)),
+    mavlink.MAV_CMD_NAV_SPLINE_WAYPOINT: StoredFields(params=(1,), whole_seconds=(1,)),
+    mavlink.MAV_CMD_NAV_DELAY: StoredFields(position=False),
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: StoredFields(params=(1, 2, 3), position=False),
+}
+#: Latitude / longitude tolerance on ArduPilot [degrees * 1e7]: one unit of MISSION_ITEM_INT.
+LATLON_TOLERANCE = 1
+#: Altitude tolerance on ArduPilot [m]: it keeps whole centimetres (plus float32 rounding at a few km).
+ALT_TOLERANCE_M = 0.01 + 1e-3
+#: Relative tolerance of a float32 param (what travels in MISSION_ITEM_INT).
+PARAM_REL_TOLERANCE = 1e-6
+#: Altitude reference of a global frame (ArduPilot returns the non-_INT frame of the same reference).
+_ALT_REFERENCE = {0: "AMSL", 5: "AMSL", 3: "relative", 6: "relative", 10: "terrain", 11: "terrain"}
+
+
+def _same_param(a: float, b: float) -> bool:
+    if a != a or b != b:
+        return a != a and b != b
+    return abs(a - b) <= PARAM_REL_TOLERANCE * max(abs(a), abs(b), 1e-30)
+
+
+def stored_differences(ours: "WireItem", theirs: "WireItem", strict: bool = False) -> list[str]:
+    """Real differences between an uploaded item and the one downloaded, as ``"field: ours != theirs"``.
+
+    ``strict``: every field must come back bit for bit (NaN params equal to NaN) - a vehicle that stores what it
+    is sent (PX4-style, MAVSDK's mission server, the PX4 mock).  Otherwise ArduPilot's storage
+    (:data:`ARDUPILOT_STORED`): the command always, the params it keeps (float32, or whole seconds: the stored
+    value is ours truncated), and for commands with a position the altitude reference of the frame, lat/lon
+    within :data:`LATLON_TOLERANCE` and the altitude within :data:`ALT_TOLERANCE_M`.
+    """
+    if strict:
+        return ours.differences(theirs)
+    out = []
+    if ours.command != theirs.command:
+        return [f"command: {result_name('MAV_CMD', ours.command)} != {result_name('MAV_CMD', theirs.command)}"]
+    kept = ARDUPILOT_STORED.get(ours.command)
+    if kept is None:  # a command we know nothing about: compare it all, at the autopilot's precision
+        kept = StoredFields()
+    for i in kept.params:
+        name = f"param{i}"
+        a, b = getattr(ours, name), getattr(theirs, name)
+        if i in kept.whole_seconds:
+            same = a == a and b == b and 0.0 <= a - b < 1.0
+        else:
+            same = _same_param(a, b)
+        if not same:
+            out.append(f"{name}: {a!r} != {b!r}")
+    if kept.position:
+        ref_a, ref_b = _ALT_REFERENCE.get(ours.frame, ours.frame), _ALT_REFERENCE.get(theirs.frame, theirs.frame)
+        if ref_a != ref_b:
+            out.append(f"frame: {ours.frame} != {theirs.frame}")
+        tol = LATLON_TOLERANCE if ours.frame in GLOBAL_FRAMES else 0
+        for name in ("x", "y"):
+            a, b = getattr(ours, name), getattr(theirs, name)
+            if abs(a - b) > tol:
+                out.append(f"{name}: {a!r} != {b!r}")
+        if not abs(ours.z - theirs.z) <= ALT_TOLERANCE_M:
+            out.append(f"z: {ours.z!r} != {theirs.z!r}")
+    return out
+
+
+class AddressError(EbtasError, ValueError):
+    """A vehicle address of a kind the chosen client cannot use; names the address and the kinds it takes."""
+
+    exit_code = 2
+
+
+#: Address kinds and how a user writes them.
+ADDRESS_FORMS = {
+    "udpout": "udp:HOST:PORT (the vehicle listens; also udp://, udpout:, HOST:PORT)",
+    "udpin": "udpin:HOST:PORT (the vehicle sends to us)",
+    "tcp": "tcp:HOST:PORT (the vehicle's TCP server; also tcp://, tcpout://)",
+    "tcpin": "tcpin:HOST:PORT (we are the TCP server)",
+    "serial": "a serial device (/dev/..., COMn[,BAUD])",
+}
+#: The kinds each client takes.
+CLIENT_ADDRESS_KINDS = {"pymavlink": ("udpout", "udpin", "tcp", "tcpin", "serial"),
+                        "mavsdk": ("udpout", "udpin", "tcp")}
+_PREFIXES = (("udpout://", "udpout"), ("udpout:", "udpout"), ("udp://", "udpout"), ("udp:", "udpout"),
+             ("udpin://", "udpin"), ("udpin:", "udpin"), ("tcpout://", "tcp"), ("tcp://", "tcp"),
+             ("tcp:", "tcp"), ("tcpin://", "tcpin"), ("tcpin:", "tcpin"))
+
+
+@dataclass(frozen=True)
+class VehicleAddress:
+    """A parsed vehicle address: ``kind`` (a key of :data:`ADDRESS_FORMS`), host and port (or the device)."""
+
+    kind: str
+    host: str = ""
+    port: int = 0
+    device: str = ""
+
+    @property
+    def pymavlink(self) -> str:
+        """The pymavlink connection string."""
+        if self.kind == "serial":
+            return self.device
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_address(address: str, client: str = "pymavlink") -> VehicleAddress:
+    """Parse a vehicle address for ``client`` (``"pymavlink"`` or ``"mavsdk"``); :class:`AddressError` at once,
+    naming the address and the kinds the client takes, for anything it cannot use."""
+    text = address.strip()
+    kinds = CLIENT_ADDRESS_KINDS.get(client, CLIENT_ADDRESS_KINDS["pymavlink"])
+
+    def refuse(why: str = "") -> AddressError:
+        return AddressError(f"vehicle address {address!r}: {why or 'not an address'} for --client {client}; it "
+                            f"takes {'; '.join(ADDRESS_FORMS[k] for k in kinds)}")
+
+    kind, rest = None, text
+    for prefix, k in _PREFIXES:
+        if text.startswith(prefix):
+            kind, rest = k, text[len(prefix):]
+            break
+    if kind is None:
+        if text.startswith("/") or (text.upper().startswith("COM") and text[3:4].isdigit()):
+            if "serial" not in kinds:
+                raise refuse("a serial device is not usable")
+            return VehicleAddress("serial", device=text)
+        if "://" in text or text.count(":") != 1:
+            raise refuse()
+        kind = "udpout"
+    if kind not in kinds:
+        raise refuse(f"{kind} is not usable")
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise refuse("expected HOST:PORT after the kind")
+    return VehicleAddress(kind, host, int(port))
 
 
 class VehicleLinkError(EbtasError):
@@ -209,21 +387,13 @@ class VehicleIdentity:
 
 
 def pymavlink_url(address: str) -> str:
-    """Turn a vehicle address into a pymavlink connection string.
+    """Turn a vehicle address into a pymavlink connection string (:func:`parse_address`).
 
     ``udp:HOST:PORT`` (how the mock names itself), ``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT``
-    mean "the vehicle listens on HOST:PORT" and become ``udpout:HOST:PORT``; other pymavlink strings (``udpin:``
-    = we listen, ``tcp:``, serial devices) pass unchanged.
+    mean "the vehicle listens on HOST:PORT" and become ``udpout:HOST:PORT``; ``udpin:`` (we listen), ``tcp:``
+    (also ``tcp://``, ``tcpout://``), ``tcpin:`` and serial devices are pymavlink's own forms.
     """
-    text = address.strip()
-    for prefix in ("udp://", "udpout://", "udpout:", "udp:"):
-        if text.startswith(prefix):
-            return "udpout:" + text[len(prefix):]
-    if ":" in text and not text.startswith(("udpin:", "udp:", "tcp:", "tcpin:", "/", "COM")):
-        host, _, port = text.rpartition(":")
-        if port.isdigit():
-            return f"udpout:{host}:{port}"
-    return text
+    return parse_address(address, "pymavlink").pymavlink
 
 
 class VehicleLink:
@@ -239,12 +409,19 @@ class VehicleLink:
     """
 
     def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = (),
-                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID):
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+                 startup_retry_s: float = STARTUP_RETRY_S):
         self.address = address
         self.name = name or address
+        self.startup_retry_s = startup_retry_s  #: wall seconds a transient reject of the count is retried
         self.listeners: list[Callable[[Any], None]] = list(on_message)
-        self._conn = mavutil.mavlink_connection(pymavlink_url(address), source_system=source_system,
-                                                source_component=source_component, autoreconnect=True)
+        url = pymavlink_url(address)  # AddressError at once for a kind pymavlink cannot use
+        try:
+            self._conn = mavutil.mavlink_connection(url, source_system=source_system,
+                                                    source_component=source_component, autoreconnect=True)
+        except OSError as exc:
+            raise VehicleLinkError(f"vehicle {self.name}: cannot open {address}: "
+                                   f"{exc.strerror or exc}") from None
         self._send_lock = threading.Lock()
         self._mailbox: "queue.Queue[Any]" = queue.Queue()
         self._stop = threading.Event()
@@ -360,14 +537,17 @@ class VehicleLink:
     # ------------------------------------------------------------------ mission protocol
     def upload_mission(self, items: Sequence[MissionItemLike], mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
                        first_timeout_s: float = FIRST_ANSWER_TIMEOUT_S, item_timeout_s: float = ITEM_TIMEOUT_S,
-                       retries: int = MAX_RETRIES) -> bool:
+                       retries: int = MAX_RETRIES, startup_retry_s: float | None = None) -> bool:
         """Upload ``items`` (seq 0..n-1 in order) by the MAVLink mission protocol.
 
         Returns True when the vehicle ACCEPTED, False when every item went out but the final ``MISSION_ACK``
         never arrived (lost on a lossy link: :meth:`verify_mission` then decides).  Raises
         :class:`MissionUploadError` on an error ACK (final), an out-of-range request, or when ``retries`` resends
-        of the last message got no answer before all items were requested.
+        of the last message got no answer before all items were requested.  A transient reject of the count
+        (:data:`TRANSIENT_COUNT_RESULTS`: a vehicle still starting up) is retried every
+        :data:`STARTUP_RETRY_INTERVAL_S` for ``startup_retry_s`` wall seconds (default: the link's) first.
         """
+        window = self.startup_retry_s if startup_retry_s is None else startup_retry_s
         wire = [WireItem.from_item(it) for it in items]
         for i, w in enumerate(wire):
             if w.seq != i:
@@ -398,6 +578,8 @@ class VehicleLink:
         tries = 0
         last_sent: int | None = None  # the seq of the last item we sent (None: only the count so far)
         sent_any = set()
+        first_refusal: float | None = None  # when the count was first refused (transiently)
+        refusals = 0
         while True:
             msg = self._await(answer, timeout)
             if msg is None:
@@ -416,6 +598,24 @@ class VehicleLink:
             silent_since = time.monotonic()
             tries = 0
             if msg.get_type() == "MISSION_ACK":
+                if msg.type != mavlink.MAV_MISSION_ACCEPTED and last_sent is None \
+                        and msg.type in TRANSIENT_COUNT_RESULTS:
+                    now = time.monotonic()
+                    first_refusal = now if first_refusal is None else first_refusal
+                    refusals += 1
+                    if now - first_refusal < window:
+                        if self._stop.wait(STARTUP_RETRY_INTERVAL_S):
+                            raise MissionUploadError(f"vehicle {self.name}: link closed during the upload")
+                        self._drain_mailbox()  # a late answer to the refused count must not count now
+                        resend = send_count
+                        resend()
+                        timeout, silent_since, tries = first_timeout_s, time.monotonic(), 0
+                        continue
+                    raise MissionUploadError(
+                        f"vehicle {self.name}: mission rejected at the item count: "
+                        f"{result_name('MAV_MISSION_RESULT', msg.type)} ({refusals} attempt(s) in "
+                        f"{now - first_refusal:.1f} s; still "
+                        f"refused after the {window:g} s start-up window)")
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED:
                     item = "the item count" if last_sent is None else f"item {last_sent}"
                     detail = ""

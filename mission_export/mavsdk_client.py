@@ -9,28 +9,199 @@ listeners (tlog recorder, mission monitor) — the tlog is the same whichever cl
 
 MAVSDK reports failures as its own ``MissionRawResult``; the relay also sees the vehicle's ``MISSION_REQUEST``
 and ``MISSION_ACK`` frames, so a rejection is reported like the pymavlink client does it: the vehicle, the item
-(the last one requested) and the ``MAV_MISSION_RESULT`` name.
+(the last one requested) and the ``MAV_MISSION_RESULT`` name.  A transient reject of the item count (a vehicle
+starting up: ``NO_SPACE`` / ``DENIED`` / ``ERROR``) is retried for ``startup_retry_s`` wall seconds, as by the
+pymavlink client.
+
+Addresses (:func:`mission_export.link.parse_address` with ``client="mavsdk"``): ``udp:HOST:PORT`` and its forms
+(the vehicle listens; :class:`~mission_export.telemetry.TlogRelay` sends to it), ``udpin:HOST:PORT`` (the relay
+listens there and answers whoever sends) and ``tcp:HOST:PORT`` / ``tcp://`` / ``tcpout://`` (the relay is the TCP
+client of the vehicle's server, e.g. ArduPilot SITL).  MAVSDK itself always talks UDP to the relay, so every form
+keeps the tlog.  Other kinds (serial, ``tcpin:``) are refused at once with :class:`~mission_export.link.AddressError`.
 """
 from __future__ import annotations
 
+import select
+import socket
+import threading
+import time
 from typing import Any, Callable, Iterable, Sequence
 
-from .link import (MissionItemLike, compare_downloaded, MissionUploadError, VehicleCommandError, VehicleIdentity, VehicleLinkError,
-                   WireItem, mavlink, result_name)
-from .telemetry import TlogRelay
+from .link import (STARTUP_RETRY_INTERVAL_S, AddressError, STARTUP_RETRY_S, TRANSIENT_COUNT_RESULTS, MissionItemLike,
+                   MissionUploadError, VehicleAddress, VehicleCommandError, VehicleIdentity, VehicleLinkError,
+                   WireItem, compare_downloaded, mavlink, parse_address, result_name)
+from .telemetry import RELAY_COMPONENT_ID, RELAY_SYSTEM_ID, TlogRelay
+
+#: Wall seconds to wait for a vehicle's TCP server to accept the connection.
+TCP_CONNECT_TIMEOUT_S = 3.0
 
 
 def vehicle_endpoint(address: str) -> tuple[str, int]:
-    """``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` -> ``(HOST, PORT)``: where the vehicle listens."""
-    text = address.strip()
-    for prefix in ("udp://", "udpout://", "udpout:", "udp:"):
-        if text.startswith(prefix):
-            text = text[len(prefix):]
-            break
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise VehicleLinkError(f"vehicle address {address!r}: expected udp://HOST:PORT for --client mavsdk")
-    return host, int(port)
+    """Where a UDP vehicle listens: ``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` -> ``(HOST, PORT)``;
+    :class:`~mission_export.link.AddressError` for any other kind."""
+    parsed = parse_address(address, "mavsdk")
+    if parsed.kind != "udpout":
+        raise AddressError(
+            f"vehicle address {address!r}: not a UDP address the vehicle listens on (udp:HOST:PORT)")
+    return parsed.host, parsed.port
+
+
+class _Encoder:
+    """File-like buffer for a pymavlink encoder (the relay's own messages)."""
+
+    def __init__(self) -> None:
+        self.buf = b""
+
+    def write(self, data: bytes) -> None:
+        self.buf += bytes(data)
+
+    def take(self) -> bytes:
+        data, self.buf = self.buf, b""
+        return data
+
+
+class StreamRelay:
+    """The recording relay for a vehicle reached over TCP or by listening on UDP (``udpin``).
+
+    Same surface as :class:`~mission_export.telemetry.TlogRelay`: MAVSDK sends UDP to ``127.0.0.1:self.port``
+    (:attr:`client_url`); the relay forwards to the vehicle (its TCP connection, or the address the vehicle's
+    datagrams come from) and hands every frame from the vehicle to the listeners before passing it on unchanged.
+    """
+
+    def __init__(self, address: VehicleAddress, on_message: list[Callable[[Any], None]] | None = None,
+                 name: str = "", text: str = ""):
+        self.address = address
+        self.name = name or text
+        self.listeners = list(on_message or [])
+        where = text or f"{address.kind}:{address.host}:{address.port}"
+        if address.kind == "tcp":
+            try:
+                self._vehicle_sock = socket.create_connection((address.host, address.port),
+                                                              timeout=TCP_CONNECT_TIMEOUT_S)
+            except OSError as exc:
+                raise VehicleLinkError(f"vehicle {self.name}: cannot connect to {where}: "
+                                       f"{exc.strerror or exc}") from None
+            self._vehicle_sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._vehicle_addr: tuple[str, int] | None = None
+        elif address.kind == "udpin":
+            self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                self._vehicle_sock.bind((address.host, address.port))
+            except OSError as exc:
+                self._vehicle_sock.close()
+                raise VehicleLinkError(f"vehicle {self.name}: cannot listen on {where}: "
+                                       f"{exc.strerror or exc}") from None
+            self._vehicle_addr = None  # learnt from the first datagram
+        else:
+            raise ValueError(f"StreamRelay: tcp or udpin, got {address.kind!r}")
+        self._vehicle_sock.setblocking(False)
+        self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._client_sock.bind(("127.0.0.1", 0))
+        self.port = self._client_sock.getsockname()[1]
+        self._client_addr: tuple[str, int] | None = None
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._own: Any = None
+        self._send_lock = threading.Lock()
+        self.last_message_time: float | None = None
+        self.messages_received = 0
+        self.vehicle_closed = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name=f"relay-{self.name}", daemon=True)
+        self._thread.start()
+
+    @property
+    def client_url(self) -> str:
+        return f"udpout://127.0.0.1:{self.port}"
+
+    def _to_vehicle(self, data: bytes) -> None:
+        try:
+            with self._send_lock:
+                if self.address.kind == "tcp":
+                    if not self.vehicle_closed:
+                        self._vehicle_sock.setblocking(True)
+                        try:
+                            self._vehicle_sock.sendall(data)
+                        finally:
+                            self._vehicle_sock.setblocking(False)
+                elif self._vehicle_addr is not None:
+                    self._vehicle_sock.sendto(data, self._vehicle_addr)
+        except OSError:
+            pass
+
+    def send_to_vehicle(self, method: str, *args: Any) -> None:
+        """Send a message of the relay's own (system 255, component USER1) to the vehicle."""
+        if self._own is None:
+            self._own = mavlink.MAVLink(_Encoder(), srcSystem=RELAY_SYSTEM_ID, srcComponent=RELAY_COMPONENT_ID)
+        getattr(self._own, method)(*args)
+        self._to_vehicle(self._own.file.take())
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            socks = [self._client_sock] + ([] if self.vehicle_closed else [self._vehicle_sock])
+            try:
+                ready, _, _ = select.select(socks, [], [], 0.1)
+            except (OSError, ValueError):
+                return
+            for s in ready:
+                try:
+                    if s is self._client_sock:
+                        data, self._client_addr = s.recvfrom(65535)
+                        self._to_vehicle(data)
+                        continue
+                    if self.address.kind == "tcp":
+                        data = s.recv(65535)
+                        if not data:  # the vehicle closed the connection: it counts as silent from now on
+                            self.vehicle_closed = True
+                            continue
+                    else:
+                        data, self._vehicle_addr = s.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError:
+                    if s is self._vehicle_sock and self.address.kind == "tcp":
+                        self.vehicle_closed = True
+                    continue
+                self._record(data)
+                if self._client_addr is not None:
+                    try:
+                        self._client_sock.sendto(data, self._client_addr)
+                    except OSError:
+                        pass
+
+    def _record(self, data: bytes) -> None:
+        try:
+            messages = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a corrupt frame is skipped, like any GCS does
+            return
+        for msg in messages:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.last_message_time = time.monotonic()
+            self.messages_received += 1
+            for listener in self.listeners:
+                listener(msg)
+
+    def seconds_since_last_message(self) -> float:
+        if self.last_message_time is None:
+            return float("inf")
+        return time.monotonic() - self.last_message_time
+
+    def close(self) -> None:
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._client_sock.close()
+        self._vehicle_sock.close()
+
+
+def make_relay(address: str, on_message: list[Callable[[Any], None]], name: str) -> Any:
+    """The recording relay for ``address`` (:class:`AddressError` at once for a kind MAVSDK cannot use here)."""
+    parsed = parse_address(address, "mavsdk")
+    if parsed.kind == "udpout":
+        return TlogRelay((parsed.host, parsed.port), on_message=on_message, name=name)
+    return StreamRelay(parsed, on_message=on_message, name=name, text=address)
 
 
 class _ProtocolSniffer:
@@ -61,14 +232,18 @@ class MavsdkVehicle:
     #: whole-upload attempts when MAVSDK reports a TIMEOUT (its own retries are few: 5 x 0.5 s per step)
     upload_attempts = 3
 
-    def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = ()):
+    def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = (),
+                 startup_retry_s: float = STARTUP_RETRY_S):
+        self.address = address
+        self.name = name or address
+        self.startup_retry_s = startup_retry_s  #: wall seconds a transient reject of the count is retried
+        self._sniffer = _ProtocolSniffer()
+        self._sdk = None
+        self._relay = make_relay(address, [self._sniffer, *on_message], self.name)  # before MAVSDK loads
+
         from mavsdk import ComponentType
         from mavsdk.mavsdk import Configuration, Mavsdk
 
-        self.address = address
-        self.name = name or address
-        self._sniffer = _ProtocolSniffer()
-        self._relay = TlogRelay(vehicle_endpoint(address), on_message=[self._sniffer, *on_message], name=self.name)
         self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         self._sdk.add_any_connection(self._relay.client_url)
         self._system = None
@@ -85,7 +260,7 @@ class MavsdkVehicle:
 
     def close(self) -> None:
         self._mission = self._action = self._system = None
-        if self._sdk is not None:
+        if getattr(self, "_sdk", None) is not None:
             self._sdk.destroy()
             self._sdk = None
         self._relay.close()
@@ -142,21 +317,44 @@ class MavsdkVehicle:
 
         MAVSDK gives up after its own few retries on a lossy link (result ``TIMEOUT``); the vehicle then keeps its
         previous mission (atomic replace), so the whole transfer is tried again, up to :attr:`upload_attempts`
-        times.  Any other result is final.
+        times.  A transient reject of the item count (the vehicle's ``MISSION_ACK`` seen by the relay is one of
+        :data:`~mission_export.link.TRANSIENT_COUNT_RESULTS` before any item was requested) is retried every
+        :data:`~mission_export.link.STARTUP_RETRY_INTERVAL_S` for :attr:`startup_retry_s` wall seconds.  Any
+        other result is final.
         """
         from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 
         self._require()
         plan = [self._to_mavsdk(it) for it in items]
-        for attempt in range(1, self.upload_attempts + 1):
+        timeouts = 0
+        attempt = 0
+        first_refusal: float | None = None
+        refusals = 0
+        while True:
+            attempt += 1
             self._sniffer.reset()
             try:
                 self._mission.upload_mission(plan)
                 return True
             except MissionRawError as exc:
-                if exc.result == MissionRawResult.TIMEOUT and attempt < self.upload_attempts:
-                    continue
                 failure = exc
+                if exc.result == MissionRawResult.TIMEOUT:
+                    timeouts += 1
+                    if timeouts < self.upload_attempts:
+                        continue
+                    break
+                if self._sniffer.last_requested is None and self._sniffer.last_ack in TRANSIENT_COUNT_RESULTS:
+                    now = time.monotonic()
+                    first_refusal = now if first_refusal is None else first_refusal
+                    refusals += 1
+                    if now - first_refusal < self.startup_retry_s:
+                        time.sleep(STARTUP_RETRY_INTERVAL_S)
+                        continue
+                    raise MissionUploadError(
+                        f"vehicle {self.name}: mission rejected at the item count: "
+                        f"{result_name('MAV_MISSION_RESULT', self._sniffer.last_ack)} ({refusals} attempt(s) in "
+                        f"{now - first_refusal:.1f} s; still refused after the {self.startup_retry_s:g} s start-up "
+                        f"window; MAVSDK: {getattr(exc.result, 'name', exc.result)})") from None
                 break
         item = self._sniffer.last_requested
         where = "the item count" if item is None else f"item {item}"

@@ -7,7 +7,7 @@ from dataclasses import replace
 import pytest
 
 from mission_export.export import build_missions
-from mission_export.link import MissionUploadError, VehicleLinkError, WireItem
+from mission_export.link import AddressError, MissionUploadError, VehicleLinkError, WireItem
 from mission_export.mavsdk_client import MavsdkVehicle, vehicle_endpoint
 from sitl_mock.fleet import MockFleet
 from test_link import MavsdkAutopilot, free_udp_port, mission, received_items, wait_for
@@ -56,5 +56,5 @@ def test_vehicle_endpoint_parsing():
     assert vehicle_endpoint("udp:127.0.0.1:14550") == ("127.0.0.1", 14550)
     assert vehicle_endpoint("udp://127.0.0.1:14551") == ("127.0.0.1", 14551)
     assert vehicle_endpoint("127.0.0.1:14552") == ("127.0.0.1", 14552)
-    with pytest.raises(VehicleLinkError, match="expected udp://HOST:PORT"):
+    with pytest.raises(AddressError, match="'/dev/ttyUSB0': a serial device is not usable for --client mavsdk"):
         vehicle_endpoint("/dev/ttyUSB0")

@@ -35,6 +35,23 @@ def fields(it):
             "nan" if math.isnan(it.param4) else it.param4, it.x, it.y, it.z, it.mission_type)
 
 
+def stored(it, ardupilot: bool):
+    """The fields a download returns: as sent (PX4 flavour), or as ArduCopter 4.5.6 stores them (measured,
+    ../shared/ardupilot-sitl/README.md): DO_CHANGE_SPEED in frame 0 without position, params 1-3 only; take-off
+    and waypoints param 1 only; NAV_LAND param 4 = 1."""
+    f = list(fields(it))
+    if ardupilot and it.seq > 0:
+        keep = {178: (1, 2, 3), 22: (1,), 16: (1,), 21: (1,)}[it.command]
+        for i in range(1, 5):
+            if i not in keep:
+                f[4 + i] = 0.0
+        if it.command == 178:
+            f[1], f[9], f[10], f[11] = 0, 0, 0, 0.0
+        if it.command == 21:
+            f[8] = 1.0
+    return tuple(f)
+
+
 async def fly_with_mavsdk(addresses, ardupilot: bool):
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as sdk:
@@ -59,7 +76,7 @@ async def fly_with_mavsdk(addresses, ardupilot: bool):
             items = mission(ardupilot, shift=sid * 1000)
             await mr.upload_mission(items)
             downloaded = await mr.download_mission()
-            assert [fields(i) for i in downloaded] == [fields(i) for i in items]
+            assert [fields(i) for i in downloaded] == [stored(i, ardupilot) for i in items]
             seen = []
 
             async def progress(mr=mr, seen=seen):
