@@ -9,6 +9,27 @@ from ebtas_mav.scenario import Scenario
 from .config import VehicleConfig
 from .vehicle import MockVehicle
 
+#: Where the command line starts mocks (``ebtas mock``, ``ebtas fly --mock``) in the ArduPilot flavour, they
+#: refuse uploads as ArduCopter does after boot (MAV_MISSION_NO_SPACE at the item count) for this many simulated
+#: seconds ...
+CLI_REFUSE_UPLOADS_S = 5.0
+#: ... and for at least this many wall seconds at a high speed-up, so that a client really meets the refusal.
+CLI_REFUSE_UPLOADS_MIN_WALL_S = 1.0
+
+
+def refuse_uploads_s(autopilot: str, speedup: float, requested: float | None = None) -> float:
+    """``VehicleConfig.mission_refuse_until_s`` for a mock started by the command line: ``requested`` if given
+    (0 turns the refusal off), else :data:`CLI_REFUSE_UPLOADS_S` simulated seconds but at least
+    :data:`CLI_REFUSE_UPLOADS_MIN_WALL_S` wall seconds, in the ArduPilot flavour; 0 for PX4 (it does not refuse).
+    ``VehicleConfig`` itself defaults to 0 (tests and library users opt in)."""
+    if requested is not None:
+        if not requested >= 0:
+            raise ValueError(f"--refuse-uploads-s: must be >= 0 simulated seconds, got {requested!r}")
+        return float(requested)
+    if autopilot != "ardupilot":
+        return 0.0
+    return max(CLI_REFUSE_UPLOADS_S, CLI_REFUSE_UPLOADS_MIN_WALL_S * speedup)
+
 
 class MockFleet:
     """``n`` vehicles; vehicle ``i`` (1-based) has system id ``i`` and port ``base_port + i - 1``.

@@ -70,6 +70,13 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="mock only: packet loss to inject, both ways (0..1)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
                    help="mock only: the vehicle flavour (default ardupilot)")
+    p.add_argument("--refuse-uploads-s", type=float, default=None, metavar="S",
+                   help="mock only (ardupilot): answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S "
+                        "simulated seconds after boot, as ArduCopter does (default: 5 s, at least one wall "
+                        "second at the speed-up; 0: off)")
+    p.add_argument("--upload-retry", type=float, default=None, metavar="S",
+                   help="wall seconds to keep retrying an upload that a vehicle still starting up refuses at the "
+                        "item count (NO_SPACE, DENIED, ERROR) before it is an error (default 10)")
     p.add_argument("--link-timeout", type=float, default=5.0,
                    help="wall seconds of silence after which a vehicle counts as lost (default 5)")
     p.add_argument("--no-plot", action="store_true", help="skip report.png")
@@ -163,7 +170,10 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
         raise EbtasError(f"--loss: a probability in [0, 1), got {args.loss!r}")
     if args.link_timeout <= 0:
         raise EbtasError(f"--link-timeout: must be > 0, got {args.link_timeout!r}")
-    options = FlightOptions(client=args.client, speedup=speedup, link_timeout_s=args.link_timeout)
+    if args.refuse_uploads_s is not None and not args.refuse_uploads_s >= 0:
+        raise EbtasError(f"--refuse-uploads-s: must be >= 0 simulated seconds, got {args.refuse_uploads_s!r}")
+    options = FlightOptions(client=args.client, speedup=speedup, link_timeout_s=args.link_timeout,
+                            **({} if args.upload_retry is None else {"startup_retry_s": args.upload_retry}))
     missions = load_missions(plan, plandir)
     expected = {u.id: u.time_s + 2 * plan.params.h_uav_m for u in plan.uavs}  # + climb and descent, generously
     flight_dir = plandir / FLIGHT_DIR
@@ -172,14 +182,21 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
         from sitl_mock.fleet import MockFleet
 
         order = [u.id for u in plan.scenario.uavs]
+        from sitl_mock.fleet import refuse_uploads_s
+
         fleet = MockFleet(len(order), base_port=0, scenario=plan.scenario, speedup=speedup, loss=args.loss,
-                          autopilot=args.autopilot)
+                          autopilot=args.autopilot,
+                          mission_refuse_until_s=refuse_uploads_s(args.autopilot, speedup, args.refuse_uploads_s))
         addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
         fleet.start()
     else:
         if len(args.connect) != len(uav_ids):
             raise EbtasError(f"--connect: {len(args.connect)} address(es) for {len(uav_ids)} UAVs "
                              f"({', '.join(uav_ids)}); give one per UAV in plan order")
+        from mission_export.link import parse_address
+
+        for address in args.connect:  # a kind the client cannot use: one line now (exit 2), not a timeout
+            parse_address(address, args.client)
         addresses = dict(zip(uav_ids, args.connect))
     print(f"fly: {len(uav_ids)} UAVs ({args.client}, speedup {speedup:g}"
           + (f", loss {args.loss:g}" if args.loss else "") + "): "

@@ -38,6 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
                    help="heartbeat type and mode encoding (default ardupilot)")
     p.add_argument("--telemetry-hz", type=float, default=10.0, help="position/attitude stream rate (default 10)")
+    p.add_argument("--refuse-uploads-s", type=float, default=None, metavar="S",
+                   help="ardupilot only: answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S simulated "
+                        "seconds after boot, as ArduCopter does (default: 5 s, at least one wall second at the "
+                        "speed-up; 0: off)")
     p.set_defaults(func=cmd_mock)
 
 
@@ -68,6 +72,7 @@ def _parse_gcs(text: str) -> tuple[str, int]:
 
 def cmd_mock(args: argparse.Namespace) -> int:
     from sitl_mock import MockFleet
+    from sitl_mock.fleet import refuse_uploads_s
 
     if args.vehicles < 1:
         raise MockError(f"--vehicles: at least 1, got {args.vehicles}")
@@ -89,11 +94,16 @@ def cmd_mock(args: argparse.Namespace) -> int:
                   "the UAVs are reused in turn", file=sys.stderr)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     try:
+        refuse_s = refuse_uploads_s(args.autopilot, args.speedup, args.refuse_uploads_s)
+    except ValueError as exc:
+        raise MockError(str(exc)) from None
+    try:
         fleet = MockFleet(args.vehicles, base_port=args.base_port, scenario=scenario, speedup=args.speedup,
                           loss=args.loss, latency_s=args.latency, duplicate=args.duplicate, seed=args.seed,
                           signing_key=key, transport="tcp" if args.tcp else "udp",
                           gcs=_parse_gcs(args.gcs) if args.gcs else None, host=args.host,
-                          autopilot=args.autopilot, telemetry_hz=args.telemetry_hz)
+                          autopilot=args.autopilot, telemetry_hz=args.telemetry_hz,
+                          mission_refuse_until_s=refuse_s)
     except OSError as exc:
         raise MockError(f"cannot open the vehicle sockets on {args.host} from port {args.base_port}: "
                         f"{exc.strerror}") from None
@@ -105,6 +115,9 @@ def cmd_mock(args: argparse.Namespace) -> int:
             lat, lon, alt = v.home
             print(f"vehicle {v.config.system_id}: {v.address} sysid {v.config.system_id} {args.autopilot} "
                   f"home {lat:.7f},{lon:.7f},{alt:.1f}{where}", flush=True)
+        if refuse_s > 0:
+            print(f"ebtas mock: uploads refused (MAV_MISSION_NO_SPACE) for the first {refuse_s:g} simulated s "
+                  "after boot, as ArduCopter does (--refuse-uploads-s 0: off)", file=sys.stderr, flush=True)
         print(f"ebtas mock: {len(fleet)} vehicle(s) running at speed-up {args.speedup:g}; Ctrl-C stops",
               file=sys.stderr, flush=True)
         try:
