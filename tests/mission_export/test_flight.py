@@ -1,7 +1,11 @@
 """Flying a fleet end to end against the project's mock vehicles (real MAVLink over loopback UDP).
 
 The plan is hand-made (straight legs at the reference speed, :mod:`test_report_plans`), the missions come from
-the real exporter, the vehicles are ``sitl_mock`` (their own point-mass kinematics, energy meter and data model).
+the real exporter, the vehicles are ``sitl_mock`` (their own kinematics, energy meter and data model) in the
+ArduPilot flavour with the real-autopilot behaviours on: uploads refused with NO_SPACE for their first half wall
+second, items stored as ArduCopter stores them, reached items reported as it does.  The tests that hold the flight
+to the plan within 5 % fly the idealised point-mass kinematics (the plan has no acceleration); the ArduPilot
+navigation model (ArduCopter-like acceleration, jerk and corners) flies the MAVSDK test.
 Assertions use independent references: pymavlink's ``mavloss.py`` for the loss, the plan for what was planned,
 the vehicle's own state for what it flew.
 """
@@ -26,14 +30,16 @@ from test_report_plans import small_scenario, straight_plan
 
 pytestmark = pytest.mark.timeout(120)
 SPEEDUP = 100.0
+REFUSE_S = 0.5 * SPEEDUP  #: simulated seconds of NO_SPACE after boot (ArduPilot flavour): half a wall second
 MAVLOSS = Path(sys.executable).with_name("mavloss.py")
 
 
 def fly(plan, out_dir: Path, client: str = "pymavlink", loss: float = 0.0, kill: str | None = None,
-        kill_at_seq: int = 4, link_timeout_s: float = 5.0, autopilot: str = "ardupilot"):
+        kill_at_seq: int = 4, link_timeout_s: float = 5.0, autopilot: str = "ardupilot",
+        nav_model: str = "point-mass"):
     missions = {k: m.items for k, m in build_missions(plan).items()}
     with MockFleet(len(plan.uavs), base_port=0, scenario=plan.scenario, speedup=SPEEDUP, loss=loss,
-                   autopilot=autopilot) as fleet:
+                   autopilot=autopilot, nav_model=nav_model, mission_refuse_until_s=REFUSE_S) as fleet:
         ids = [u.id for u in plan.scenario.uavs]
         addresses = dict(zip(ids, fleet.addresses))
         if kill is not None:
@@ -98,11 +104,16 @@ def test_the_flown_track_ends_where_the_vehicle_landed(plan, clean_flight):
         assert log.up_m[-1] < 0.1 and log.up_m.max() == pytest.approx(plan.params.h_uav_m, abs=0.5)
 
 
-def test_mavsdk_client_flies_the_same_mission(plan, tmp_path):
-    outcomes = fly(plan, tmp_path, client="mavsdk")
+def test_mavsdk_client_flies_the_same_mission_on_the_ardupilot_navigation_model(plan, tmp_path):
+    outcomes = fly(plan, tmp_path, client="mavsdk", nav_model="ardupilot")
     assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
+    assert all(o.last_item_reached == o.items_total - 1 for o in outcomes)
     report, _ = build_report(plan, tmp_path, outcomes)
-    assert report.ok, [c.to_dict() for u in report.uavs for c in u.failed_checks]
+    for u in report.uavs:
+        assert u.points_reached == u.points_planned == 3
+        assert all(leg.ok for leg in u.legs)
+        # slower than a plan without acceleration, as ArduCopter is, but not by much on these long legs
+        assert u.planned_time_s < u.flown_time_s < 1.15 * u.planned_time_s
 
 
 def test_px4_flavour_flies_too(plan, tmp_path):

@@ -108,11 +108,11 @@ def test_mavsdk_discovers_uploads_downloads_and_flies_each_vehicle():
     with MockFleet(n=2, base_port=0, speedup=100.0) as fleet:
         asyncio.run(fly_with_mavsdk(fleet.addresses, ardupilot=True))
         for v in fleet.vehicles:
-            assert v.reached == list(range(1, 6))
+            assert v.reached == [1, 3, 4, 5]  # every nav item (the DO item at 2 is applied, not flown to)
             assert not v.armed and v.landed
 
 
 def test_mavsdk_px4_flavour():
     with MockFleet(n=1, base_port=0, speedup=100.0, autopilot="px4") as fleet:
         asyncio.run(fly_with_mavsdk(fleet.addresses, ardupilot=False))
-        assert fleet.vehicles[0].reached == list(range(0, 5))
+        assert fleet.vehicles[0].reached == [0, 2, 3, 4]  # every nav item, item 0 too on PX4
