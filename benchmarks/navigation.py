@@ -121,8 +121,8 @@ def fit_constants(flights: list[Flight], start: Fit) -> Fit:
     names = ["accel_factor", "jerk_factor", "leg_jerk_factor", "stop_settle_s", "vertical_accel_mps2",
              "speed_tau_s"]
     fit = _least_squares(plain, start, names, True, [0.5, 0.4, 0.5, 0.0, 0.3, 0.0], [1.2, 2.0, 1.5, 2.0, 3.0, 3.0])
-    return _least_squares(splines, fit, ["spline_accel_factor", "lateral_accel_factor"], False, [0.1, 0.1],
-                          [1.5, 3.0])
+    return _least_squares(splines, fit, ["spline_accel_factor", "lateral_accel_factor", "spline_tangent_scale"],
+                          False, [0.1, 0.1, 0.2], [1.5, 3.0, 3.0])
 
 
 def _least_squares(flights: list[Flight], start: Fit, names: list[str], corners: bool, lo: list, hi: list) -> Fit:

@@ -24,8 +24,10 @@ What the recordings show, and how the model reproduces it:
   :func:`corner_speed` (``g(theta) cot(theta/2)``, ``g`` fitted to the reach times: 20 deg 9.5 m/s, 45 deg 6.4,
   90 deg 5.2, 135 deg 3.0, 180 deg 0; the recorded minimum speeds are lower, 9.7 / 5.6 / 2.9 / 1.3, but brief);
   the vehicle passes within ~1 m of the point (the model: through it).
-* **Spline waypoints** (NAV_SPLINE_WAYPOINT, 82) carry no leg or corner cap; the speed is capped by the lateral
-  acceleration on the circle through the neighbouring waypoints, ``sqrt(A_lat R)``.
+* **Spline waypoints** (NAV_SPLINE_WAYPOINT, 82) carry no leg or corner cap: the path between them is a cubic
+  Hermite curve (end tangents from the neighbouring waypoints, bounded by 4 chords), and the speed is capped by the lateral
+  acceleration along it, ``sqrt(A_lat / curvature)``; where a spline leaves a long straight for short legs the
+  curve bends hard and is flown slowly, as recorded.
 * **Stops**: a waypoint with a hold time (param 1, seconds), the last waypoint before a LAND / LOITER / RTL /
   the mission end, is a stop (speed 0); it counts as reached ``Fit.stop_settle_s`` after the stop, or, with a
   hold, when the hold is over (as ArduCopter's "Reached command #N").
@@ -69,8 +71,9 @@ class Fit:
     leg_jerk_factor: float = 0.882      #: jerk of the rest-to-rest leg curve that caps short legs
     corner_knots_deg: tuple[float, ...] = (20.0, 45.0, 90.0, 135.0)
     corner_gain: tuple[float, ...] = (1.676, 2.657, 5.197, 7.242)  #: g(theta) at the knots [m/s]
-    lateral_accel_factor: float = 1.0   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
-    spline_accel_factor: float = 0.302  #: along-track acceleration on spline legs = factor * effective A
+    lateral_accel_factor: float = 0.9   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
+    spline_accel_factor: float = 0.5    #: along-track acceleration on spline legs = factor * effective A
+    spline_tangent_scale: float = 0.86  #: scales the 4-chord bound on a spline leg's two end tangents
     stop_settle_s: float = 0.286        #: a stop counts as reached this long after the vehicle stops
     vertical_accel_mps2: float = 0.728  #: take-off and landing vertical acceleration limit
     vertical_jerk_mps3: float = 0.8     #: ... and jerk
@@ -248,6 +251,8 @@ class _Run:
     speeds: list[float | None]         #: per leg: DO_CHANGE_SPEED executed on reaching its start (None: keep)
     holds: list[float]                 #: per waypoint: hold time [s] (stop) or -1 (pass through)
     stop_index: int                    #: index in seqs of the waypoint where the run stops
+    geom_xy: np.ndarray                #: the flown path as a dense polyline (splines sampled)
+    geom_s: np.ndarray                 #: along-track position of each of its vertices
 
 
 class Navigator:
@@ -466,35 +471,92 @@ class Navigator:
                 return
         points = np.asarray(pts, float)
         seg = np.diff(points, axis=0)
-        lengths = np.hypot(seg[:, 0], seg[:, 1])
-        s_points = np.concatenate([[0.0], np.cumsum(lengths)])
-        spline_legs = np.array([kinds[j] == NAV_SPLINE_WAYPOINT for j in range(len(lengths))], bool)
+        spline_legs = np.array([kinds[j] == NAV_SPLINE_WAYPOINT for j in range(len(seg))], bool)
+        geom_xy, geom_s, s_points, lateral_caps = self._geometry(points, spline_legs)
+        lengths = np.diff(s_points)
         leg_caps = np.array([math.inf if spline_legs[j] else leg_peak_speed(lengths[j], self.accel, self.leg_jerk)
                              for j in range(len(lengths))])
-        caps = []
+        caps = list(lateral_caps)
         for j in range(len(seqs) - 1):  # the waypoint between leg j and leg j+1
             if holds[j] >= 0:
                 caps.append((s_points[j + 1], 0.0))
                 continue
             v = leg_caps[j + 1]
-            if kinds[j] == NAV_SPLINE_WAYPOINT:
-                v = min(v, self._spline_cap(points[j], points[j + 1], points[j + 2]))
-            else:
+            if not (spline_legs[j] and spline_legs[j + 1]):
                 v = min(v, corner_speed(_turn(seg[j], seg[j + 1]), self.fit))
             caps.append((s_points[j + 1], v))
+        caps.sort()
         self._run = _Run(points, np.asarray(ups, float), seqs, s_points, caps, leg_caps, spline_legs, speeds, holds,
-                         stop_index)
+                         stop_index, geom_xy, geom_s)
         self._axis = Axis(0.0, self.speed, 0.0)
         self._next_wp = 0
         self._leg = 0
 
-    def _spline_cap(self, p0, p1, p2) -> float:
-        a, b, c = np.linalg.norm(p1 - p0), np.linalg.norm(p2 - p1), np.linalg.norm(p2 - p0)
-        cross = abs((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0]))
-        if cross < 1e-9:
-            return math.inf
-        radius = a * b * c / (2.0 * cross)
-        return math.sqrt(self.lateral_accel * radius)
+    def _geometry(self, points: np.ndarray, spline_legs: np.ndarray):
+        """The run's path: straight legs as they are, spline legs as cubic Hermite curves (end tangents: see
+        ``tangents``).  Returns the
+        dense polyline, its along-track positions, the positions of the waypoints, and ``(s, v)`` caps where the
+        curvature ``k`` limits the speed to ``sqrt(A_lat / k)``."""
+        n = len(points) - 1
+        if not spline_legs.any():
+            s_points = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+            return points, s_points, s_points, []
+
+        def tangents(j):
+            """End tangents of spline leg j (du units): from a stop a tenth of the chord; after or before a straight
+            leg along it; between spline legs half the vector from the previous to the next waypoint (Catmull-Rom);
+            both scaled down together when they add up to more than ``4 chords * Fit.spline_tangent_scale``."""
+            p0, p1 = points[j], points[j + 1]
+            if j == 0:
+                m0 = 0.1 * (p1 - p0)
+            elif not spline_legs[j - 1]:
+                m0 = points[j] - points[j - 1]
+            else:
+                m0 = 0.5 * (p1 - points[j - 1])
+            if j + 1 >= n:
+                m1 = 0.1 * (p1 - p0)
+            elif not spline_legs[j + 1]:
+                m1 = points[j + 2] - p1
+            else:
+                m1 = 0.5 * (points[j + 2] - p0)
+            total = float(np.hypot(*m0) + np.hypot(*m1))
+            limit = self.fit.spline_tangent_scale * 4.0 * float(np.hypot(*(p1 - p0)))
+            if total > limit > 0:
+                m0, m1 = m0 * (limit / total), m1 * (limit / total)
+            return m0, m1
+
+        pieces = [points[:1]]
+        for j in range(n):
+            p0, p1 = points[j], points[j + 1]
+            chord = float(np.hypot(*(p1 - p0)))
+            if not spline_legs[j] or chord <= 0:
+                pieces.append(p1[None, :])
+                continue
+            m0, m1 = tangents(j)
+            u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[1:, None]
+            h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
+            pieces.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
+        xy = np.vstack(pieces)
+        ds = np.hypot(*np.diff(xy, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(ds)])
+        # waypoints are the polyline vertices that equal the points, in order
+        s_points = [0.0]
+        k = 0
+        for j in range(1, n + 1):
+            while k < len(xy) - 1 and np.hypot(*(xy[k] - points[j])) > 1e-6:
+                k += 1
+            s_points.append(s[k])
+        caps = []
+        for i in range(1, len(xy) - 1):
+            if ds[i - 1] <= 0 or ds[i] <= 0:
+                continue
+            turn = _turn(xy[i] - xy[i - 1], xy[i + 1] - xy[i])
+            curvature = turn / (0.5 * (ds[i - 1] + ds[i]))
+            if curvature > 0:
+                v = math.sqrt(self.lateral_accel / curvature)
+                if v < self.profile.hold_speed_mps:
+                    caps.append((float(s[i]), v))
+        return xy, s, np.asarray(s_points), caps
 
     def _step_run(self, dt: float) -> list[int]:
         run, ax = self._run, self._axis
@@ -563,13 +625,14 @@ class Navigator:
 
     def _set_position(self, s: float, v: float) -> None:
         run = self._run
-        j = int(np.clip(np.searchsorted(run.s_points, s, side="right") - 1, 0, len(run.points) - 2))
-        length = run.s_points[j + 1] - run.s_points[j]
-        f = 0.0 if length <= 0 else min(1.0, max(0.0, (s - run.s_points[j]) / length))
-        p = run.points[j] + f * (run.points[j + 1] - run.points[j])
+        gs, gxy = run.geom_s, run.geom_xy
+        j = int(np.clip(np.searchsorted(gs, s, side="right") - 1, 0, len(gxy) - 2))
+        length = gs[j + 1] - gs[j]
+        f = 0.0 if length <= 0 else min(1.0, max(0.0, (s - gs[j]) / length))
+        p = gxy[j] + f * (gxy[j + 1] - gxy[j])
         self.east, self.north = float(p[0]), float(p[1])
-        self.up = float(run.ups[j] + f * (run.ups[j + 1] - run.ups[j]))
-        direction = (run.points[j + 1] - run.points[j]) / length if length > 0 else np.zeros(2)
+        self.up = float(np.interp(s, run.s_points, run.ups))
+        direction = (gxy[j + 1] - gxy[j]) / length if length > 0 else np.zeros(2)
         self.v_east, self.v_north = float(v * direction[0]), float(v * direction[1])
 
     def _index_of(self, seq: int) -> int:

@@ -112,13 +112,10 @@ sys.path.insert(0, str(ROOT))
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
-def test_model_reach_times_match_every_waypoint_flight_within_3_percent():
+def test_model_reach_times_match_every_calibration_flight_within_3_percent():
     from benchmarks.navigation import compare, load_flights, model_flight
 
     rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED)]
-    plain = [r for r in rows if "spline" not in r["flight"]]
-    assert len(plain) == 21
-    bad = [(r["flight"], round(r["worst_pct"], 2)) for r in plain if not abs(r["worst_pct"]) <= 3.0]
+    assert len(rows) == 23 and sum("spline" in r["flight"] for r in rows) == 2
+    bad = [(r["flight"], round(r["worst_pct"], 2)) for r in rows if not abs(r["worst_pct"]) <= 3.0]
     assert not bad
-    # spline waypoints: a coarser fit (documented in the benchmark results)
-    assert all(abs(r["worst_pct"]) <= 12.0 for r in rows if "spline" in r["flight"])
