@@ -98,6 +98,12 @@ class VehicleProfile:
     wpnav_speed_dn_cms: float = 150.0   #: WPNAV_SPEED_DN: descent rate [cm/s]
     land_speed_cms: float = 50.0        #: LAND_SPEED: final descent rate [cm/s]
     max_speed_mps: float | None = None  #: the speed the airframe holds [m/s]; None: from ANGLE_MAX
+    #: usable battery energy [Wh] (issue 18).  Default 100 Wh = 360 kJ, the mock's battery: a 6S 4.5 Ah pack,
+    #: the largest a drone battery may be and still travel without airline approval (IATA's 100 Wh line), and
+    #: enough for the paper's missions (about 110-250 kJ per UAV)
+    battery_wh: float = 100.0
+    #: fraction of ``battery_wh`` kept in reserve: a plan may use at most ``battery_wh * (1 - reserve_fraction)``
+    reserve_fraction: float = 0.2
 
     def __post_init__(self) -> None:
         if self.autopilot not in ("ardupilot", "px4"):
@@ -112,6 +118,12 @@ class VehicleProfile:
                 raise ProfileError(f"vehicle.{name}: must be in [{lo:g}, {hi:g}] (ArduPilot's range), got {value!r}")
         if self.max_speed_mps is not None and not (math.isfinite(self.max_speed_mps) and self.max_speed_mps > 0):
             raise ProfileError(f"vehicle.max_speed_mps: must be > 0, got {self.max_speed_mps!r}")
+        if not (isinstance(self.battery_wh, (int, float)) and not isinstance(self.battery_wh, bool)
+                and math.isfinite(self.battery_wh) and self.battery_wh > 0):
+            raise ProfileError(f"vehicle.battery_wh: must be a number > 0 [Wh], got {self.battery_wh!r}")
+        if not (isinstance(self.reserve_fraction, (int, float)) and not isinstance(self.reserve_fraction, bool)
+                and 0.0 <= self.reserve_fraction < 1.0):
+            raise ProfileError(f"vehicle.reserve_fraction: must be in [0, 1), got {self.reserve_fraction!r}")
 
     # ------------------------------------------------------------------ derived limits (SI units)
     @property
@@ -157,6 +169,16 @@ class VehicleProfile:
     @property
     def land_mps(self) -> float:
         return self.land_speed_cms / 100.0
+
+    @property
+    def battery_j(self) -> float:
+        """Usable battery energy [J] (``battery_wh`` x 3600)."""
+        return float(self.battery_wh) * 3600.0
+
+    @property
+    def energy_budget_j(self) -> float:
+        """What a plan may spend per UAV [J]: the battery less its reserve, ``battery_j * (1 - reserve_fraction)``."""
+        return self.battery_j * (1.0 - float(self.reserve_fraction))
 
     def check_speed(self, speed_mps: float, what: str = "the plan") -> None:
         """Raise :class:`ProfileError` when ``speed_mps`` is more than this vehicle holds."""
