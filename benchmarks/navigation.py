@@ -114,8 +114,6 @@ def table(rows: list[dict], extra: list[str] = ()) -> str:
 def fit_constants(flights: list[Flight], start: Fit) -> Fit:
     """Least squares on the relative reach-time errors: the general constants on the waypoint flights, then the
     spline constants on the spline flights."""
-    from scipy.optimize import least_squares
-
     plain = [f for f in flights if "spline" not in f.name]
     splines = [f for f in flights if "spline" in f.name]
     names = ["accel_factor", "jerk_factor", "leg_jerk_factor", "stop_settle_s", "vertical_accel_mps2",

@@ -17,7 +17,6 @@ Progress (:class:`MissionMonitor`) does not assume that a vehicle names every it
 """
 from __future__ import annotations
 
-import re
 import threading
 import time
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ from typing import Any, Callable, Mapping, Sequence
 from ebtas_mav.errors import EbtasError
 
 from .link import STARTUP_RETRY_S, MissionItemLike, VehicleCommandError, VehicleLink, mavlink, parse_address
-from .telemetry import TlogRecorder
+from .telemetry import REACHED_TEXT, TlogRecorder
 
 CLIENTS = ("pymavlink", "mavsdk")
 #: Status of a vehicle's flight, in the order of severity.
@@ -44,8 +43,6 @@ STREAM_SPACING_S: dict[int, float] = {
     mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,
 }
 MAX_STREAM_HZ = 200.0
-#: ArduPilot's STATUSTEXT when a mission command completes ("Reached command #12").
-REACHED_TEXT = re.compile(r"Reached command #\s*(\d+)")
 
 
 def stream_intervals(speedup: float) -> dict[int, float]:

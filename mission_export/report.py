@@ -48,7 +48,7 @@ import numpy as np
 
 from ebtas_mav.params import SystemParams
 from ebtas_mav.physics.channel import best_gbs_rate, rate_per_gbs
-from ebtas_mav.physics.propulsion import propulsion_power
+from ebtas_mav.physics.propulsion import flight_power
 from ebtas_mav.plan import FleetPlan, UavPlan
 
 from .telemetry import FlightLog, Series, TelemetryError, read_flight_log
@@ -301,7 +301,7 @@ def model_power_w(log: FlightLog, params: SystemParams) -> np.ndarray:
     (height <= ``GROUND_M``).  The same power the mock meters, without its transmission and computing terms."""
     speed = np.asarray(log.speed_mps, float)
     climb = np.asarray(log.vertical_speed_mps, float)
-    power = propulsion_power(speed, params) + params.uav_weight_newtons * np.maximum(climb, 0.0)
+    power = flight_power(speed, climb, params)
     return np.where(log.up_m > GROUND_M, power, 0.0)
 
 

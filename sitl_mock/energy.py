@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ebtas_mav.params import SystemParams
-from ebtas_mav.physics.propulsion import propulsion_power
+from ebtas_mav.physics.propulsion import flight_power
 
 #: NAMED_VALUE_FLOAT names the vehicle streams (at most 10 characters each) and what they carry.  The GCS side
 #: (fly report) reads values by these names; energies are exact float totals in J (no hJ rounding).
@@ -84,7 +84,7 @@ class EnergyMeter:
 
     def flight_power(self, h_speed: float, v_up: float) -> float:
         """Propulsion power [W]: eq. 7 at the horizontal speed plus ``W * max(v_up, 0)``."""
-        return float(propulsion_power(h_speed, self.params)) + self.params.uav_weight_newtons * max(v_up, 0.0)
+        return float(flight_power(h_speed, v_up, self.params))
 
     def add_step(self, dt: float, airborne: bool, h_speed: float, v_up: float,
                  e_tx: float = 0.0, e_comp: float = 0.0) -> None:

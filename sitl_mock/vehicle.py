@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import threading
+from dataclasses import replace
 import time
 
 import pymap3d
@@ -92,7 +93,9 @@ class MockVehicle:
                                        flavour=config.autopilot, refuse_until_s=config.mission_refuse_until_s,
                                        home=lambda: self.home, clock=lambda: self.sim_time)
         self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
-        self.params_service = ParamService(self.send, self.initial_profile,
+        named = self.initial_profile if self.initial_profile.autopilot == config.autopilot \
+            else replace(self.initial_profile, autopilot=config.autopilot)  # PX4 answers with PX4's names
+        self.params_service = ParamService(self.send, named,
                                            extra={"SYSID_THISMAV": float(config.system_id)})
         self.commands = CommandService(self)
         self.telemetry = Telemetry(self)

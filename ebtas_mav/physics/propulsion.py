@@ -24,6 +24,14 @@ def propulsion_power(speed_mps: np.ndarray, params: SystemParams = DEFAULT_PARAM
     return blade + induced + parasite
 
 
+def flight_power(speed_mps: np.ndarray, climb_mps: np.ndarray,
+                 params: SystemParams = DEFAULT_PARAMS) -> np.ndarray:
+    """Propulsion power in 3-D flight [W]: eq. 7 at the horizontal speed plus lifting the weight ``W``
+    (``params.uav_weight_newtons``) at the climb rate, ``W max(v_up, 0)`` (ideal rotor: the rate of potential
+    energy; a descent recovers nothing, the rotors still carry the weight)."""
+    return propulsion_power(speed_mps, params) + params.uav_weight_newtons * np.maximum(climb_mps, 0.0)
+
+
 def hover_power(params: SystemParams = DEFAULT_PARAMS) -> float:
     """Hover power ``P(0) = P0 + Pi`` [W] (168.40 W for the defaults)."""
     return float(propulsion_power(0.0, params))
