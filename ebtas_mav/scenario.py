@@ -20,6 +20,8 @@ dataclasses with numpy views for the planner.  File layout::
     north_m = 80.0
     q_mbit = 208.0
     hover_s = 0.0                    # optional
+    lat = 47.398462                  # optional (with lon): the geodetic position the point was imported from
+    lon = 8.547184                   # (ebtas scenario import); checked against east_m/north_m on reading
     [[gbs]]
     id = "g1"
     east_m = 250.0
@@ -30,6 +32,8 @@ dataclasses with numpy views for the planner.  File layout::
     end = [2000.0, 2000.0]
     start_id = "sI"                  # optional; ids of the start and end nodes in routes
     end_id = "sF"
+    start_geo = [47.397742, 8.545594]  # optional: [lat, lon] of start and end (imported sites)
+    end_geo = [47.397742, 8.545594]
 
 Every error names the file, the field (``cruise_points[7].q_mbit``) and the value.
 """
@@ -69,6 +73,8 @@ class CruisePoint:
     north_m: float
     q_mbit: float
     hover_s: float = 0.0
+    lat: float | None = None   #: geodetic position [deg] of an imported point (east/north are its ENU)
+    lon: float | None = None
 
     @property
     def xy(self) -> np.ndarray:
@@ -84,6 +90,8 @@ class GroundStation:
     id: str
     east_m: float
     north_m: float
+    lat: float | None = None   #: geodetic position [deg] of an imported site
+    lon: float | None = None
 
     @property
     def xy(self) -> np.ndarray:
@@ -97,6 +105,8 @@ class Uav:
     end: tuple[float, float]
     start_id: str = "sI"
     end_id: str = "sF"
+    start_geo: tuple[float, float] | None = None   #: (lat, lon) [deg] of an imported start
+    end_geo: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -208,18 +218,26 @@ class Scenario:
             item = {"id": p.id, "east_m": p.east_m, "north_m": p.north_m, "q_mbit": p.q_mbit}
             if p.hover_s:
                 item["hover_s"] = p.hover_s
+            if p.lat is not None:
+                item["lat"], item["lon"] = p.lat, p.lon
             out["cruise_points"].append(item)
-        out["gbs"] = [{"id": g.id, "east_m": g.east_m, "north_m": g.north_m} for g in self.gbs]
+        out["gbs"] = [{"id": g.id, "east_m": g.east_m, "north_m": g.north_m,
+                       **({} if g.lat is None else {"lat": g.lat, "lon": g.lon})} for g in self.gbs]
         out["uavs"] = [{"id": u.id, "start": list(u.start), "end": list(u.end), "start_id": u.start_id,
-                        "end_id": u.end_id} for u in self.uavs]
+                        "end_id": u.end_id, **({} if u.start_geo is None else {"start_geo": list(u.start_geo)}),
+                        **({} if u.end_geo is None else {"end_geo": list(u.end_geo)})} for u in self.uavs]
         return out
 
 
 # ---------------------------------------------------------------------- parsing and validation
 _TOP_KEYS = {"name", "description", "c_max", "origin", "params", "vehicle", "cruise_points", "gbs", "uavs"}
-_POINT_KEYS = {"id": True, "east_m": True, "north_m": True, "q_mbit": True, "hover_s": False}
-_GBS_KEYS = {"id": True, "east_m": True, "north_m": True}
-_UAV_KEYS = {"id": True, "start": True, "end": True, "start_id": False, "end_id": False}
+_POINT_KEYS = {"id": True, "east_m": True, "north_m": True, "q_mbit": True, "hover_s": False, "lat": False,
+               "lon": False}
+_GBS_KEYS = {"id": True, "east_m": True, "north_m": True, "lat": False, "lon": False}
+_UAV_KEYS = {"id": True, "start": True, "end": True, "start_id": False, "end_id": False, "start_geo": False,
+             "end_geo": False}
+#: Largest distance [m] between a stored geodetic position and its east/north before the file is refused.
+GEODETIC_TOLERANCE_M = 0.5
 _ORIGIN_KEYS = {"lat": True, "lon": True, "alt_m": True}
 
 
@@ -334,7 +352,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         points.append(CruisePoint(
             id=c.ident(p["id"], f"{w}.id"), east_m=c.number(p["east_m"], f"{w}.east_m"),
             north_m=c.number(p["north_m"], f"{w}.north_m"), q_mbit=c.number(p["q_mbit"], f"{w}.q_mbit", 0.0),
-            hover_s=c.number(p.get("hover_s", 0.0), f"{w}.hover_s", 0.0)))
+            hover_s=c.number(p.get("hover_s", 0.0), f"{w}.hover_s", 0.0), **_lat_lon_fields(c, p, w)))
     if not points:
         c.fail("cruise_points", "at least one cruise point is needed")
     c.unique((p.id for p in points), "cruise_points")
@@ -344,7 +362,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         w = f"gbs[{i}]"
         g = c.table(raw, w, _GBS_KEYS)
         stations.append(GroundStation(id=c.ident(g["id"], f"{w}.id"), east_m=c.number(g["east_m"], f"{w}.east_m"),
-                                      north_m=c.number(g["north_m"], f"{w}.north_m")))
+                                      north_m=c.number(g["north_m"], f"{w}.north_m"), **_lat_lon_fields(c, g, w)))
     if not stations:
         c.fail("gbs", "at least one ground base station is needed")
     c.unique((g.id for g in stations), "gbs")
@@ -356,7 +374,9 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         uav = Uav(id=c.ident(u["id"], f"{w}.id"), start=c.xy(u["start"], f"{w}.start"),
                   end=c.xy(u["end"], f"{w}.end"),
                   start_id=c.ident(u.get("start_id", "sI"), f"{w}.start_id"),
-                  end_id=c.ident(u.get("end_id", "sF"), f"{w}.end_id"))
+                  end_id=c.ident(u.get("end_id", "sF"), f"{w}.end_id"),
+                  start_geo=_geo_pair(c, u.get("start_geo"), f"{w}.start_geo"),
+                  end_geo=_geo_pair(c, u.get("end_geo"), f"{w}.end_geo"))
         if uav.start_id == uav.end_id:
             c.fail(f"{w}.end_id", f"must differ from start_id (both {uav.start_id!r})")
         uavs.append(uav)
@@ -376,6 +396,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         if len(uavs) * c_max < len(points):
             c.fail("c_max", f"{len(uavs)} UAVs x c_max {c_max} = {len(uavs) * c_max} < {len(points)} cruise points")
 
+    _check_geodetic(c, origin, points, stations, uavs)
     xy = np.array([[p.east_m, p.north_m] for p in points])
     if len(points) > 1:
         from scipy.spatial import cKDTree
@@ -389,6 +410,51 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
                                           f"{MIN_POINT_SEPARATION_M:g} m apart")
     return Scenario(name=name, cruise_points=tuple(points), gbs=tuple(stations), uavs=tuple(uavs), origin=origin,
                     params=params, c_max_override=c_max, description=description, vehicle=vehicle)
+
+
+def _lat_lon_fields(c: _Checker, raw: Mapping, where: str) -> dict[str, float]:
+    """The optional ``lat``/``lon`` of a point or GBS (both or neither)."""
+    if ("lat" in raw) != ("lon" in raw):
+        c.fail(f"{where}.{'lon' if 'lat' in raw else 'lat'}", "missing (lat and lon go together)")
+    if "lat" not in raw:
+        return {}
+    lat, lon = c.number(raw["lat"], f"{where}.lat"), c.number(raw["lon"], f"{where}.lon")
+    if not -90 <= lat <= 90:
+        c.fail(f"{where}.lat", f"must be within [-90, 90], got {lat!r}")
+    if not -180 <= lon <= 180:
+        c.fail(f"{where}.lon", f"must be within [-180, 180], got {lon!r}")
+    return {"lat": lat, "lon": lon}
+
+
+def _geo_pair(c: _Checker, value: Any, where: str) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        c.fail(where, f"expected [lat, lon], got {value!r}")
+    got = _lat_lon_fields(c, {"lat": value[0], "lon": value[1]}, where)
+    return got["lat"], got["lon"]
+
+
+def _check_geodetic(c: _Checker, origin: Origin, points, stations, uavs) -> None:
+    """Stored geodetic positions must be where east/north say (within :data:`GEODETIC_TOLERANCE_M`), so that an
+    edited east_m cannot silently disagree with its lat/lon."""
+    rows = [(f"cruise_points[{i}]", p.lat, p.lon, (p.east_m, p.north_m)) for i, p in enumerate(points)
+            if p.lat is not None]
+    rows += [(f"gbs[{i}]", g.lat, g.lon, (g.east_m, g.north_m)) for i, g in enumerate(stations) if g.lat is not None]
+    for i, u in enumerate(uavs):
+        for key, geo, xy in (("start", u.start_geo, u.start), ("end", u.end_geo, u.end)):
+            if geo is not None:
+                rows.append((f"uavs[{i}].{key}_geo", geo[0], geo[1], xy))
+    if not rows:
+        return
+    from .sites import enu_of
+
+    enu = enu_of([r[1] for r in rows], [r[2] for r in rows], origin)
+    for (where, lat, lon, xy), got in zip(rows, enu):
+        off = float(np.hypot(got[0] - xy[0], got[1] - xy[1]))
+        if off > GEODETIC_TOLERANCE_M:
+            c.fail(where, f"lat {lat!r}, lon {lon!r} is at east {got[0]:.2f}, north {got[1]:.2f} m from the origin, "
+                          f"{off:.2f} m from its east/north {tuple(xy)}; edit both or drop lat/lon")
 
 
 def load_scenario(path: str | Path) -> Scenario:
