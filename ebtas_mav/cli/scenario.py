@@ -16,6 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ss = p.add_subparsers(dest="scenario_command", metavar="SUBCOMMAND", required=True)
 
     from ..generate import PRESETS
+    from ..sites import DEFAULT_MAX_DISTANCE_M, DEFAULT_MERGE_M, DEFAULT_RADIOS
 
     new = ss.add_parser("new", help="write a paper preset or a random paper-like scenario",
                         description="Write one of the paper's scenarios or a random paper-like one: square map, "
@@ -33,6 +34,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     new.add_argument("--seed", type=int, default=None, help="layout seed (default: the preset's own, or 0)")
     new.add_argument("-o", "--output", required=True, type=Path, help="file to write (.toml or .json)")
     new.set_defaults(func=cmd_new)
+
+    imp = ss.add_parser("import", help="make a scenario from a real site: points and cell sites in lat/lon",
+                        description="Make a scenario from a real site: inspection points (GeoJSON Point features, "
+                                    "CSV with lat/lon/Q columns, or KML placemarks) and ground base stations (a CSV "
+                                    "of cell sites in OpenCelliD's layout, or GeoJSON points), converted to east/"
+                                    "north metres about the origin with pymap3d (WGS84); the scenario keeps the "
+                                    "geodetic positions too.")
+    imp.add_argument("--points", required=True, type=Path, help="inspection points: .geojson/.json, .csv or .kml")
+    imp.add_argument("--gbs", required=True, type=Path, help="cell sites: .csv (OpenCelliD layout) or .geojson")
+    imp.add_argument("--uavs", required=True, type=int, help="number of UAVs N")
+    imp.add_argument("--start", required=True, help="LAT,LON where every UAV starts (also the default origin)")
+    imp.add_argument("--end", help="LAT,LON where every UAV ends (default: the start)")
+    imp.add_argument("--no-fly", type=Path, help="no-fly zones: GeoJSON Polygon features")
+    imp.add_argument("--no-fly-margin-m", type=float, default=None,
+                     help="margin kept around each zone [m] (default: the zone's margin_m property, else 20)")
+    imp.add_argument("--q-property", default="q_mbit",
+                     help="property / column / ExtendedData name of each point's data volume [Mbit] (default q_mbit)")
+    imp.add_argument("--gbs-radio", default=",".join(DEFAULT_RADIOS),
+                     help=f"cell radio types kept, comma-separated, or 'all' (default {','.join(DEFAULT_RADIOS)})")
+    imp.add_argument("--gbs-max-m", type=float, default=DEFAULT_MAX_DISTANCE_M,
+                     help=f"keep cell sites within this distance of the nearest point [m] (default "
+                          f"{DEFAULT_MAX_DISTANCE_M:g})")
+    imp.add_argument("--gbs-merge-m", type=float, default=DEFAULT_MERGE_M,
+                     help=f"cells closer than this are one site [m] (default {DEFAULT_MERGE_M:g})")
+    imp.add_argument("--origin", help="LAT,LON of the local east/north frame (default: the start)")
+    imp.add_argument("--ground-alt-m", type=float, default=488.0,
+                     help="ground altitude AMSL at the origin [m] (home altitude of the missions; default 488, the "
+                          "SITL field's)")
+    imp.add_argument("--name", help="scenario name (default: the output file's stem)")
+    imp.add_argument("-o", "--output", required=True, type=Path, help="file to write (.toml or .json)")
+    imp.set_defaults(func=cmd_import)
 
     info = ss.add_parser("info", help="validate a scenario and print counts, derived physics and rates")
     info.add_argument("file", type=Path)
@@ -76,6 +108,56 @@ def cmd_new(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import(args: argparse.Namespace) -> int:
+    from ..scenario import Origin, save_scenario
+    from ..sites import (build_site_scenario, enu_of, parse_lat_lon, read_cell_sites, read_points,
+                         select_cell_sites, supports_no_fly)
+
+    if args.output.suffix.lower() not in (".toml", ".json"):
+        raise ScenarioError(f"{args.output}: the output must end in .toml or .json")
+    if args.no_fly is not None and not supports_no_fly():
+        raise ScenarioError(f"--no-fly {args.no_fly}: no-fly zones are not supported yet (issue 18 part 2); "
+                            "import without --no-fly")
+    for flag, value in (("--gbs-max-m", args.gbs_max_m), ("--gbs-merge-m", args.gbs_merge_m)):
+        if not value >= 0:
+            raise ScenarioError(f"{flag} must be >= 0, got {value!r}")
+    start = parse_lat_lon(args.start, "--start")
+    end = parse_lat_lon(args.end, "--end") if args.end else start
+    o_lat, o_lon = parse_lat_lon(args.origin, "--origin") if args.origin else start
+    origin = Origin(o_lat, o_lon, float(args.ground_alt_m))
+    points = read_points(args.points, args.q_property)
+    cells = read_cell_sites(args.gbs)
+    radios = None if args.gbs_radio.strip().lower() == "all" else [r for r in args.gbs_radio.split(",") if r.strip()]
+    stats: dict = {}
+    point_xy = enu_of([p.lat for p in points], [p.lon for p in points], origin)
+    stations = select_cell_sites(cells, point_xy, origin, radios, args.gbs_max_m, args.gbs_merge_m,
+                                 source=str(args.gbs), stats=stats)
+    zones = None
+    if args.no_fly is not None:
+        from ..nofly import load_no_fly_geojson
+
+        kw = {} if args.no_fly_margin_m is None else {"margin_m": args.no_fly_margin_m}
+        zones = load_no_fly_geojson(args.no_fly, origin, **kw)
+    name = args.name or args.output.stem
+    command = "ebtas " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "ebtas scenario import"
+    description = (f"site: {len(points)} points from {args.points.name}, {len(stations)} GBSs from {args.gbs.name}"
+                   + (f", no-fly zones from {args.no_fly.name}" if args.no_fly else ""))
+    scenario = build_site_scenario(points, stations, args.uavs, start, end, origin, name, description, no_fly=zones)
+    header = (f"{description}\nGenerated by: {command}\nPositions: east/north metres about the origin on its "
+              "ground tangent plane (pymap3d, WGS84); lat/lon are the imported positions.")
+    save_scenario(scenario, args.output, header=header)
+    print(f"wrote {args.output}: {scenario.n_points} cruise points, {len(scenario.gbs)} GBSs (of {stats['rows']} "
+          f"cell rows: {stats['other_radio']} of other radio types, {stats['too_far']} beyond {args.gbs_max_m:g} m, "
+          f"{stats['merged']} merged into a site within {args.gbs_merge_m:g} m), {scenario.n_uavs} UAVs"
+          + (f", {len(zones)} no-fly zones" if zones else "")
+          + f"; origin {origin.lat:.7f}, {origin.lon:.7f}, {origin.alt_m:g} m AMSL")
+    return 0
+
+
+def _geo(item) -> dict:
+    return {} if getattr(item, "lat", None) is None else {"lat": item.lat, "lon": item.lon}
+
+
 def scenario_info(scenario) -> dict:
     """The data of ``ebtas scenario info --json``."""
     from ..physics.channel import best_gbs_rate
@@ -95,12 +177,15 @@ def scenario_info(scenario) -> dict:
                        "v_mr_mps": v_mr, "p_mr_w": float(propulsion_power(v_mr, p)),
                        "min_energy_per_m_j": min_energy_per_metre(p)},
         "v_max_mps": p.v_max_mps,
-        "cruise_points": [{"id": pt.id, "east_m": pt.east_m, "north_m": pt.north_m, "q_mbit": pt.q_mbit,
+        "cruise_points": [{"id": pt.id, "east_m": pt.east_m, "north_m": pt.north_m, **_geo(pt), "q_mbit": pt.q_mbit,
                            "best_gbs": scenario.gbs[int(i)].id, "rate_mbps": float(r) / 1e6}
                           for pt, r, i in zip(scenario.cruise_points, rate, idx)],
-        "gbs": [{"id": g.id, "east_m": g.east_m, "north_m": g.north_m} for g in scenario.gbs],
+        "gbs": [{"id": g.id, "east_m": g.east_m, "north_m": g.north_m, **_geo(g)} for g in scenario.gbs],
         "uavs": [{"id": u.id, "start_id": u.start_id, "start_enu_m": list(u.start), "end_id": u.end_id,
-                  "end_enu_m": list(u.end)} for u in scenario.uavs],
+                  "end_enu_m": list(u.end),
+                  **({} if getattr(u, "start_geo", None) is None else {"start_geo": list(u.start_geo)}),
+                  **({} if getattr(u, "end_geo", None) is None else {"end_geo": list(u.end_geo)})}
+                 for u in scenario.uavs],
     }
 
 
@@ -122,10 +207,22 @@ def cmd_info(args: argparse.Namespace) -> int:
           f"max-range {pr['v_mr_mps']:.2f} m/s at {pr['p_mr_w']:.2f} W = {pr['min_energy_per_m_j']:.3f} J/m; "
           f"V_max {info['v_max_mps']:g} m/s")
     for u in info["uavs"]:
-        print(f"  UAV {u['id']}: {u['start_id']} {tuple(u['start_enu_m'])} -> {u['end_id']} {tuple(u['end_enu_m'])}")
-    print_table(["point", "east_m", "north_m", "q_mbit", "best_gbs", "rate_mbps"],
-                [[p["id"], p["east_m"], p["north_m"], p["q_mbit"], p["best_gbs"], p["rate_mbps"]]
+        geo = "".join(f" ({u[k][0]:.7f}, {u[k][1]:.7f})" if k in u else "" for k in ("start_geo",))
+        geo_end = f" ({u['end_geo'][0]:.7f}, {u['end_geo'][1]:.7f})" if "end_geo" in u else ""
+        print(f"  UAV {u['id']}: {u['start_id']} {tuple(u['start_enu_m'])}{geo} -> {u['end_id']} "
+              f"{tuple(u['end_enu_m'])}{geo_end}")
+    geodetic = any("lat" in p for p in info["cruise_points"] + info["gbs"])
+    geo_cols = ["lat", "lon"] if geodetic else []
+
+    def geo_of(item: dict) -> list:
+        return [f"{item['lat']:.7f}", f"{item['lon']:.7f}"] if "lat" in item else (["-", "-"] if geodetic else [])
+
+    print_table(["point", "east_m", "north_m", *geo_cols, "q_mbit", "best_gbs", "rate_mbps"],
+                [[p["id"], p["east_m"], p["north_m"], *geo_of(p), p["q_mbit"], p["best_gbs"], p["rate_mbps"]]
                  for p in info["cruise_points"]])
+    if geodetic:
+        print_table(["gbs", "east_m", "north_m", "lat", "lon"],
+                    [[g["id"], g["east_m"], g["north_m"], *geo_of(g)] for g in info["gbs"]])
     return 0
 
 
