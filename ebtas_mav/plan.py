@@ -117,6 +117,8 @@ class FleetPlan:
     objective: float
     version: int = PLAN_VERSION
     info: dict[str, Any] = field(default_factory=dict)
+    #: the figures of the flight the vehicle really flies (mission_export.flyable.attach_flyable), or None
+    flyable: dict[str, Any] | None = None
 
     @property
     def origin(self) -> Origin:
@@ -134,6 +136,29 @@ class FleetPlan:
     def total_energy_j(self) -> float:
         return float(sum(u.energy_j for u in self.uavs))
 
+    def figures(self, kind: str = "flyable") -> dict[str, tuple[float, float]]:
+        """UAV id -> (T_i [s], E_i [J]): ``"flyable"`` — as the vehicle flies the exported mission, where the plan
+        has them (else the idealised) — or ``"ideal"``, the point-mass optimum the planner found."""
+        if kind not in ("flyable", "ideal"):
+            raise ValueError(f"figures: 'flyable' or 'ideal', got {kind!r}")
+        if kind == "flyable" and self.flyable:
+            return {u["id"]: (float(u["time_s"]), float(u["energy_j"])) for u in self.flyable["uavs"]}
+        return {u.id: (u.time_s, u.energy_j) for u in self.uavs}
+
+    def leg_figures(self, uav_id: str, kind: str = "flyable") -> list[dict[str, float]] | None:
+        """The flyable per-leg figures of one UAV (duration_s, energy_j, processable_bits), or None."""
+        if kind == "flyable" and self.flyable:
+            for u in self.flyable["uavs"]:
+                if u["id"] == uav_id:
+                    return u["legs"]
+        return None
+
+    def objective_of(self, kind: str = "flyable") -> float:
+        """P0 from :meth:`figures` of that kind."""
+        if kind == "flyable" and self.flyable:
+            return float(self.flyable["objective"])
+        return self.objective
+
     def uav(self, uav_id: str) -> UavPlan:
         for u in self.uavs:
             if u.id == uav_id:
@@ -150,6 +175,7 @@ class FleetPlan:
             "objective": self.objective, "avg_time_s": self.avg_time_s, "total_energy_j": self.total_energy_j,
             "uavs": [u.to_dict() for u in self.uavs],
             "info": self.info,
+            **({"flyable": self.flyable} if self.flyable else {}),
         }
 
 
@@ -246,7 +272,7 @@ def plan_from_dict(data: Mapping[str, Any], source: str = "<plan>") -> FleetPlan
             bits_onboard=float(u.get("bits_onboard", 0.0)), bits_offloaded=float(u.get("bits_offloaded", 0.0))))
     return FleetPlan(strategy=str(r.get(data, "strategy", "")), seed=int(data.get("seed", 0)), scenario=scenario,
                      uavs=tuple(uavs), objective=r.num(data, "objective", ""), version=PLAN_VERSION,
-                     info=dict(data.get("info", {})))
+                     info=dict(data.get("info", {})), flyable=data.get("flyable") or None)
 
 
 def load_plan(path: str | Path) -> FleetPlan:

@@ -38,6 +38,11 @@ TIGHTEN_FACTOR = 1.5
 MAX_TIGHTEN_STEPS = 40
 
 
+#: How the optimised path is written: spline waypoints (ArduCopter flies them at the commanded speed; plain
+#: waypoints are each flown as a rest-to-rest S-curve, slow where they are dense) or plain waypoints.
+WAYPOINT_KINDS = ("spline", "waypoint")
+
+
 class MissionBudgetWarning(UserWarning):
     """A mission has more items than the autopilot's budget."""
 
@@ -58,6 +63,7 @@ class ExportOptions:
     fit_budget: bool = False              #: tighten the simplification until the mission fits the budget
     firmware: str = "ardupilot"           #: .plan firmwareType: "ardupilot" or "px4"
     fence_margin_m: float | None = 100.0  #: inclusion geofence: the path's bounding box grown by this [m]; None: none
+    waypoint_kind: str = "spline"         #: path items: "spline" (NAV_SPLINE_WAYPOINT) or "waypoint" (NAV_WAYPOINT)
 
     def __post_init__(self):
         positive = ("tolerance_m", "min_speed_mps", "cruise_acceptance_m", "shape_acceptance_m")
@@ -71,6 +77,9 @@ class ExportOptions:
                 raise ExportError(f"export option {name}: must be a number >= 0, got {v!r}")
         if self.end_action not in END_ACTIONS:
             raise ExportError(f"export option end_action: {self.end_action!r}, choose {' or '.join(END_ACTIONS)}")
+        if self.waypoint_kind not in WAYPOINT_KINDS:
+            raise ExportError(f"export option waypoint_kind: {self.waypoint_kind!r}, choose "
+                              f"{' or '.join(WAYPOINT_KINDS)}")
         if self.firmware not in ("ardupilot", "px4"):
             raise ExportError(f"export option firmware: {self.firmware!r}, choose ardupilot or px4")
         if not isinstance(self.item_budget, int) or self.item_budget < 4:
@@ -83,7 +92,7 @@ class ExportOptions:
                             self.whole_second_holds)
 
     def item_options(self) -> ItemOptions:
-        return ItemOptions(self.cruise_acceptance_m, self.shape_acceptance_m, self.end_action)
+        return ItemOptions(self.cruise_acceptance_m, self.shape_acceptance_m, self.end_action, self.waypoint_kind)
 
 
 @dataclass(frozen=True)
@@ -201,6 +210,14 @@ def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list
     return [(float(a), float(b)) for a, b in zip(lat, lon)]
 
 
+def plan_export_options(plan) -> ExportOptions:
+    """The export options a plan's flyable figures were made with (its ``waypoint_kind``), else the defaults."""
+    flyable = getattr(plan, "flyable", None)
+    if flyable and flyable.get("waypoints") in WAYPOINT_KINDS:
+        return ExportOptions(waypoint_kind=flyable["waypoints"])
+    return ExportOptions()
+
+
 def build_missions(plan, options: ExportOptions | None = None) -> dict[str, Mission]:
     """One :class:`Mission` per UAV of ``plan`` (an :class:`ebtas_mav.plan.FleetPlan`), keyed by UAV id."""
     options = options or ExportOptions()
@@ -245,8 +262,9 @@ def export_plan(plan, out_dir: str | Path, formats: Sequence[str] = DEFAULT_FORM
                 options: ExportOptions | None = None) -> list[Path]:
     """Write every UAV's mission in each of ``formats`` to ``out_dir`` (created if needed) as
     ``uav-<id>.<ext>``; each file is written atomically.  The default writes the ``.waypoints``, the ``.parm``
-    beside it (the parameters the plan assumes) and the ``.plan``.  Returns the paths in (UAV, format) order."""
-    options = options or ExportOptions()
+    beside it (the parameters the plan assumes) and the ``.plan``.  Returns the paths in (UAV, format) order.
+    Without ``options``, those the plan's flyable figures were made with (:func:`plan_export_options`)."""
+    options = options or plan_export_options(plan)
     unknown = [f for f in formats if f not in FORMATS]
     if unknown:
         raise ExportError(f"unknown export format {unknown[0]!r}; choose from {', '.join(FORMATS)}")

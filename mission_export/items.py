@@ -121,6 +121,7 @@ class ItemOptions:
     cruise_acceptance_m: float = 2.0
     shape_acceptance_m: float = 5.0
     end_action: str = "land"        #: "land" (NAV_LAND at the end point) or "rtl" (waypoint, then RTL)
+    waypoint_kind: str = "spline"   #: "spline" (NAV_SPLINE_WAYPOINT) or "waypoint" (NAV_WAYPOINT) for the path
 
 
 def renumber(items: Sequence[MissionItem]) -> list[MissionItem]:
@@ -149,11 +150,12 @@ def build_items(path: TimedPath, home_xy: np.ndarray, altitude_m: float, origin,
     add(FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, x=home_lat, y=home_lon, z=altitude_m)
     speeds = path.speed_mps
     last_index = len(path.xy) - 1
+    path_command = NAV_SPLINE_WAYPOINT if options.waypoint_kind == "spline" else NAV_WAYPOINT
     for i in range(len(path.xy)):
         if i > 0:
             is_route_node = path.node_ids[i] is not None
             radius = options.cruise_acceptance_m if is_route_node else options.shape_acceptance_m
-            add(FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, p1=path.hold_s[i], p2=radius, x=lat[i], y=lon[i],
+            add(FRAME_GLOBAL_RELATIVE_ALT, path_command, p1=path.hold_s[i], p2=radius, x=lat[i], y=lon[i],
                 z=altitude_m)
         elif path.hold_s[0] > 0:  # a hold over the start point before the first leg
             add(FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, p1=path.hold_s[0], p2=options.cruise_acceptance_m,

@@ -159,6 +159,9 @@ class UavReport:
     model_energy_j: float | None = None     #: propulsion model on the flown track, mission window [J]
     vehicle_battery_j: float | None = None  #: the vehicle's own BATTERY_STATUS energy, mission window [J]
     window_s: tuple[float, float] | None = None  #: mission window on the vehicle clock [s since boot]
+    battery_j: float | None = None          #: usable battery of the plan's vehicle profile (battery_wh) [J]
+    used_at_landing_j: float | None = None  #: energy drawn from lift-off to touchdown (or the last sample) [J]
+    reserve_j: float | None = None          #: battery_j - used_at_landing_j: the reserve at landing [J]
     #: where each figure came from: "time", "energy", "data", "battery" (see the module docstring)
     sources: dict[str, str] = field(default_factory=dict)
     takeoff: dict[str, float | None] = field(default_factory=dict)
@@ -187,6 +190,8 @@ class UavReport:
                 "planned_flight_energy_j": self.planned_flight_energy_j,
                 "energy_compared_j": self.energy_compared_j, "model_energy_j": self.model_energy_j,
                 "vehicle_battery_j": self.vehicle_battery_j, "sources": self.sources,
+                "battery_j": self.battery_j, "used_at_landing_j": self.used_at_landing_j,
+                "reserve_j": self.reserve_j,
                 "window_s": None if self.window_s is None else list(self.window_s),
                 "points_reached": self.points_reached, "points_planned": self.points_planned,
                 "takeoff": self.takeoff, "landing": self.landing, "tlog": self.tlog, "messages": self.messages,
@@ -325,6 +330,32 @@ def vehicle_battery(log: FlightLog) -> tuple[Series, str]:
         e = np.concatenate([[0.0], np.cumsum(0.5 * (pw.value[1:] + pw.value[:-1]) * np.diff(pw.t_s))])
         return Series(pw.t_s, e), "BATTERY_STATUS current x voltage, integrated"
     return Series(np.zeros(0), np.zeros(0)), ""
+
+
+PLAN_FLYABLE = "flyable: the exported mission as the navigation model flies it (plan.json 'flyable')"
+PLAN_IDEAL = "idealised: the planner's point-mass optimum (the plan has no flyable figures)"
+
+
+def planned_figures(plan: FleetPlan, uav_plan: UavPlan) -> dict[str, Any]:
+    """What a flight is compared with: the plan's flyable figures where it has them (issue 15), else the
+    idealised optimum.  ``time_s``, ``energy_j``, ``flight_energy_j`` (the propulsion part) for the UAV and per
+    leg, and the ``source``."""
+    flyable = plan.leg_figures(uav_plan.id)
+    segments = uav_plan.segments
+    if flyable is not None and len(flyable) == len(segments):
+        legs = []
+        for s, leg in zip(segments, flyable):
+            other = s.energy_j - _flight_part(s.energy_j, s.energy_breakdown_j)  # transmission + computing
+            legs.append({"time_s": float(leg["duration_s"]), "energy_j": float(leg["energy_j"]),
+                         "flight_energy_j": float(leg["energy_j"]) - other})
+        time_s, energy_j = plan.figures("flyable")[uav_plan.id]
+        return {"time_s": time_s, "energy_j": energy_j, "flight_energy_j": sum(l["flight_energy_j"] for l in legs),
+                "legs": legs, "source": PLAN_FLYABLE}
+    legs = [{"time_s": s.hover_s + s.duration_s, "energy_j": s.energy_j,
+             "flight_energy_j": _flight_part(s.energy_j, s.energy_breakdown_j)} for s in segments]
+    return {"time_s": uav_plan.time_s, "energy_j": uav_plan.energy_j,
+            "flight_energy_j": _flight_part(uav_plan.energy_j, uav_plan.energy_breakdown_j), "legs": legs,
+            "source": PLAN_IDEAL}
 
 
 def _flight_part(energy_j: float, breakdown: Mapping[str, float] | None) -> float:
@@ -483,13 +514,14 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     """Compare one UAV's flown log with its plan (see the module docstring for every definition)."""
     scenario = plan.scenario
     uav = scenario.uav(uav_plan.id)
-    rep = UavReport(id=uav_plan.id, status=status or "incomplete", planned_time_s=uav_plan.time_s,
-                    planned_energy_j=uav_plan.energy_j, points_planned=len(uav_plan.points), error=error)
-    legs = [LegReport(s.from_id, s.to_id, s.q_bits, None, s.hover_s + s.duration_s, None, s.energy_j, None, False,
-                      planned_flight_energy_j=_flight_part(s.energy_j, s.energy_breakdown_j))
-            for s in uav_plan.segments]
+    planned = planned_figures(plan, uav_plan)
+    rep = UavReport(id=uav_plan.id, status=status or "incomplete", planned_time_s=planned["time_s"],
+                    planned_energy_j=planned["energy_j"], points_planned=len(uav_plan.points), error=error)
+    legs = [LegReport(s.from_id, s.to_id, s.q_bits, None, leg["time_s"], None, leg["energy_j"], None, False,
+                      planned_flight_energy_j=leg["flight_energy_j"])
+            for s, leg in zip(uav_plan.segments, planned["legs"])]
     rep.legs = legs
-    rep.planned_flight_energy_j = _flight_part(uav_plan.energy_j, uav_plan.energy_breakdown_j)
+    rep.planned_flight_energy_j = planned["flight_energy_j"]
     if log is None or len(log.t_s) < 2:
         rep.checks.append(Check("telemetry", False, detail=error or "no position telemetry in the tlog"))
         _mark_unflown(rep, 0)
@@ -499,8 +531,9 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     model = model_energy(log, plan.params)
     battery, battery_from = vehicle_battery(log)
     energy = log.energy if mock_energy else model     # the figure compared with the plan
-    rep.energy_compared_j = uav_plan.energy_j if mock_energy else rep.planned_flight_energy_j
+    rep.energy_compared_j = rep.planned_energy_j if mock_energy else rep.planned_flight_energy_j
     rep.sources = {
+        "plan": planned["source"],
         "time": TIME_TRACK.format(source=log.position_source),
         "energy": (f"{ENERGY_MOCK} (the mock's BATTERY_STATUS), compared with the plan's total energy" if mock_energy
                    else f"{ENERGY_MODEL} (eq. 7 at the flown ground speed + climb), compared with the plan's "
@@ -546,6 +579,7 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     t_land = _landing_time(log, t_end) if t_end is not None else None
     rep.landing = {"time_s": None if t_land is None else t_land - t_end,
                    "energy_j": _energy_between(energy, t_end, t_land)}
+    battery_reserve(rep, scenario.vehicle, energy, t_arm, t_land)
 
     events = _leg_events(log)
     captured_before = 0.0
@@ -596,7 +630,65 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
             leg.status = "data late: track"        # not possible on the track and timing flown
 
     rep.checks = _uav_checks(rep, tol)
+    if rep.reserve_j is not None:
+        rep.checks.append(reserve_check(rep, scenario.vehicle.reserve_fraction))
+    if getattr(scenario, "no_fly", ()):
+        rep.checks.append(no_fly_check(scenario, log, uav_plan.id, rep.window_s))
     return rep
+
+
+def no_fly_check(scenario, log: FlightLog, uav_id: str, window_s: tuple[float, float] | None = None) -> Check:
+    """"no-fly zones kept out": fails when a flown track sample (any height, take-off and landing included) is
+    inside a zone's polygon (what the vehicle's exclusion fence holds; the planning margin is not a breach),
+    naming the UAV, each zone entered, when (vehicle clock, and into the mission window) and how deep.  The
+    detail of a pass gives the closest approach to a zone."""
+    import shapely
+
+    xy = log.xy
+    breaches, closest = [], None
+    for zone in scenario.no_fly:
+        poly = zone.shape()
+        inside = shapely.contains_xy(poly, xy[:, 0], xy[:, 1])
+        if inside.any():
+            k = int(np.argmax(inside))
+            t = float(log.t_s[k])
+            depth = float(np.max(shapely.distance(poly.exterior, shapely.points(xy[inside]))))
+            into = f", {t - window_s[0]:.1f} s into the mission" if window_s is not None else ""
+            breaches.append(f"UAV {uav_id} inside no-fly zone {zone.id!r} at t = {t:.1f} s{into} "
+                            f"({int(inside.sum())} samples, up to {depth:.1f} m deep)")
+        else:
+            d = float(np.min(shapely.distance(poly, shapely.points(xy))))
+            if closest is None or d < closest[0]:
+                closest = (d, zone.id, zone.margin_m)
+    if breaches:
+        return Check("no-fly zones kept out", False, float(len(breaches)), 0.0, "; ".join(breaches))
+    detail = (f"track outside {len(scenario.no_fly)} zone(s); closest {closest[0]:.1f} m from zone {closest[1]!r} "
+              f"(margin {closest[2]:g} m)") if closest else ""
+    return Check("no-fly zones kept out", True, 0.0, 0.0, detail)
+
+
+def battery_reserve(rep: UavReport, vehicle, energy: Series, t_lift: float | None, t_land: float | None) -> None:
+    """The reserve at landing (issue 18): the vehicle profile's battery less the energy the flight drew from
+    lift-off (else the first sample) to touchdown (else the last sample) — the same energy figure the report
+    compares with the plan (the mock's meter, or the propulsion model on the flown track), take-off and landing
+    included."""
+    if len(energy) == 0 or vehicle is None:
+        return
+    t0 = t_lift if t_lift is not None else float(energy.t_s[0])
+    t1 = t_land if t_land is not None else float(energy.t_s[-1])
+    rep.battery_j = float(vehicle.battery_j)
+    rep.used_at_landing_j = _energy_between(energy, t0, t1)
+    rep.reserve_j = rep.battery_j - rep.used_at_landing_j
+
+
+def reserve_check(rep: UavReport, reserve_fraction: float) -> Check:
+    """"battery not exhausted at landing": fails when the flight drew more than the battery holds; the detail
+    says the reserve left against the one the plan kept (``reserve_fraction``)."""
+    share = rep.reserve_j / rep.battery_j
+    note = "above" if share >= reserve_fraction else "BELOW"
+    return Check("battery not exhausted at landing", rep.reserve_j >= 0, rep.reserve_j, 0.0,
+                 f"reserve {rep.reserve_j / 1e3:.1f} kJ ({100 * share:.1f} %) of {rep.battery_j / 1e3:.1f} kJ at "
+                 f"touchdown, {note} the {100 * reserve_fraction:g} % the plan keeps")
 
 
 def _lift_off_time(log: FlightLog, before_s: float | None, ground_m: float = 0.1) -> float | None:
@@ -732,10 +824,17 @@ def format_report(report: FlightReport) -> str:
                      _num(u.takeoff.get("time_s")), _num(u.landing.get("time_s")), "PASS" if u.ok else "FAIL"])
     print_table(["uav", "status", "points", "plan_s", "flown_s", "dt", "flown/plan", "plan_kJ", "flown_kJ", "dE",
                  "battery_kJ", "legs_ok", "takeoff_s", "landing_s", "result"], rows, out=out)
+    reserves = [u for u in report.uavs if u.reserve_j is not None]
+    if reserves:
+        print("\nbattery at landing: " + ", ".join(
+            f"{u.id} used {u.used_at_landing_j / 1e3:.1f} of {u.battery_j / 1e3:.1f} kJ, reserve "
+            f"{u.reserve_j / 1e3:.1f} kJ ({100 * u.reserve_j / u.battery_j:.1f} %)" for u in reserves), file=out)
     print("\nsources:", file=out)
     for u in report.uavs:
         if not u.sources:
             continue
+        if u.sources.get("plan"):
+            print(f"  UAV {u.id}: planned figures: {u.sources['plan']}", file=out)
         print(f"  UAV {u.id}: time: {u.sources['time']}", file=out)
         print(f"         energy (flown_kJ): {u.sources['energy']}", file=out)
         if u.model_energy_j is not None and not u.sources["energy"].startswith(ENERGY_MODEL):

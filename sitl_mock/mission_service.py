@@ -15,7 +15,8 @@
   uploaded, so a download returns them bit for bit.
 * ``MISSION_CLEAR_ALL`` empties the list (``MAV_MISSION_TYPE_ALL`` clears all three lists) and ACKs.
 * ``MISSION_SET_CURRENT`` is forwarded to the vehicle (it answers with ``MISSION_CURRENT``).
-Mission, fence and rally lists are stored alike; only the mission list is flown.
+Mission, fence and rally lists are stored alike; only the mission list is flown.  The fence list takes only the
+fence commands (``MAV_CMD_NAV_FENCE_*``, 5000-5004; polygon vertices with param1 = the vertex count >= 3).
 
 ArduPilot flavour (``flavour="ardupilot"``): the real-autopilot behaviours of ArduCopter 4.5.6 measured on its SITL
 (``../shared/ardupilot-sitl/README.md``, MAVLINK.md "What a real autopilot does"):
@@ -44,10 +45,11 @@ import numpy as np
 
 from ._mavlink import mavlink
 
-#: Commands the vehicle can fly (NAV_WAYPOINT, LOITER_TIME, RETURN_TO_LAUNCH, LAND, TAKEOFF, DELAY, CHANGE_SPEED).
-SUPPORTED_COMMANDS = frozenset({16, 19, 20, 21, 22, 93, 178})
+#: Commands the vehicle can fly (NAV_WAYPOINT, LOITER_TIME, RETURN_TO_LAUNCH, LAND, TAKEOFF, SPLINE_WAYPOINT, DELAY,
+#: CHANGE_SPEED).
+SUPPORTED_COMMANDS = frozenset({16, 19, 20, 21, 22, 82, 93, 178})
 #: Commands that need a position (x = lat, y = lon); LAND may leave it 0 (land where it is).
-POSITION_COMMANDS = frozenset({16, 19})
+POSITION_COMMANDS = frozenset({16, 19, 82})
 #: Global frames: 0 GLOBAL (AMSL), 3 GLOBAL_RELATIVE_ALT, 5/6 their _INT forms, 10/11 terrain (flat ground here).
 GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
 #: Frames accepted for items without a position (DO_CHANGE_SPEED, NAV_DELAY, RTL): MAV_FRAME_MISSION too.
@@ -55,6 +57,10 @@ NON_POSITION_FRAMES = GLOBAL_FRAMES | {2}
 #: Frames whose altitude is above home (the others, 0 and 5, are AMSL).
 RELATIVE_ALT_FRAMES = frozenset({3, 6, 10, 11})
 MISSION_TYPES = (0, 1, 2)  # MISSION, FENCE, RALLY
+#: Fence-list commands: NAV_FENCE_RETURN_POINT, POLYGON_VERTEX_INCLUSION / _EXCLUSION, CIRCLE_INCLUSION / _EXCLUSION.
+FENCE_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004})
+#: Fence polygon vertices (param1 = the polygon's vertex count, at least 3).
+FENCE_VERTEX_COMMANDS = frozenset({5001, 5002})
 MISSION_TYPE_ALL = 255
 #: Largest list the vehicle stores (MAV_MISSION_NO_SPACE beyond).
 MAX_ITEMS = 10_000
@@ -115,8 +121,18 @@ class MissionItem:
 
 def check_item(item: MissionItem) -> int:
     """``MAV_MISSION_RESULT`` for one item: 0 if the vehicle can store and fly it, else the error code."""
+    if item.mission_type == 1:           # the fence list: fence commands with a position (stored, not flown)
+        if item.command not in FENCE_COMMANDS:
+            return mavlink.MAV_MISSION_UNSUPPORTED
+        if item.command in FENCE_VERTEX_COMMANDS and not (item.param1 >= 3 and float(item.param1).is_integer()):
+            return mavlink.MAV_MISSION_INVALID_PARAM1
+        if not -90e7 <= item.x <= 90e7:
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X
+        if not -180e7 <= item.y <= 180e7:
+            return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+        return mavlink.MAV_MISSION_ACCEPTED
     if item.mission_type != 0:
-        return mavlink.MAV_MISSION_ACCEPTED  # fence / rally items are stored, not interpreted
+        return mavlink.MAV_MISSION_ACCEPTED  # rally items are stored, not interpreted
     if item.command not in SUPPORTED_COMMANDS:
         return mavlink.MAV_MISSION_UNSUPPORTED
     frames = GLOBAL_FRAMES if item.command in POSITION_COMMANDS | {21, 22} else NON_POSITION_FRAMES
@@ -133,13 +149,14 @@ def check_item(item: MissionItem) -> int:
 
 
 #: ArduPilot: which params (1-based) each command keeps; the others come back 0 (NAV_LAND's param 4 comes back 1).
-ARDUPILOT_PARAMS_KEPT = {16: (1,), 19: (1,), 20: (), 21: (1,), 22: (1,), 93: (1, 2, 3, 4), 178: (1, 2, 3)}
+ARDUPILOT_PARAMS_KEPT = {16: (1,), 19: (1,), 20: (), 21: (1,), 22: (1,), 82: (1,), 93: (1, 2, 3, 4),
+                         178: (1, 2, 3)}
 #: ArduPilot: params stored as 16-bit whole seconds (truncated).
-ARDUPILOT_WHOLE_SECONDS = {16: (1,), 19: (1,)}
+ARDUPILOT_WHOLE_SECONDS = {16: (1,), 19: (1,), 82: (1,)}
 #: ArduPilot: params stored as 8-bit integers (DO_CHANGE_SPEED speed type).
 ARDUPILOT_INTEGER_PARAMS = {178: (1,)}
 #: ArduPilot: commands whose x/y/z are a location (the rest return 0, 0, 0 in frame 0).
-ARDUPILOT_LOCATION_COMMANDS = frozenset({16, 19, 21, 22})
+ARDUPILOT_LOCATION_COMMANDS = frozenset({16, 19, 21, 22, 82})
 #: The altitude reference of a frame as ArduPilot returns it (the _INT frames are the same references).
 ARDUPILOT_FRAME = {0: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}
 

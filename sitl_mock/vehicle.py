@@ -56,7 +56,8 @@ MAX_STEPS_PER_PASS = 2000
 ALT_TOLERANCE_M = 1.0
 
 _CMD_WAYPOINT, _CMD_LOITER_TIME, _CMD_RTL, _CMD_LAND, _CMD_TAKEOFF, _CMD_DELAY, _CMD_SPEED = 16, 19, 20, 21, 22, 93, 178
-_NAV_COMMANDS = {_CMD_WAYPOINT, _CMD_LOITER_TIME, _CMD_RTL, _CMD_LAND, _CMD_TAKEOFF, _CMD_DELAY}
+_CMD_SPLINE = 82
+_NAV_COMMANDS = {_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME, _CMD_RTL, _CMD_LAND, _CMD_TAKEOFF, _CMD_DELAY}
 
 
 class MockVehicle:
@@ -553,13 +554,13 @@ class MockVehicle:
         self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")
         reported = item.seq
         if self.config.autopilot == "ardupilot" and item.seq + 1 < len(mission) and \
-                mission[item.seq + 1].command == _CMD_SPEED and item.command == _CMD_WAYPOINT:
+                mission[item.seq + 1].command == _CMD_SPEED and item.command in (_CMD_WAYPOINT, _CMD_SPLINE):
             reported = item.seq + 1
         self.reached.append(item.seq)
         self.send(M.MAVLink_mission_item_reached_message(reported))
         if item.command == _CMD_TAKEOFF:
             self.energy.mission_open = True
-        if item.command in (_CMD_WAYPOINT, _CMD_LOITER_TIME):
+        if item.command in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
             self._leg_check(item)
 
     def _leg_check(self, item: MissionItem) -> None:
@@ -607,7 +608,7 @@ class MockVehicle:
                 self._hold_up = target
                 self._item_done(item)
             return h, vz
-        if cmd in (_CMD_WAYPOINT, _CMD_LOITER_TIME):
+        if cmd in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
             if ph["stage"] == "fly":
                 arrived, h, vz = self._fly_to(ph["e"], ph["n"], ph["up"], self.cruise_speed, ph["exit"],
                                               ph["radius"])
@@ -654,12 +655,12 @@ class MockVehicle:
         if cmd == _CMD_TAKEOFF:
             up = self.item_up(item)
             return {"up": up if up > 0 else self.config.takeoff_alt_m}
-        if cmd in (_CMD_WAYPOINT, _CMD_LOITER_TIME):
+        if cmd in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
             e, n = self.item_en(item)
             hold = float(item.param1) if item.param1 > 0 else 0.0
-            radius = float(item.param2) if cmd == _CMD_WAYPOINT and item.param2 > 0 else \
+            radius = float(item.param2) if cmd in (_CMD_WAYPOINT, _CMD_SPLINE) and item.param2 > 0 else \
                 self.config.acceptance_radius_m
-            next_speed = self._pass_through_speed(self.current_seq) if cmd == _CMD_WAYPOINT and hold == 0 else None
+            next_speed = self._pass_through_speed(self.current_seq) if cmd in (_CMD_WAYPOINT, _CMD_SPLINE) and hold == 0 else None
             return {"stage": "fly", "e": e, "n": n, "up": self.item_up(item), "hold": hold,
                     "radius": radius if next_speed is not None else None, "accept_radius": radius,
                     "exit": min(next_speed, self.cruise_speed) if next_speed is not None else 0.0}
@@ -681,7 +682,7 @@ class MockVehicle:
                 if item.param2 > 0:
                     speed = min(float(item.param2), self.limits.max_speed_mps)
                 continue
-            if item.command == _CMD_WAYPOINT:
+            if item.command in (_CMD_WAYPOINT, _CMD_SPLINE):
                 return speed
             return None
         return None
@@ -689,7 +690,7 @@ class MockVehicle:
     def _last_waypoint_seq(self) -> int | None:
         mission = self.missions.mission
         for item in reversed(mission[self._first_index():]):
-            if item.command in (_CMD_WAYPOINT, _CMD_LOITER_TIME):
+            if item.command in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
                 return item.seq
         return None
 

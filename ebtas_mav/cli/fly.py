@@ -117,17 +117,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from ..generate import preset_scenario
     from ..plan import save_plan
     from ..planner import plan_fleet
+    from .plan import with_flyable
 
     started = time.monotonic()
     scenario = preset_scenario("paper-2uav-fig7")
     print(f"demo: planning {scenario.name} ({scenario.n_points} cruise points, {scenario.n_uavs} UAVs) with EBTAS",
           flush=True)
-    plan = plan_fleet(scenario, strategy="ebtas", seed=0, workers=args.workers)
+    plan = with_flyable(plan_fleet(scenario, strategy="ebtas", seed=0, workers=args.workers), args)
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     export_plan(plan, args.out)
+    figures = plan.figures()
     print(f"demo: planned in {time.monotonic() - started:.0f} s: " + ", ".join(
-        f"UAV {u.id} {len(u.points)} points {u.time_s:.0f} s {u.energy_j / 1e3:.1f} kJ" for u in plan.uavs)
+        f"UAV {u.id} {len(u.points)} points {figures[u.id][0]:.0f} s {figures[u.id][1] / 1e3:.1f} kJ as flown "
+        f"(idealised {u.time_s:.0f} s {u.energy_j / 1e3:.1f} kJ)" for u in plan.uavs)
         + f"; missions in {args.out}", flush=True)
     code = fly_plan(plan, args.out, args)
     print(f"demo: finished in {time.monotonic() - started:.0f} s; report in {args.out / FLIGHT_DIR / 'report.json'}")

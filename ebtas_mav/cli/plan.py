@@ -21,6 +21,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-missions", action="store_true", help="skip the .waypoints/.plan export")
+    p.add_argument("--battery-wh", type=float, default=None,
+                   help="usable battery energy per UAV [Wh] (default: the scenario's [vehicle] battery_wh, else 100)")
+    p.add_argument("--reserve-fraction", type=float, default=None,
+                   help="share of the battery kept in reserve (default: the scenario's [vehicle] reserve_fraction, "
+                        "else 0.2); a UAV may plan to spend battery x (1 - reserve)")
+    p.add_argument("--rebalance", action="store_true",
+                   help="if a UAV needs more than its battery allows, move points to other UAVs until every UAV "
+                        "fits (and say what it costs) instead of refusing the plan")
     p.set_defaults(func=cmd_plan)
 
     c = sub.add_parser("compare", help="plan with region, shortest and ebtas and print the paper's table",
@@ -52,6 +60,12 @@ def _common(p: argparse.ArgumentParser, strategy: bool = True) -> None:
     p.add_argument("--data-margin", type=float, default=0.05,
                    help="plan each leg to process (1 + margin) x Q so a real flight still clears its data "
                         "(default 0.05; 0 = exactly the paper's constraint)")
+    p.add_argument("--figures", choices=("flyable", "ideal"), default="flyable",
+                   help="the figures to report: flyable (default; as the vehicle flies the exported mission, "
+                        "by the navigation model of the scenario's vehicle) or ideal (the point-mass optimum)")
+    p.add_argument("--waypoints", choices=("spline", "waypoint"), default="spline",
+                   help="how missions write the path: spline waypoints (default; ArduCopter holds the planned "
+                        "speed on them) or plain waypoints")
 
 
 class _Progress:
@@ -83,11 +97,21 @@ def _plan(scenario, strategy: str, args):
 
     progress = _Progress(strategy)
     try:
-        return plan_fleet(scenario, strategy, seed=args.seed, workers=args.workers,
+        plan = plan_fleet(scenario, strategy, seed=args.seed, workers=args.workers,
                           options=PlannerOptions(outer_loop=not args.no_outer_loop,
                                                  data_margin=args.data_margin), progress=progress)
     finally:
         progress.close()
+    return with_flyable(plan, args)
+
+
+def with_flyable(plan, args):
+    """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), exported
+    the way ``args.waypoints`` says."""
+    from mission_export.export import ExportOptions
+    from mission_export.flyable import attach_flyable
+
+    return attach_flyable(plan, ExportOptions(waypoint_kind=getattr(args, "waypoints", "spline")))
 
 
 def plan_summary_rows(plan) -> list[list]:
@@ -110,8 +134,18 @@ def write_summary(plan, out, stream=None) -> None:
     buf = io.StringIO()
     print(f"{plan.scenario.name}: strategy {plan.strategy}, seed {plan.seed}", file=buf)
     print_table(SUMMARY_HEADERS, plan_summary_rows(plan), out=buf)
-    print(f"average time {plan.avg_time_s:.1f} s, total energy {plan.total_energy_j:.1f} J, "
+    print(f"idealised (point mass): average time {plan.avg_time_s:.1f} s, total energy {plan.total_energy_j:.1f} J, "
           f"P0 objective {plan.objective:.1f} J", file=buf)
+    if plan.flyable:
+        f = plan.flyable
+        figures = plan.figures("flyable")
+        print_table(["uav", "T_s flyable", "T_s ideal", "E_J flyable", "E_J ideal", "legs ok"],
+                    [[u.id, figures[u.id][0], u.time_s, figures[u.id][1], u.energy_j,
+                      f"{sum(l['ok'] for l in fu['legs'])}/{len(fu['legs'])}"]
+                     for u, fu in zip(plan.uavs, f["uavs"])], out=buf)
+        print(f"flyable ({f['waypoints']} waypoints, as the vehicle flies them): average time {f['avg_time_s']:.1f} s, "
+              f"total energy {f['total_energy_j']:.1f} J, P0 objective {f['objective']:.1f} J "
+              f"({100 * (f['total_energy_j'] / plan.total_energy_j - 1):+.1f} % energy over the idealised)", file=buf)
     for u in plan.uavs:
         print(f"  {u.id}: {' -> '.join(u.route)}", file=buf)
     text = buf.getvalue()
@@ -125,12 +159,53 @@ def _atomic_write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+def with_battery(scenario, args):
+    """The scenario with ``--battery-wh`` / ``--reserve-fraction`` applied to its vehicle profile."""
+    import dataclasses
+
+    from ..errors import ScenarioError
+    from ..vehicle.profile import ProfileError
+
+    changes = {k: v for k, v in (("battery_wh", getattr(args, "battery_wh", None)),
+                                 ("reserve_fraction", getattr(args, "reserve_fraction", None))) if v is not None}
+    if not changes:
+        return scenario
+    try:
+        vehicle = dataclasses.replace(scenario.vehicle, **changes)
+    except ProfileError as exc:
+        raise ScenarioError(f"{exc} (--battery-wh / --reserve-fraction)") from None
+    return dataclasses.replace(scenario, vehicle=vehicle)
+
+
+def check_or_rebalance(plan, args, stream=None):
+    """Refuse a plan whose UAV needs more than its battery allows (BatteryError, exit 2), or with ``--rebalance``
+    move points until every UAV fits and print what it cost; prints each UAV's share of its battery."""
+    from ..battery import battery_summary, check_battery, over_budget, rebalance
+
+    stream = stream or sys.stdout
+    if over_budget(plan):
+        if not getattr(args, "rebalance", False):
+            check_battery(plan)
+        progress = _Progress("rebalance")
+        try:
+            result = rebalance(plan, workers=args.workers, progress=progress)
+        finally:
+            progress.close()
+        plan = result.plan
+        if getattr(plan, "flyable", False) is None and "with_flyable" in globals():
+            plan = with_flyable(plan, args)  # the flyable figures of the new routes (mission_export.flyable)
+        print(result.describe(), file=stream)
+    else:
+        print(battery_summary(plan), file=stream)
+    return plan
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from ..plan import save_plan
     from ..scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    plan = _plan(scenario, args.strategy, args)
+    scenario = with_battery(load_scenario(args.scenario), args)
+    plan = check_or_rebalance(_plan(scenario, args.strategy, args), args)
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     write_summary(plan, args.out / "summary.txt")
@@ -148,16 +223,22 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def comparison_dict(plans: dict) -> dict:
-    return {"scenario": next(iter(plans.values())).scenario.name,
-            "strategies": {name: {"avg_time_s": p.avg_time_s, "total_energy_j": p.total_energy_j,
-                                  "objective": p.objective,
-                                  "time_spread_s": max(u.time_s for u in p.uavs) - min(u.time_s for u in p.uavs),
-                                  "distance_m": sum(u.distance_m for u in p.uavs),
-                                  "straight_distance_m": sum(u.straight_distance_m for u in p.uavs),
-                                  "uavs": [{"id": u.id, "time_s": u.time_s, "energy_j": u.energy_j,
-                                            "points": list(u.points)} for u in p.uavs]}
-                           for name, p in plans.items()}}
+def comparison_dict(plans: dict, kind: str = "flyable") -> dict:
+    """Per strategy: average time, total energy, P0, spread of T_i, distances and per-UAV figures, of ``kind``
+    ("flyable": as the vehicle flies the plan, where the plans have them; "ideal": the point-mass optimum)."""
+    def strategy(p):
+        fig = p.figures(kind)
+        times = [fig[u.id][0] for u in p.uavs]
+        return {"figures": kind if (kind == "ideal" or p.flyable) else "ideal",
+                "avg_time_s": sum(times) / len(times), "total_energy_j": sum(fig[u.id][1] for u in p.uavs),
+                "objective": p.objective_of(kind), "time_spread_s": max(times) - min(times),
+                "distance_m": sum(u.distance_m for u in p.uavs),
+                "straight_distance_m": sum(u.straight_distance_m for u in p.uavs),
+                "uavs": [{"id": u.id, "time_s": fig[u.id][0], "energy_j": fig[u.id][1], "points": list(u.points)}
+                         for u in p.uavs]}
+
+    return {"scenario": next(iter(plans.values())).scenario.name, "figures": kind,
+            "strategies": {name: strategy(p) for name, p in plans.items()}}
 
 
 def print_comparison(comp: dict, out=None) -> None:
@@ -183,13 +264,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     plans = {name: _plan(scenario, name, args) for name in COMPARE_STRATEGIES}
     args.out.mkdir(parents=True, exist_ok=True)
-    comp = comparison_dict(plans)
+    comp = comparison_dict(plans, args.figures)
     _atomic_write(args.out / "comparison.json", json.dumps(comp, indent=2) + "\n")
     for name, p in plans.items():
         save_plan(p, args.out / f"plan-{name}.json")
     plot_plan_trajectories(plans, args.out / "trajectories.png")
     plot_distances(plans, args.out / "distances.png")
-    print(f"{scenario.name}: {scenario.n_points} points, {scenario.n_uavs} UAVs")
+    print(f"{scenario.name}: {scenario.n_points} points, {scenario.n_uavs} UAVs; {args.figures} figures")
     print_comparison(comp)
     print(f"wrote comparison.json, plan-*.json, trajectories.png, distances.png in {args.out}")
     return 0
@@ -214,9 +295,9 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
         points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
         sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
         for name in COMPARE_STRATEGIES:
-            p = _plan(sc, name, args)
-            results[name].append({"q_mbit": q, "total_energy_j": p.total_energy_j, "avg_time_s": p.avg_time_s,
-                                  "objective": p.objective})
+            s = comparison_dict({name: _plan(sc, name, args)}, args.figures)["strategies"][name]
+            results[name].append({"q_mbit": q, "total_energy_j": s["total_energy_j"], "avg_time_s": s["avg_time_s"],
+                                  "objective": s["objective"]})
     args.out.mkdir(parents=True, exist_ok=True)
     _atomic_write(args.out / "sweep-q.json", json.dumps(results, indent=2) + "\n")
     plot_q_sweep(results, args.out / "sweep-q.png")

@@ -57,26 +57,33 @@ def _model_time_s(plandir, uav_id):
     items = read_waypoints(plandir / f"uav-{uav_id}.waypoints")
     track = predict_flight(items)
     takeoff = next(it.seq for it in items if it.command == 22)
-    last = max(it.seq for it in items if it.command == 16)
+    last = max(it.seq for it in items if it.command in (16, 82))
     return track.reached[last] - track.reached[takeoff]
 
 
-#: Checks a plan made for a point mass fails on an ArduCopter-like vehicle (issue 15 makes plans flyable).
-POINT_MASS_PLAN_GAPS = {"mission time within tolerance", "mission energy within tolerance"}
+def _flown_as_planned(report, plandir):
+    """The plan's figures are the flyable ones: every mission within 3 % of its planned time and energy, every
+    leg within 5 % of its planned time, and the flight what the navigation model predicts (an independent run
+    of the model on the exported .waypoints)."""
+    plan = json.loads((plandir / "plan.json").read_text())
+    assert plan["flyable"]["legs_ok"]
+    for u in report["uavs"]:
+        assert u["status"] == "completed" and u["points_reached"] == u["points_planned"]
+        assert abs(u["flown_time_s"] - u["planned_time_s"]) / u["planned_time_s"] <= 0.03
+        assert abs(u["flown_energy_j"] - u["planned_energy_j"]) / u["planned_energy_j"] <= 0.03
+        for leg in u["legs"]:
+            assert abs(leg["flown_time_s"] - leg["planned_time_s"]) / leg["planned_time_s"] <= 0.05, leg
+        assert u["flown_time_s"] == pytest.approx(_model_time_s(plandir, u["id"]), rel=0.02)
+        ideal = next(p for p in plan["uavs"] if p["id"] == u["id"])
+        assert u["planned_time_s"] > ideal["time_s"]  # flyability costs time: the vehicle is no point mass
 
 
-def _failed(report):
-    return {c["name"] for u in report["uavs"] for c in u["checks"] if not c["ok"]}
-
-
-def test_demo_flies_every_point_as_the_navigation_model_predicts(demo):
+def test_demo_flies_every_point_as_planned(demo):
     out, proc, _ = demo
     report = json.loads((out / "flight" / "report.json").read_text())
+    _flown_as_planned(report, out)
     for u in report["uavs"]:
-        assert u["status"] == "completed"
-        assert u["points_reached"] == u["points_planned"] == 10
-        assert u["flown_time_s"] == pytest.approx(_model_time_s(out, u["id"]), rel=0.02)
-        assert u["flown_time_s"] > 1.1 * u["planned_time_s"]  # the point-mass plan is too optimistic (issue 15)
+        assert u["points_planned"] == 10
         assert mavloss_pct(out / "flight" / f"uav-{u['id']}.tlog") == 0.0
 
 
@@ -86,8 +93,7 @@ def test_demo_processes_every_leg_before_the_next_point(demo):
     report = json.loads((out / "flight" / "report.json").read_text())
     late = [(u["id"], l["from"], l["to"], l["status"]) for u in report["uavs"] for l in u["legs"] if not l["ok"]]
     assert not late
-    assert _failed(report) <= POINT_MASS_PLAN_GAPS
-    assert proc.returncode in (0, EXIT_CHECKS_FAILED)
+    assert report["ok"] and proc.returncode == 0
 
 
 @pytest.mark.parametrize("extra", [["--client", "mavsdk"], ["--loss", "0.1"]], ids=["mavsdk", "loss10"])
@@ -100,10 +106,10 @@ def test_fly_again_with_mavsdk_or_loss_and_report_from_tlogs(demo, tmp_path, ext
             (plandir / f.name).write_bytes(f.read_bytes())
     proc, wall = run(["fly", str(plandir), "--mock", "--no-plot", *extra])
     report = json.loads((plandir / "flight" / "report.json").read_text())
-    assert _failed(report) <= POINT_MASS_PLAN_GAPS and proc.returncode in (0, EXIT_CHECKS_FAILED)
+    failed = [(u["id"], c["name"], c["detail"]) for u in report["uavs"] for c in u["checks"] if not c["ok"]]
+    assert proc.returncode == 0 and report["ok"], failed
+    _flown_as_planned(report, plandir)
     for u in report["uavs"]:
-        assert u["status"] == "completed" and u["points_reached"] == u["points_planned"]
-        assert u["flown_time_s"] == pytest.approx(_model_time_s(plandir, u["id"]), rel=0.02)
         expected = 10.0 if "--loss" in extra else 0.0
         assert abs(mavloss_pct(plandir / "flight" / f"uav-{u['id']}.tlog") - expected) <= 2.0
     # `ebtas report` rebuilds the same figures from the tlogs alone

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from ebtas_mav.plan import save_plan
 from mission_export.export import ExportOptions, build_missions, export_plan
 from mission_export.geodesy import geodetic_to_horizontal
-from mission_export.items import DO_CHANGE_SPEED, NAV_LAND, NAV_WAYPOINT
+from mission_export.items import DO_CHANGE_SPEED, NAV_LAND, NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
 from mission_export.qgc_wpl import read_waypoints
 from mission_export.timing import mission_timing
 
@@ -29,7 +29,7 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
 
 
 def _mission_polyline(items, origin, start_xy):
-    nav = [it for it in items[2:] if it.command in (NAV_WAYPOINT, NAV_LAND)]
+    nav = [it for it in items[2:] if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LAND)]
     xy = geodetic_to_horizontal([it.x for it in nav], [it.y for it in nav], origin)
     return nav, np.vstack([np.asarray(start_xy, float).reshape(1, 2), xy])
 

@@ -163,12 +163,12 @@ def test_a_rejected_item_names_vehicle_item_and_result(plan, tmp_path):
     items = list(missions["a"])
     from dataclasses import replace
 
-    items[4] = replace(items[4], command=82)  # NAV_SPLINE_WAYPOINT: the mock does not fly splines
+    items[4] = replace(items[4], command=17)  # NAV_LOITER_UNLIM: the mock does not fly it
     with MockFleet(1, base_port=0, scenario=plan.scenario, speedup=SPEEDUP) as fleet:
         with VehicleLink(fleet.addresses[0], name="a") as link:
             link.wait_heartbeat(5)
             with pytest.raises(MissionUploadError, match=r"vehicle a: mission rejected at item 4 "
-                                                         r"\(MAV_CMD_NAV_SPLINE_WAYPOINT.*MAV_MISSION_UNSUPPORTED"):
+                                                         r"\(MAV_CMD_NAV_LOITER_UNLIM.*MAV_MISSION_UNSUPPORTED"):
                 link.upload_mission(items)
             # the rejected upload left no partial mission behind (the mock replaces atomically)
             assert link.download_mission() == []

@@ -9,7 +9,7 @@ from mission_export.errors import ExportError
 from mission_export.export import ExportOptions, MissionBudgetWarning, build_missions
 from mission_export.geodesy import geodetic_to_horizontal
 from mission_export.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND,
-                                  NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT)
+                                  NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 
 from test_export_support import synthetic_plan
 
@@ -20,7 +20,7 @@ def plan():
 
 
 def positions(items, origin):
-    pos = [it for it in items if it.command in (NAV_WAYPOINT, NAV_LAND) and it.seq > 0]
+    pos = [it for it in items if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LAND) and it.seq > 0]
     return pos, geodetic_to_horizontal([it.x for it in pos], [it.y for it in pos], origin)
 
 
@@ -43,7 +43,7 @@ def test_home_takeoff_speed_waypoints_land(plan):
         assert last.command == NAV_LAND and last.frame == FRAME_GLOBAL_RELATIVE_ALT
         assert np.allclose(geodetic_to_horizontal(last.x, last.y, plan.origin), [uav.end], atol=1e-6)
         for it in items[1:]:
-            if it.command == NAV_WAYPOINT:
+            if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT):
                 assert it.frame == FRAME_GLOBAL_RELATIVE_ALT and it.z == plan.params.h_uav_m
 
 
@@ -57,14 +57,14 @@ def test_cruise_points_hold_their_hover_time_with_the_cruise_radius(plan):
             k = int(np.argmin(np.linalg.norm(xy - point.xy, axis=1)))
             assert np.linalg.norm(xy[k] - point.xy) < 1e-6
             assert wps[k].param1 == math.ceil(point.hover_s) and wps[k].param2 == 2.0
-        shape = [w for w in wps if w.command == NAV_WAYPOINT and w.param2 == 7.0]
+        shape = [w for w in wps if w.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT) and w.param2 == 7.0]
         assert shape, "a wavy plan keeps some shape points"
         assert all(w.param1 == int(w.param1) for w in wps)  # whole seconds for ArduPilot
 
 
 def test_rtl_option_ends_with_a_waypoint_over_the_end_point_then_rtl(plan):
     m = build_missions(plan, ExportOptions(end_action="rtl"))[plan.uavs[0].id]
-    assert m.items[-1].command == NAV_RETURN_TO_LAUNCH and m.items[-2].command == NAV_WAYPOINT
+    assert m.items[-1].command == NAV_RETURN_TO_LAUNCH and m.items[-2].command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT)
     end = plan.scenario.uav(plan.uavs[0].id).end
     assert np.allclose(geodetic_to_horizontal(m.items[-2].x, m.items[-2].y, plan.origin), [end], atol=1e-6)
     assert all(it.command != NAV_LAND for it in m.items)

@@ -13,7 +13,7 @@ from dataclasses import replace
 import pytest
 
 from arducopter_peer import ArduCopterPeer
-from mission_export.export import build_missions
+from mission_export.export import ExportOptions, build_missions
 from mission_export.flight import FlightOptions, MissionMonitor, fly_vehicle
 from mission_export.link import (MissionUploadError, VehicleIdentity, VehicleLink, WireItem, compare_downloaded,
                                  mavlink, stored_differences)
@@ -34,7 +34,7 @@ def plan():
 
 @pytest.fixture(scope="module")
 def items(plan):
-    return list(build_missions(plan)["a"].items)
+    return list(build_missions(plan, ExportOptions(waypoint_kind="waypoint"))["a"].items)  # plain NAV_WAYPOINTs
 
 
 def session(client: str, address: str, name: str = "a", **kw):

@@ -1,0 +1,113 @@
+"""Plans the vehicle flies as planned: a plan's figures from the flight the vehicle will really fly (issue 15).
+
+The planner optimises each leg for the paper's point mass (the *idealised* optimum).  :func:`attach_flyable`
+exports the plan's missions (:func:`~mission_export.export.build_missions`), flies each with the navigation model
+(:mod:`ebtas_mav.vehicle.navigation`, fitted to ArduCopter 4.5.6) and puts the figures of that flight in the plan,
+beside the idealised ones:
+
+* per leg: the flown time between the two route nodes (the model's passes of their mission items; the first
+  leg from the top of the take-off climb, as the report measures it), the energy (flight power, eq. 7 plus climb, integrated over the
+  flown speeds, plus the leg's planned transmission and computing energy), and the bits any scheduler could
+  process along the flown positions before the next point (the report's LP, ``achievable_bits``);
+* per UAV: ``T_i`` and ``E_i`` as flown, and the fleet's P0 (``p0_objective``) from them.
+
+``plan.flyable`` holds them (``plan.json`` key ``"flyable"``); ``FleetPlan.figures(kind)`` gives per-UAV
+(time, energy) of either kind, flyable by default where present.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ebtas_mav.physics.propulsion import flight_power
+from ebtas_mav.plan import FleetPlan, p0_objective
+from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.navigation import FlownTrack
+
+from .export import ExportOptions, Mission, build_missions, plan_vehicle
+from .flown import nav_items
+from .geodesy import geodetic_to_horizontal
+from .report import Tolerances, achievable_bits
+
+#: A mission item counts as a route node's when it lies this close to the node [m].
+NODE_MATCH_M = 0.5
+#: Data the flown track must be able to process, relative to the leg's Q, for the leg to be ``ok``.
+DATA_TOLERANCE = 1e-3
+
+
+class _TrackPositions:
+    """``position_at(t)`` on a predicted track, in the scenario's east/north frame (what ``achievable_bits``
+    reads)."""
+
+    def __init__(self, track: FlownTrack, offset: np.ndarray):
+        self.track, self.offset = track, offset
+
+    def position_at(self, t):
+        tr = self.track
+        return np.stack([np.interp(t, tr.t, tr.east) + self.offset[0],
+                         np.interp(t, tr.t, tr.north) + self.offset[1]], axis=-1)
+
+
+def node_pass_times(mission: Mission, track: FlownTrack, node_xy: np.ndarray) -> list[float]:
+    """Times the flown track passes each route node; the first leg starts where the report starts it, when the
+    climb reaches the flight altitude less the report's altitude tolerance."""
+    items = mission.items
+    positional = [it for it in items[1:] if it.command in (16, 82) and not (it.x == 0 and it.y == 0)]
+    xy = geodetic_to_horizontal([it.x for it in positional], [it.y for it in positional], mission.origin)
+    top = mission.altitude_m - Tolerances().altitude_tol_m
+    times = [float(track.t[np.argmax(track.up >= top)]) if np.any(track.up >= top) else float(track.t[0])]
+    k = 0
+    for node in node_xy[1:]:
+        while k < len(positional) and float(np.hypot(*(xy[k] - node))) > NODE_MATCH_M:
+            k += 1
+        if k >= len(positional):
+            raise ValueError(f"UAV {mission.uav_id!r}: no mission item over route node at {node.round(1)}")
+        times.append(track.reached[positional[k].seq])
+        k += 1
+    return times
+
+
+def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> dict[str, Any]:
+    """The flown figures of one UAV's mission (see the module docstring)."""
+    from ebtas_mav.vehicle.navigation import fly_mission
+
+    uav_plan = plan.uav(mission.uav_id)
+    uav = plan.scenario.uav(mission.uav_id)
+    nav, _ = nav_items(mission.items)
+    track = fly_mission(nav, profile, start=(0.0, 0.0, 0.0), dt=dt)
+    home = np.asarray(uav.start, float)
+    nodes = np.array([plan.scenario.node_xy(uav, n) for n in uav_plan.route], float)
+    times = node_pass_times(mission, track, nodes)
+    power = flight_power(track.speed, track.climb, plan.params)
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(track.t))])
+    energy_at = lambda t: float(np.interp(t, track.t, cumulative))  # noqa: E731
+    positions = _TrackPositions(track, home)
+    legs = []
+    for seg, t0, t1 in zip(uav_plan.segments, times[:-1], times[1:]):
+        other = seg.energy_j - seg.energy_breakdown_j.get("flight", seg.energy_j) - seg.energy_breakdown_j.get(
+            "hover", 0.0)
+        flown_energy = energy_at(t1) - energy_at(t0) + other
+        processable = achievable_bits(plan, positions, t0, t1, seg.q_bits) if seg.q_bits > 0 else 0.0
+        legs.append({"from": seg.from_id, "to": seg.to_id, "duration_s": t1 - t0, "energy_j": flown_energy,
+                     "processable_bits": processable, "q_bits": seg.q_bits,
+                     "ok": processable >= seg.q_bits * (1 - DATA_TOLERANCE)})
+    return {"id": mission.uav_id, "time_s": times[-1] - times[0], "energy_j": float(sum(l["energy_j"] for l in legs)),
+            "legs": legs, "items": len(mission.items),
+            "flight_s": (max(track.reached.values()) - times[0]) if track.reached else 0.0}
+
+
+def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None) -> FleetPlan:
+    """The plan with ``flyable`` figures (the missions ``options`` exports, flown by the navigation model)."""
+    options = options or ExportOptions()
+    profile = plan_vehicle(plan) or VehicleProfile()
+    missions = build_missions(plan, options)
+    uavs = [flyable_uav(plan, missions[u.id], profile) for u in plan.uavs]
+    times = [u["time_s"] for u in uavs]
+    energies = [u["energy_j"] for u in uavs]
+    flyable = {"model": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)", "vehicle": profile.to_dict(),
+               "waypoints": options.waypoint_kind, "objective": p0_objective(times, energies, plan.params),
+               "total_energy_j": float(sum(energies)), "avg_time_s": float(np.mean(times)), "uavs": uavs,
+               "legs_ok": all(l["ok"] for u in uavs for l in u["legs"])}
+    return replace(plan, flyable=flyable)
