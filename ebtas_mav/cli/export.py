@@ -1,8 +1,8 @@
 """``ebtas export PLAN --format ... --out DIR`` and ``ebtas mission show FILE`` (issue 7).
 
 Both top-level commands live here: ``export`` re-exports a saved plan as MAVLink missions and map files,
-``mission show`` prints a mission file's items, its length, its kinematic flight time at the commanded speeds
-and its speed profile.
+``mission show`` prints a mission file's items, its length, its kinematic flight time at the commanded speeds,
+the flight time the navigation model predicts for the vehicle (``ebtas_mav.vehicle``) and its speed profile.
 """
 from __future__ import annotations
 
@@ -38,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.add_argument("file", type=Path)
     show.add_argument("--default-speed", type=float, default=10.0,
                       help="speed before the first DO_CHANGE_SPEED [m/s] (default 10, ArduCopter WPNAV_SPEED)")
+    show.add_argument("--parm", type=Path, default=None,
+                      help="the vehicle's parameter file for the predicted flight (default: the .parm beside FILE "
+                           "if there is one, else the calibration vehicle)")
     show.add_argument("--json", action="store_true", help="machine-readable output")
     show.set_defaults(func=cmd_mission_show)
 
@@ -130,17 +133,39 @@ def _read_mission_file(path: Path):
     raise MissionFileError(f"{path}: unknown mission file type {suffix!r} (use .waypoints or .plan)")
 
 
-def mission_summary(items, default_speed_mps: float) -> dict:
+def predicted_flight(items, parm: Path | None) -> dict:
+    """The flight the navigation model predicts for ``items`` on the vehicle of ``parm`` (a .parm file), else the
+    calibration vehicle: reach time of each item from the top of the take-off climb, and the flight time."""
+    from ebtas_mav.vehicle import VehicleProfile
+    from mission_export.flown import predict_flight
+    from mission_export.param_file import read_param_file
+
+    profile, source = VehicleProfile(), "the calibration vehicle (ArduCopter SITL, ANGLE_MAX 60 deg)"
+    if parm is not None:
+        profile, source = VehicleProfile.from_parameters(read_param_file(parm)), f"the parameters in {parm}"
+    track = predict_flight(items, profile)
+    takeoff = next((it.seq for it in items if it.command == 22 and it.seq in track.reached), None)
+    t0 = track.reached[takeoff] if takeoff is not None else 0.0
+    waypoints = [it.seq for it in items if it.command in (16, 82, 19) and it.seq in track.reached]
+    end = track.reached[waypoints[-1]] if waypoints else t0
+    return {"vehicle": source, "hold_speed_mps": profile.hold_speed_mps, "flight_time_s": end - t0,
+            "reached_s": {seq: t - t0 for seq, t in track.reached.items()}}
+
+
+def mission_summary(items, default_speed_mps: float, parm: Path | None = None) -> dict:
     """The data ``ebtas mission show --json`` prints."""
     from mission_export.items import command_name
     from mission_export.timing import mission_timing
 
     timing = mission_timing(items, default_speed_mps)
     arrival = {s.seq: s for s in timing.steps}
+    predicted = predicted_flight(items, parm)
     return {
+        "predicted": {k: v for k, v in predicted.items() if k != "reached_s"},
         "items": [{"seq": it.seq, "command": it.command, "name": command_name(it.command), "frame": it.frame,
                    "params": [it.param1, it.param2, it.param3, it.param4], "lat": it.x, "lon": it.y, "alt": it.z,
-                   "arrival_s": arrival[it.seq].arrival_s if it.seq in arrival else None}
+                   "arrival_s": arrival[it.seq].arrival_s if it.seq in arrival else None,
+                   "predicted_s": predicted["reached_s"].get(it.seq)}
                   for it in items],
         "n_items": len(items),
         "length_m": timing.length_m,
@@ -153,7 +178,10 @@ def mission_summary(items, default_speed_mps: float) -> dict:
 
 def cmd_mission_show(args: argparse.Namespace) -> int:
     items = _read_mission_file(args.file)
-    summary = mission_summary(items, args.default_speed)
+    parm = args.parm
+    if parm is None and args.file.with_suffix(".parm").exists():
+        parm = args.file.with_suffix(".parm")
+    summary = mission_summary(items, args.default_speed, parm)
     if args.json:
         print_json(summary)
         return 0
@@ -162,11 +190,17 @@ def cmd_mission_show(args: argparse.Namespace) -> int:
         p = it["params"]
         rows.append([it["seq"], it["name"], it["frame"], f"{p[0]:.6g}", f"{p[1]:.6g}", f"{it['lat']:.7f}",
                      f"{it['lon']:.7f}", f"{it['alt']:.2f}",
-                     "" if it["arrival_s"] is None else f"{it['arrival_s']:.1f}"])
+                     "" if it["arrival_s"] is None else f"{it['arrival_s']:.1f}",
+                     "" if it["predicted_s"] is None else f"{it['predicted_s']:.1f}"])
     print(f"{args.file}: {summary['n_items']} items (seq 0 = home)")
-    print_table(["seq", "command", "frame", "p1", "p2", "lat", "lon", "alt_m", "arrival_s"], rows)
+    print_table(["seq", "command", "frame", "p1", "p2", "lat", "lon", "alt_m", "arrival_s", "flown_s"], rows)
+    pred = summary["predicted"]
     print(f"length {summary['length_m']:.1f} m; flight time at the commanded speeds {summary['flight_time_s']:.1f} s"
           f" (top of climb to the end point, {summary['hold_s']:.0f} s of holds)")
+    print(f"predicted flown time {pred['flight_time_s']:.1f} s "
+          f"({pred['flight_time_s'] / summary['flight_time_s']:.2f}x the commanded) by the navigation model for "
+          f"{pred['vehicle']}, which holds {pred['hold_speed_mps']:.1f} m/s; flown_s: when each item is reached"
+          if summary["flight_time_s"] > 0 else f"predicted flown time {pred['flight_time_s']:.1f} s")
     profile = summary["speed_profile"]
     if profile:
         speeds = [s["speed_mps"] for s in profile]
