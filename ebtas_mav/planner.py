@@ -83,11 +83,12 @@ def _init_worker() -> None:
 
 
 def _solve_leg(task: LegTask, gbs_xy: np.ndarray, params: SystemParams, trajectory_options,
-               data_margin: float = 0.0) -> object:
+               data_margin: float = 0.0, no_fly=None) -> object:
     from .trajectory import optimise_segment
 
     return optimise_segment(np.array(task.a_xy), np.array(task.b_xy), task.q_bits * (1.0 + data_margin), gbs_xy,
-                            params, from_id=task.from_id, to_id=task.to_id, options=trajectory_options)
+                            params, from_id=task.from_id, to_id=task.to_id, options=trajectory_options,
+                            no_fly=no_fly)
 
 
 class LegSolver:
@@ -122,12 +123,13 @@ class LegSolver:
         items = list(todo.items())
         if self.executor is None:
             for n, (key, t) in enumerate(items, 1):
-                self.cache[key] = _solve_leg(t, s.gbs_xy, s.params, self.trajectory_options, self.data_margin)
+                self.cache[key] = _solve_leg(t, s.gbs_xy, s.params, self.trajectory_options, self.data_margin,
+                                             s.no_fly_map)
                 if self.progress:
                     self.progress("legs", n, len(items))
         else:
             futures = {key: self.executor.submit(_solve_leg, t, s.gbs_xy, s.params, self.trajectory_options,
-                                                 self.data_margin)
+                                                 self.data_margin, s.no_fly_map)
                        for key, t in items}
             for n, (key, fut) in enumerate(futures.items(), 1):
                 self.cache[key] = fut.result()
@@ -227,7 +229,8 @@ class LegEstimator:
             xy = np.vstack([np.array(uav.start, float), s.point_xy, np.array(uav.end, float)])
             q = np.concatenate([[0.0], s.q_bits, [0.0]])
             hover = np.concatenate([[0.0], [p.hover_s for p in s.cruise_points], [0.0]])
-            legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], s.gbs_xy, s.params)
+            legs = estimate_straight_legs(xy[:, None, :], xy[None, :, :], q[:, None], s.gbs_xy, s.params,
+                                          no_fly=s.no_fly_map)
             energy = np.asarray(legs.energy_j, float) + hover_power(s.params) * hover[:, None]
             self._base[key] = (energy, np.asarray(legs.time_s, float) + hover[:, None])
             self._straight_time[key] = np.asarray(legs.time_s, float)
@@ -283,7 +286,8 @@ class LegEstimator:
         s = self.scenario
         est_e = est_t = true_e = true_t = 0.0
         for task, seg in self.legs.cache.items():
-            raw = straight_leg_estimate(np.array(task.a_xy), np.array(task.b_xy), task.q_bits, s.gbs_xy, s.params)
+            raw = straight_leg_estimate(np.array(task.a_xy), np.array(task.b_xy), task.q_bits, s.gbs_xy, s.params,
+                                        no_fly=s.no_fly_map)
             est_e += float(raw.energy_j)
             est_t += float(raw.time_s)
             true_e += float(seg.energy_j)

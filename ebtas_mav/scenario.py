@@ -34,6 +34,10 @@ dataclasses with numpy views for the planner.  File layout::
     end_id = "sF"
     start_geo = [47.397742, 8.545594]  # optional: [lat, lon] of start and end (imported sites)
     end_geo = [47.397742, 8.545594]
+    [[no_fly]]                       # optional: zones every leg keeps out of (ebtas_mav.nofly)
+    id = "airfield"
+    polygon = [[900.0, 900.0], [1100.0, 900.0], [1100.0, 1100.0], [900.0, 1100.0]]   # east, north [m]
+    margin_m = 20.0                  # optional, default 20: kept clear around the polygon
 
 Every error names the file, the field (``cruise_points[7].q_mbit``) and the value.
 """
@@ -50,6 +54,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from .errors import ScenarioError
+from .nofly import DEFAULT_MARGIN_M, NoFlyZone
 from .params import SystemParams
 from .vehicle.profile import ProfileError, VehicleProfile
 
@@ -120,6 +125,7 @@ class Scenario:
     c_max_override: int | None = None
     description: str = ""
     vehicle: VehicleProfile = field(default_factory=VehicleProfile)  #: what limits the flight (issue 14)
+    no_fly: tuple[NoFlyZone, ...] = ()   #: zones every leg keeps out of, with their margins (issue 18)
 
     def __post_init__(self) -> None:
         # The planner's V_max never exceeds what the vehicle holds (a file asking for more is refused on reading).
@@ -128,6 +134,13 @@ class Scenario:
             object.__setattr__(self, "params", self.params.replace(v_max_mps=hold))
 
     # ------------------------------------------------------------------ derived views
+    @cached_property
+    def no_fly_map(self):
+        """The zones as a :class:`~ebtas_mav.nofly.NoFlyMap` (detours, corridor, checks), None without zones."""
+        from .nofly import no_fly_map
+
+        return no_fly_map(self.no_fly)
+
     @cached_property
     def point_xy(self) -> np.ndarray:
         """Cruise point positions, shape (K, 2) [m]."""
@@ -226,11 +239,15 @@ class Scenario:
         out["uavs"] = [{"id": u.id, "start": list(u.start), "end": list(u.end), "start_id": u.start_id,
                         "end_id": u.end_id, **({} if u.start_geo is None else {"start_geo": list(u.start_geo)}),
                         **({} if u.end_geo is None else {"end_geo": list(u.end_geo)})} for u in self.uavs]
+        if self.no_fly:
+            out["no_fly"] = [z.to_dict() for z in self.no_fly]
         return out
 
 
 # ---------------------------------------------------------------------- parsing and validation
-_TOP_KEYS = {"name", "description", "c_max", "origin", "params", "vehicle", "cruise_points", "gbs", "uavs"}
+_TOP_KEYS = {"name", "description", "c_max", "origin", "params", "vehicle", "cruise_points", "gbs", "uavs",
+             "no_fly"}
+_NOFLY_KEYS = {"id": True, "polygon": True, "margin_m": False}
 _POINT_KEYS = {"id": True, "east_m": True, "north_m": True, "q_mbit": True, "hover_s": False, "lat": False,
                "lon": False}
 _GBS_KEYS = {"id": True, "east_m": True, "north_m": True, "lat": False, "lon": False}
@@ -397,6 +414,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
             c.fail("c_max", f"{len(uavs)} UAVs x c_max {c_max} = {len(uavs) * c_max} < {len(points)} cruise points")
 
     _check_geodetic(c, origin, points, stations, uavs)
+    zones = _no_fly_zones(c, data.get("no_fly", []), points, uavs)
     xy = np.array([[p.east_m, p.north_m] for p in points])
     if len(points) > 1:
         from scipy.spatial import cKDTree
@@ -409,7 +427,45 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
                                           f"{points[i].id!r}; points must be at least "
                                           f"{MIN_POINT_SEPARATION_M:g} m apart")
     return Scenario(name=name, cruise_points=tuple(points), gbs=tuple(stations), uavs=tuple(uavs), origin=origin,
-                    params=params, c_max_override=c_max, description=description, vehicle=vehicle)
+                    params=params, c_max_override=c_max, description=description, vehicle=vehicle,
+                    no_fly=zones)
+
+
+def _no_fly_zones(c: _Checker, raw_list: Any, points, uavs) -> tuple[NoFlyZone, ...]:
+    """The ``[[no_fly]]`` tables: each a valid simple polygon; no cruise point, start or end inside a zone grown
+    by its margin (GBSs may be: they are on the ground)."""
+    from .nofly import open_ring, polygon_problem
+
+    zones = []
+    for i, raw in enumerate(c.array(raw_list, "no_fly")):
+        w = f"no_fly[{i}]"
+        z = c.table(raw, w, _NOFLY_KEYS)
+        ident = c.ident(z["id"], f"{w}.id")
+        poly = z["polygon"]
+        if not isinstance(poly, list):
+            c.fail(f"{w}.polygon", f"expected [[east_m, north_m], ...], got {poly!r}")
+        verts = open_ring([c.xy(v, f"{w}.polygon[{j}]") for j, v in enumerate(poly)])
+        problem = polygon_problem(verts)
+        if problem:
+            c.fail(f"{w}.polygon", f"zone {ident!r} {problem}")
+        zones.append(NoFlyZone(ident, verts, c.number(z.get("margin_m", DEFAULT_MARGIN_M), f"{w}.margin_m", 0.0)))
+    c.unique((z.id for z in zones), "no_fly")
+    if zones:
+        from .nofly import NoFlyMap
+
+        zmap = NoFlyMap(zones)
+        nodes = [(f"cruise_points[{i}] {p.id!r}", (p.east_m, p.north_m)) for i, p in enumerate(points)]
+        for i, u in enumerate(uavs):
+            nodes += [(f"uavs[{i}].start", u.start), (f"uavs[{i}].end", u.end)]
+        inside = zmap.inside(np.array([xy for _, xy in nodes], dtype=float)) | \
+            zmap.blocked(*(np.array([xy for _, xy in nodes], dtype=float),) * 2)
+        for (where, xy), bad in zip(nodes, inside):
+            if bad:
+                zid = zmap.zone_of(xy)
+                k = next(k for k, zz in enumerate(zones) if zz.id == zid)
+                c.fail(where, f"at {tuple(float(v) for v in xy)} is inside no-fly zone {zid!r} (no_fly[{k}], "
+                              f"margin {zones[k].margin_m:g} m)")
+    return tuple(zones)
 
 
 def _lat_lon_fields(c: _Checker, raw: Mapping, where: str) -> dict[str, float]:

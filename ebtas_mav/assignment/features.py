@@ -73,8 +73,11 @@ def default_half_side(scenario: Scenario) -> float:
     return scenario.params.neighbour_d_factor * scenario.map_side_m / math.sqrt(scenario.n_points)
 
 
-def neighbour_table(xy: np.ndarray, half_side_m: float) -> NeighbourTable:
-    """Build the direction-wise candidate lists of every point within the square ``|dx| <= d, |dy| <= d``."""
+def neighbour_table(xy: np.ndarray, half_side_m: float, no_fly=None) -> NeighbourTable:
+    """Build the direction-wise candidate lists of every point within the square ``|dx| <= d, |dy| <= d``.
+
+    With ``no_fly`` (:class:`~ebtas_mav.nofly.NoFlyMap`), the distance of a pair whose straight line touches a
+    zone is the length of the shortest path around it (the square stays geometric)."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     k = len(xy)
     if not (half_side_m > 0 and math.isfinite(half_side_m)):
@@ -85,6 +88,8 @@ def neighbour_table(xy: np.ndarray, half_side_m: float) -> NeighbourTable:
     j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64)
     delta = xy[j] - xy[i]
     dist = np.hypot(delta[:, 0], delta[:, 1])
+    if no_fly and len(i):
+        dist = no_fly.path_lengths(xy[i], xy[j])
     in_direction = (delta[:, 0] > 0, delta[:, 0] < 0, delta[:, 1] > 0, delta[:, 1] < 0)
 
     def padded(sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -210,7 +215,7 @@ def assignment_features(scenario: Scenario, half_side_m: float | None = None) ->
         return per_scenario[d]
     p = scenario.params
     xy = scenario.point_xy
-    table = neighbour_table(xy, d)
+    table = neighbour_table(xy, d, getattr(scenario, "no_fly_map", None))
     rate, _ = best_gbs_rate(xy, scenario.gbs_xy, p)
     d_all = neighbour_distance(table, np.zeros(len(xy), dtype=np.int64))
     q = scenario.q_bits

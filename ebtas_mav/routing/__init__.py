@@ -29,7 +29,7 @@ class Route:
 
     uav_id: str
     nodes: tuple[str, ...]     #: (uav.start_id, point ids in visit order..., uav.end_id)
-    length_m: float            #: straight-line length of the path [m]
+    length_m: float            #: straight-line length of the path [m] (around no-fly zones where they block)
     weight: float              #: total W of the path [J] (MODEL.md, "Visit order")
 
     @property
@@ -67,7 +67,8 @@ def route_weights(scenario, uav, point_ids: Sequence[str],
             raise ValueError(f"weights has shape {np.shape(weights)} for {len(xy)} route nodes")
         return xy, np.asarray(weights, dtype=float)
     q = np.concatenate([[0.0], scenario.q_bits[idx], [0.0]])
-    return xy, hybrid_weights(xy, q, scenario.gbs_xy, scenario.params, start=0, end=len(xy) - 1)
+    return xy, hybrid_weights(xy, q, scenario.gbs_xy, scenario.params, start=0, end=len(xy) - 1,
+                              no_fly=getattr(scenario, "no_fly_map", None))
 
 
 def order_points(scenario, uav, point_ids: Sequence[str], method: str = "auto",
@@ -85,7 +86,7 @@ def order_points(scenario, uav, point_ids: Sequence[str], method: str = "auto",
     xy, weights = route_weights(scenario, uav, ids, weights)
     order = solve_open_path(weights, 0, len(xy) - 1, method=method)
     names = [uav.start_id] + ids + [uav.end_id]
-    lengths = pairwise_lengths(xy)
+    lengths = pairwise_lengths(xy, getattr(scenario, "no_fly_map", None))
     length = float(sum(lengths[a, b] for a, b in zip(order[:-1], order[1:])))
     return Route(uav_id=uav.id, nodes=tuple(names[i] for i in order), length_m=length,
                  weight=path_cost(weights, order))

@@ -29,6 +29,11 @@ The energy of the leg is ``P(v) T`` (eq. 7) plus transmission ``P_tx * airtime``
 
 The integral is a midpoint rule with sample spacing at most ``params.delta_max_m`` (the trajectory's slot
 length), the sample count rounded up to a power of two so that legs of similar length are evaluated together.
+
+No-fly zones (``no_fly``, a :class:`~ebtas_mav.nofly.NoFlyMap`): a leg whose straight line touches a zone is
+flown along the shortest path around the zones instead (:meth:`~ebtas_mav.nofly.NoFlyMap.detour`): ``L`` is
+that path's length and ``rbar`` the mean along it (midpoints at equal arc length).  Without zones nothing
+changes, bit for bit.
 """
 from __future__ import annotations
 
@@ -188,7 +193,7 @@ def _least_energy_split(q_bits: np.ndarray, time_s: np.ndarray, rate: np.ndarray
 
 
 def _integrate(a: np.ndarray, b: np.ndarray, q: np.ndarray, gbs_xy: np.ndarray, params: SystemParams,
-               spacing_m: float, split: bool) -> dict[str, np.ndarray]:
+               spacing_m: float, split: bool, no_fly=None) -> dict[str, np.ndarray]:
     """The shared integration over flat arrays of legs (P,): ``rbar``, time and (optionally) the energy split.
 
     The rate samples of a line do not depend on its direction (the midpoints of ``a -> b`` are those of
@@ -214,7 +219,40 @@ def _integrate(a: np.ndarray, b: np.ndarray, q: np.ndarray, gbs_xy: np.ndarray, 
             _integrate_legs(q, legs, rate[slot], capped[slot], length, v_ref, params, split, out)
             line_slot[chunk] = -1
     out["length"] = length
+    if no_fly:
+        _integrate_detours(a, b, q, gbs_xy, params, spacing_m, split, no_fly, v_ref, out)
     return out
+
+
+def _integrate_detours(a: np.ndarray, b: np.ndarray, q: np.ndarray, gbs_xy: np.ndarray, params: SystemParams,
+                       spacing_m: float, split: bool, no_fly, v_ref: float, out: dict[str, np.ndarray]) -> None:
+    """Redo the legs whose straight line touches a no-fly zone along their detour (module docstring)."""
+    blocked = np.flatnonzero(no_fly.blocked(a, b))
+    if len(blocked) == 0:
+        return
+    length = out["length"].copy()
+    samples: dict[int, np.ndarray] = {}
+    for k in blocked:
+        path = no_fly.detour(a[k], b[k])
+        pieces = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        total = float(pieces.sum())
+        length[k] = total
+        n = int(samples_for_length(np.array(total), spacing_m))
+        s = (np.arange(n) + 0.5) / n * total
+        cum = np.concatenate([[0.0], np.cumsum(pieces)])
+        samples[k] = np.column_stack([np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1])])
+    by_n: dict[int, list[int]] = {}
+    for k, pts in samples.items():
+        by_n.setdefault(len(pts), []).append(k)
+    for n, legs in by_n.items():
+        pts = np.stack([samples[k] for k in legs])                               # (P, n, 2)
+        if _rate_falls_with_distance(params):
+            rate = rate_from_geometry(nearest_gbs_distance(pts, gbs_xy), params)
+        else:
+            rate = best_gbs_rate(pts, gbs_xy, params)[0]
+        capped = np.minimum(rate, params.gbs_bits_per_s_max)
+        _integrate_legs(q, np.array(legs), rate, capped, length, v_ref, params, split, out)
+    out["length"] = length
 
 
 def _undirected_lines(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -248,8 +286,10 @@ def _integrate_legs(q: np.ndarray, idx: np.ndarray, rate: np.ndarray, capped: np
 
 
 def mean_processing_rate(a_xy: np.ndarray, b_xy: np.ndarray, gbs_xy: np.ndarray,
-                         params: SystemParams = DEFAULT_PARAMS, spacing_m: float | None = None) -> np.ndarray:
-    """``rbar``: mean of ``r_U + min(R_best, r_G)`` along each straight line a -> b [bit/s] (module docstring).
+                         params: SystemParams = DEFAULT_PARAMS, spacing_m: float | None = None,
+                         no_fly=None) -> np.ndarray:
+    """``rbar``: mean of ``r_U + min(R_best, r_G)`` along each straight line a -> b [bit/s] (module docstring),
+    along the detour where the line touches a zone of ``no_fly``.
 
     ``a_xy``, ``b_xy`` broadcast to shape ``(..., 2)``; the result has shape ``(...)``.
     """
@@ -257,13 +297,15 @@ def mean_processing_rate(a_xy: np.ndarray, b_xy: np.ndarray, gbs_xy: np.ndarray,
     shape = a.shape[:-1]
     res = _integrate(a.reshape(-1, 2), b.reshape(-1, 2), np.zeros(int(np.prod(shape, dtype=int))),
                      np.asarray(gbs_xy, dtype=float).reshape(-1, 2), params,
-                     spacing_m or params.delta_max_m, split=False)
+                     spacing_m or params.delta_max_m, split=False, no_fly=no_fly)
     return res["rbar"].reshape(shape)
 
 
 def estimate_straight_legs(a_xy: np.ndarray, b_xy: np.ndarray, q_bits: np.ndarray, gbs_xy: np.ndarray,
-                           params: SystemParams = DEFAULT_PARAMS, spacing_m: float | None = None) -> StraightLegs:
-    """Straight legs flown at the fastest constant speed ``<= min(V_mr, V_max)`` that processes ``Q``.
+                           params: SystemParams = DEFAULT_PARAMS, spacing_m: float | None = None,
+                           no_fly=None) -> StraightLegs:
+    """Straight legs flown at the fastest constant speed ``<= min(V_mr, V_max)`` that processes ``Q`` (around the
+    zones of ``no_fly`` where the straight line touches one: ``length_m`` is then the detour's).
 
     Vectorised: ``a_xy`` and ``b_xy`` of shape ``(..., 2)`` and ``q_bits`` of shape ``(...)`` broadcast together.
     ``T = max(L / v_ref, Q / rbar)``; energy ``P(L/T) T`` (eq. 7) ``+ P_tx airtime + kappa C^3 I^3 / T^2``
@@ -279,7 +321,7 @@ def estimate_straight_legs(a_xy: np.ndarray, b_xy: np.ndarray, q_bits: np.ndarra
     if np.any(q < 0) or not np.all(np.isfinite(q)):
         raise ValueError(f"q_bits must be finite and >= 0, got min {q.min() if q.size else 0!r}")
     res = _integrate(a, b, q, np.asarray(gbs_xy, dtype=float).reshape(-1, 2), params,
-                     spacing_m or params.delta_max_m, split=True)
+                     spacing_m or params.delta_max_m, split=True, no_fly=no_fly)
     length, time = res["length"], res["time"]
     v_ref = reference_speed(params)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -300,7 +342,7 @@ def estimate_straight_legs(a_xy: np.ndarray, b_xy: np.ndarray, q_bits: np.ndarra
 
 
 def straight_leg_estimate(a_xy: np.ndarray, b_xy: np.ndarray, q_bits: float | np.ndarray, gbs_xy: np.ndarray,
-                          params: SystemParams = DEFAULT_PARAMS) -> LegEstimate:
+                          params: SystemParams = DEFAULT_PARAMS, no_fly=None) -> LegEstimate:
     """Fast proxy of an optimised leg for the planner: ``(energy_j, time_s, speed_mps, feasible)``.
 
     Fly the straight line at the fastest constant speed ``<= min(V_mr, V_max)`` at which the leg's ``Q`` is
@@ -308,7 +350,7 @@ def straight_leg_estimate(a_xy: np.ndarray, b_xy: np.ndarray, q_bits: float | np
     ``P(v) L / v`` + transmission + on-board computing (MODEL.md, eqs. 3, 5, 7).  Scalars in, scalars out;
     arrays broadcast (see :func:`estimate_straight_legs` for the full breakdown).
     """
-    legs = estimate_straight_legs(a_xy, b_xy, q_bits, gbs_xy, params)
+    legs = estimate_straight_legs(a_xy, b_xy, q_bits, gbs_xy, params, no_fly=no_fly)
     if legs.time_s.ndim == 0:
         return LegEstimate(float(legs.energy_j), float(legs.time_s), float(legs.speed_mps), bool(legs.feasible))
     return LegEstimate(legs.energy_j, legs.time_s, legs.speed_mps, legs.feasible)

@@ -24,19 +24,24 @@ from ..physics.propulsion import propulsion_power, reference_speed
 from .estimate import mean_processing_rate
 
 
-def pairwise_lengths(node_xy: np.ndarray) -> np.ndarray:
-    """Straight-line distance between every pair of nodes, shape (n, n) [m]."""
+def pairwise_lengths(node_xy: np.ndarray, no_fly=None) -> np.ndarray:
+    """Straight-line distance between every pair of nodes, shape (n, n) [m]; with ``no_fly``, the length of the
+    shortest path around the zones where the line touches one."""
     xy = np.asarray(node_xy, dtype=float).reshape(-1, 2)
+    if no_fly:
+        return no_fly.path_lengths(xy[:, None, :], xy[None, :, :])
     return np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
 
 
 def hybrid_weights(node_xy: np.ndarray, q_bits: np.ndarray, gbs_xy: np.ndarray,
                    params: SystemParams = DEFAULT_PARAMS, start: int | None = 0,
-                   end: int | None = -1) -> np.ndarray:
+                   end: int | None = -1, no_fly=None) -> np.ndarray:
     """The matrix ``W`` (n, n) [J] over all ordered pairs of ``node_xy`` (n, 2), vectorised.
 
     ``q_bits[i]`` is the data captured at node ``i`` (0 for the start and the end).  Column ``start`` and row
     ``end`` are set to ``inf`` (no edge into the start, none out of the end); pass ``None`` to keep them.
+    With ``no_fly`` (:class:`~ebtas_mav.nofly.NoFlyMap`), a pair whose line touches a zone is flown around it
+    (its length and ``rbar`` are the detour's, :mod:`ebtas_mav.routing.estimate`).
     """
     xy = np.asarray(node_xy, dtype=float).reshape(-1, 2)
     q = np.asarray(q_bits, dtype=float).reshape(-1)
@@ -46,8 +51,8 @@ def hybrid_weights(node_xy: np.ndarray, q_bits: np.ndarray, gbs_xy: np.ndarray,
     if np.any(q < 0) or not np.all(np.isfinite(q)):
         raise ValueError("q_bits must be finite and >= 0")
     v_ref = reference_speed(params)
-    rbar = mean_processing_rate(xy[:, None, :], xy[None, :, :], gbs_xy, params)
-    length = pairwise_lengths(xy)
+    rbar = mean_processing_rate(xy[:, None, :], xy[None, :, :], gbs_xy, params, no_fly=no_fly)
+    length = pairwise_lengths(xy, no_fly)
     with np.errstate(divide="ignore", invalid="ignore"):
         data_time = np.where(q[:, None] > 0, q[:, None] / rbar, 0.0)
     return weights_from_leg_times(np.maximum(length / v_ref, data_time), params, start, end)

@@ -3,7 +3,9 @@
 A leg from ``start`` to ``end`` becomes ``n`` slots: waypoints ``q[0..n]`` with both ends fixed and slot
 durations ``delta[n]``, each slot no longer than ``Delta_max``.  The slot count grows with the leg's length and,
 when the straight flight cannot process the leg's data, with the detour it may need.  The initial path is the
-straight line at the reference speed ``min(V_mr, V_max)``.
+straight line at the reference speed ``min(V_mr, V_max)`` — or, when the straight line touches a no-fly zone,
+the shortest path around the zones (:meth:`ebtas_mav.nofly.NoFlyMap.detour`) with a waypoint at each of its
+corners and its pieces cut into slots of about equal length (:func:`polyline_path`).
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ class Discretisation:
     waypoints: np.ndarray         #: (n+1, 2) initial path
     durations: np.ndarray         #: (n,) initial durations [s]
     speed_mps: float
+    detour: np.ndarray | None = None  #: (k, 2) the path around no-fly zones the start follows, if any
 
     @property
     def length_m(self) -> float:
@@ -85,6 +88,28 @@ def slot_count(path_budget_m: float, straight_m: float, delta_max_m: float, opti
     return int(max(n, math.ceil(straight_m / delta_max_m - 1e-9), 1))
 
 
+def polyline_slots(pieces_m: np.ndarray, n_slots: int, delta_max_m: float) -> np.ndarray:
+    """Slots per piece of a polyline: at least one and ``ceil(piece / Delta_max)`` each, the rest given one at a
+    time to the piece with the longest slots.  The total is ``max(n_slots, sum of the minimums)``."""
+    pieces = np.asarray(pieces_m, dtype=float)
+    count = np.maximum(1, np.ceil(pieces / delta_max_m - 1e-9)).astype(int)
+    for _ in range(max(0, n_slots - int(count.sum()))):
+        count[int(np.argmax(pieces / count))] += 1
+    return count
+
+
+def polyline_path(polyline: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Waypoints along ``polyline`` (k, 2) with ``counts[i]`` equal slots on piece i; every corner is a waypoint,
+    the ends exact."""
+    parts = [polyline[:1]]
+    for i, c in enumerate(counts):
+        t = np.linspace(0.0, 1.0, int(c) + 1)[1:, None]
+        parts.append((1.0 - t) * polyline[i] + t * polyline[i + 1])
+    path = np.vstack(parts)
+    path[0], path[-1] = polyline[0], polyline[-1]
+    return path
+
+
 def straight_path(start_xy: np.ndarray, end_xy: np.ndarray, n_slots: int) -> np.ndarray:
     """``n_slots + 1`` equally spaced waypoints from ``start`` to ``end`` (ends exact)."""
     t = np.linspace(0.0, 1.0, n_slots + 1)[:, None]
@@ -94,16 +119,20 @@ def straight_path(start_xy: np.ndarray, end_xy: np.ndarray, n_slots: int) -> np.
 
 
 def discretise(start_xy: np.ndarray, end_xy: np.ndarray, q_bits: float, gbs_xy: np.ndarray,
-               params: SystemParams, options: TrajectoryOptions) -> Discretisation:
-    """Slots, GBS subset and the straight-line start of one leg (see the module docstring)."""
+               params: SystemParams, options: TrajectoryOptions, no_fly=None) -> Discretisation:
+    """Slots, GBS subset and the straight-line start of one leg (see the module docstring); around the zones of
+    ``no_fly`` (a :class:`~ebtas_mav.nofly.NoFlyMap`) when the straight line touches one."""
     start_xy = np.asarray(start_xy, dtype=float).reshape(2)
     end_xy = np.asarray(end_xy, dtype=float).reshape(2)
     gbs_xy = np.asarray(gbs_xy, dtype=float).reshape(-1, 2)
     delta_max = options.delta_max_m if options.delta_max_m is not None else params.delta_max_m
     count = options.max_gbs if options.max_gbs is not None else params.gbs_per_slot
+    speed = reference_speed(params)
+    if no_fly and bool(no_fly.blocked(start_xy, end_xy)):
+        return _discretise_detour(start_xy, end_xy, q_bits, gbs_xy, params, options, no_fly, delta_max, count,
+                                  speed)
     indices = nearest_gbs(start_xy, end_xy, gbs_xy, count)
     length = float(np.linalg.norm(end_xy - start_xy))
-    speed = reference_speed(params)
 
     def initial(n: int) -> tuple[np.ndarray, np.ndarray]:
         path = straight_path(start_xy, end_xy, n)
@@ -120,3 +149,36 @@ def discretise(start_xy: np.ndarray, end_xy: np.ndarray, q_bits: float, gbs_xy: 
             path, durations = initial(n)
     return Discretisation(start_xy=start_xy, end_xy=end_xy, n_slots=n, delta_max_m=delta_max,
                           gbs_indices=indices, waypoints=path, durations=durations, speed_mps=speed)
+
+
+def _discretise_detour(start_xy, end_xy, q_bits, gbs_xy, params, options, no_fly, delta_max, count, speed
+                       ) -> Discretisation:
+    """:func:`discretise` for a leg whose straight line touches a no-fly zone: start on the detour."""
+    poly = no_fly.detour(start_xy, end_xy)
+    pieces = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    keep = np.concatenate([[True], pieces > 1e-9])
+    keep[-1] = True
+    poly = poly[keep]
+    pieces = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    length = float(pieces.sum())
+    if len(gbs_xy):
+        dist = np.min([point_segment_distance(gbs_xy, poly[i], poly[i + 1]) for i in range(len(pieces))], axis=0)
+        indices = np.argsort(dist, kind="stable")[:count].astype(int)
+    else:
+        dist, indices = np.zeros(0), np.zeros(0, dtype=int)
+
+    def initial(n: int) -> tuple[int, np.ndarray, np.ndarray]:
+        counts = polyline_slots(pieces, n, delta_max)
+        if counts.sum() > n and options.quantise_slots:   # corners need more slots: next size up the ladder
+            counts = polyline_slots(pieces, next((k for k in SLOT_LADDER if k >= counts.sum()), counts.sum()),
+                                    delta_max)
+        path = polyline_path(poly, counts)
+        return int(counts.sum()), path, np.linalg.norm(np.diff(path, axis=0), axis=1) / speed
+
+    n, path, durations = initial(slot_count(length, length, delta_max, options))
+    if options.detour and q_bits > 0 and len(indices):
+        if straight_line_capacity_bits(path, durations, gbs_xy[indices], params) < q_bits:
+            n, path, durations = initial(slot_count(length + 2.0 * float(dist[indices[0]]), length, delta_max,
+                                                    options))
+    return Discretisation(start_xy=start_xy, end_xy=end_xy, n_slots=n, delta_max_m=delta_max,
+                          gbs_indices=indices, waypoints=path, durations=durations, speed_mps=speed, detour=poly)

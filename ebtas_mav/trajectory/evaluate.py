@@ -11,7 +11,8 @@ path (straight, constant speed between waypoints), sampled ``samples_per_slot`` 
 * causality (eq. 4) is checked at every sample: bits a GBS has processed never exceed the bits it has
   received, both accumulating at the schedule's constant in-slot rates;
 * TDMA ``sum_g phi_g <= delta``, CPU caps ``I/delta <= f_U/C_U`` and ``O/delta <= f_g/C_U``, the speed limit,
-  the slot length ``Delta_max``, the fixed ends, and the latency rule ``processed >= Q``.
+  the slot length ``Delta_max``, the fixed ends, and the latency rule ``processed >= Q``;
+* with ``no_fly`` (a :class:`~ebtas_mav.nofly.NoFlyMap`), that no sample is inside a buffered no-fly zone.
 """
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ class SegmentEvaluation:
 
 def evaluate_segment(seg: SegmentTrajectory, gbs_xy: np.ndarray, params: SystemParams, *,
                      start_xy=None, end_xy=None, delta_max_m: float | None = None, samples_per_slot: int = 16,
-                     rtol: float = 1e-6, q_rtol: float = 1e-4) -> SegmentEvaluation:
+                     rtol: float = 1e-6, q_rtol: float = 1e-4, no_fly=None) -> SegmentEvaluation:
     """Replay ``seg`` on a fine time grid and check every constraint of P3 (module docstring).
 
     ``gbs_xy`` is the scenario's full GBS array (``seg.gbs_indices`` index it).  ``start_xy`` / ``end_xy``, if
@@ -105,6 +106,12 @@ def evaluate_segment(seg: SegmentTrajectory, gbs_xy: np.ndarray, params: SystemP
     fail(d < 0, "negative slot duration")
     fail(speed > p.v_max_mps * (1 + rtol) + 1e-9, f"speed above V_max = {p.v_max_mps} m/s")
     fail(lengths > delta_max * (1 + rtol) + 1e-9, f"slot longer than Delta_max = {delta_max} m")
+    if no_fly:
+        inside = no_fly.inside(pos)                                                   # (n, k+1)
+        if inside.any():
+            k, j = np.argwhere(inside)[0]
+            zone = no_fly.zone_of(pos[k, j])
+            fail(inside.any(axis=1), f"no-fly: path inside zone {zone!r} at {np.round(pos[k, j], 2).tolist()}")
     # ---- TDMA and computing caps
     tol_t = rtol * np.maximum(d, 1e-9)
     fail(phi < -1e-9, "negative airtime")

@@ -27,6 +27,14 @@ on power-cone versions of the path block.  Variables are scaled (length unit ``D
 ``Delta_max / V_ref``, rate unit ``f_g / C_U``, energy unit hover power times the time unit) so that Clarabel
 solves accurately.  The final iterate is cleaned of solver-tolerance violations (:func:`repair_schedule`) and
 its energies are recomputed from the physics.
+
+No-fly zones (``no_fly``, a :class:`~ebtas_mav.nofly.NoFlyMap`): a leg whose straight line touches a zone starts
+on the shortest path around the zones (:func:`~.discretise.discretise`), and in a scenario with zones the path
+block of every leg keeps a convex safe corridor: for each slot and each convex piece of the zones, a half-plane
+through the piece's point nearest the current slot (moved out by ``min(clearance, distance)``) must hold both
+ends of the slot, so the whole slot stays out of the piece (:meth:`~ebtas_mav.nofly.NoFlyMap.separating_halfplanes`).
+The half-planes are re-linearised at each iterate; the current path always satisfies them, so the block stays
+feasible and the objective still never increases.  Without zones the blocks are exactly those above.
 """
 from __future__ import annotations
 
@@ -172,7 +180,8 @@ def _column(vec: cp.Expression, n: int, g: int) -> cp.Expression:
     return cp.reshape(vec, (n, 1), order="C") @ np.ones((1, g))
 
 
-def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with_budget: bool = False) -> _Block:
+def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with_budget: bool = False,
+                corridor: int = 0) -> _Block:
     """One BCD block as a DPP problem over ``n`` slots and ``g`` GBSs.
 
     ``kind == "schedule"`` (block a): the path is fixed (slot lengths are parameters); variables are durations,
@@ -181,7 +190,9 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     bits and slacks.  The durations stay free in (b) because the path's gain — better rates near a GBS — is only
     worth anything if the time it saves can be cut in the same solve; with durations fixed the path block has no
     reason to leave the straight line (measured: it moved < 1 m).  The link bound is the concave surrogate of
-    :mod:`.bounds` with ``pieces`` affine pieces (1 where it is the tangent).
+    :mod:`.bounds` with ``pieces`` affine pieces (1 where it is the tangent).  ``corridor`` > 0 (path block only)
+    adds that many half-planes per slot, ``a_c[k] . q[k] >= b_c[k]`` and ``a_c[k] . q[k+1] >= b_c[k]``
+    (parameters ``cA_c`` (n, 2), ``cB_c`` (n,)): the no-fly corridor.
     """
     d = cp.Variable(n, pos=True, name="delta")
     w = cp.Variable(n, nonneg=True, name="w")             # induced-power slack, w = delta * y
@@ -235,6 +246,11 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         rho = cp.Variable((n, g), nonneg=True, name="rho")
         cons += [rho <= rate_lb[:-1], rho <= rate_lb[1:]]     # the slot's worse end
         L = V["L"] = cp.multiply(phi, rho)
+        for c in range(corridor):                              # no-fly corridor: both slot ends in a half-plane
+            P[f"cA_{c}"] = cp.Parameter((n, 2), name=f"cA_{c}")
+            P[f"cB_{c}"] = cp.Parameter(n, name=f"cB_{c}")
+            cons += [cp.sum(cp.multiply(P[f"cA_{c}"], q[:-1]), axis=1) >= P[f"cB_{c}"],
+                     cp.sum(cp.multiply(P[f"cA_{c}"], q[1:]), axis=1) >= P[f"cB_{c}"]]
     else:  # pragma: no cover
         raise ValueError(kind)
     objective = ((u.blade_time + u.time_weight) * cp.sum(d) + u.blade_speed * cp.sum(t_blade)
@@ -274,17 +290,18 @@ def compiled_blocks() -> dict[tuple, _Block]:
 
 
 def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
-                 with_budget: bool = False, use_dpp: bool = True) -> tuple[_Block, bool]:
+                 with_budget: bool = False, use_dpp: bool = True, corridor: int = 0) -> tuple[_Block, bool]:
     """The block of this shape, built on first use; returns ``(block, newly_built)``.
 
     With ``use_dpp`` cvxpy compiles it once (on the first solve) and later solves only substitute parameter
     values; without, every solve re-canonicalises it (cheaper for large shapes, see ``dpp_max_slots``)."""
-    key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget, use_dpp)
+    corridor = corridor if kind == "path" else 0
+    key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget, use_dpp) + ((corridor,) if corridor else ())
     cache = compiled_blocks()
     block = cache.get(key)
     if block is not None:
         return block, False
-    block = build_block(n, g, units, kind, pieces, with_budget)
+    block = build_block(n, g, units, kind, pieces, with_budget, corridor)
     block.use_dpp = use_dpp
     cache[key] = block
     return block, True
@@ -326,8 +343,10 @@ class _LegSolver:
     """One leg's BCD run (holds the leg's data and units; fetches the cached blocks)."""
 
     def __init__(self, disc: Discretisation, q_bits: float, gbs_xy: np.ndarray, params: SystemParams,
-                 options: TrajectoryOptions, leg: str):
+                 options: TrajectoryOptions, leg: str, no_fly=None):
         self.disc, self.q_bits, self.params, self.options, self.leg = disc, float(q_bits), params, options, leg
+        self.no_fly = no_fly if no_fly else None
+        self.corridor = len(no_fly.convex_parts()) if self.no_fly is not None else 0
         self.n = disc.n_slots
         self.gbs = np.asarray(gbs_xy, dtype=float).reshape(-1, 2)[disc.gbs_indices]
         self.g_real = len(self.gbs)
@@ -351,7 +370,8 @@ class _LegSolver:
     def block(self, kind: str, g: int) -> _Block:
         """The cached block for this leg's shape with ``g`` GBS columns (construction counted as compile)."""
         t0 = time.perf_counter()
-        block, new = cached_block(kind, self.n, g, self.u, self.pieces, self.with_budget, use_dpp=self.use_dpp)
+        block, new = cached_block(kind, self.n, g, self.u, self.pieces, self.with_budget, use_dpp=self.use_dpp,
+                                  corridor=self.corridor if kind == "path" else 0)
         if new:
             self.compile_time += time.perf_counter() - t0
         return block
@@ -417,6 +437,11 @@ class _LegSolver:
         }
         if self.with_budget:
             values["budget"] = self.options.time_budget_s / u.time_s
+        if self.corridor:
+            normal, offset = self.no_fly.separating_halfplanes(it.q)                 # (n, P, 2), (n, P) in m
+            for c in range(self.corridor):
+                values[f"cA_{c}"] = normal[:, c]
+                values[f"cB_{c}"] = (offset[:, c] - normal[:, c] @ self.origin) / u.length_m
         if len(active):
             gbs = self.gbs[active]
             values["phi"] = phis[:, active]
@@ -605,12 +630,15 @@ def _straight_result(disc: Discretisation, q_bits: float, params: SystemParams, 
 
 
 def optimise_segment(start_xy, end_xy, q_bits: float, gbs_xy, params: SystemParams, *, from_id: str = "start",
-                     to_id: str = "end", options: TrajectoryOptions | None = None) -> SegmentTrajectory:
+                     to_id: str = "end", options: TrajectoryOptions | None = None,
+                     no_fly=None) -> SegmentTrajectory:
     """Solve one leg (P3) from ``start_xy`` to ``end_xy`` carrying ``q_bits`` bits (MODEL.md).
 
     ``gbs_xy`` is the scenario's full (M, 2) GBS array; the ``options.max_gbs`` (default
     ``params.gbs_per_slot``) nearest to the leg are used.  A leg with ``q_bits == 0`` is the straight line at
-    ``min(V_mr, V_max)`` without a solve (unless ``options.shortcut_zero_data`` is off).
+    ``min(V_mr, V_max)`` without a solve (unless ``options.shortcut_zero_data`` is off).  ``no_fly`` (a
+    :class:`~ebtas_mav.nofly.NoFlyMap`): the path keeps out of its zones (module docstring); a zero-data leg
+    then follows the shortest path around them.
 
     Raises :class:`~ebtas_mav.errors.SegmentInfeasibleError` naming the leg, Q and the bound if the data cannot
     be processed (only possible with a time budget) or the solver fails on the first block.
@@ -625,13 +653,13 @@ def optimise_segment(start_xy, end_xy, q_bits: float, gbs_xy, params: SystemPara
     if not (np.all(np.isfinite(start)) and np.all(np.isfinite(end))):
         raise SegmentInfeasibleError(f"leg {leg}: non-finite end points {start.tolist()} -> {end.tolist()}")
     t0 = time.perf_counter()
-    disc = discretise(start, end, q_bits, gbs_xy, params, options)
+    disc = discretise(start, end, q_bits, gbs_xy, params, options, no_fly=no_fly)
     g_real = len(disc.gbs_indices)
     budget_ok = options.time_budget_s is None or float(disc.durations.sum()) <= options.time_budget_s
     nothing_to_do = q_bits == 0 and disc.length_m == 0.0         # no flight, no data: zero slots' worth of time
     if q_bits == 0 and (options.shortcut_zero_data or nothing_to_do) and budget_ok:
         return _straight_result(disc, q_bits, params, from_id, to_id, g_real, time.perf_counter() - t0)
-    solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg)
+    solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
     it, stats = solver.solve()
     it = repair_schedule(it, solver.rates(it.q), q_bits, params)
     cols = slice(0, g_real)
