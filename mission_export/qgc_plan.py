@@ -8,10 +8,13 @@ Layout written::
                  "items": [{"type": "SimpleItem", "command": 22, "frame": 3, "autoContinue": true,
                             "doJumpId": 1, "params": [p1, p2, p3, p4, lat, lon, alt]}, ...]},
      "geoFence": {"version": 2, "circles": [], "polygons": [{"inclusion": true, "version": 1,
+                                                               "polygon": [[lat, lon], ...]},
+                                                              {"inclusion": false, "version": 1,
                                                                "polygon": [[lat, lon], ...]}]},
      "rallyPoints": {"version": 2, "points": [[lat, lon, alt_rel], ...]}}
 
-Home (seq 0 of our items) is ``plannedHomePosition``, not an item; item *k* of the file is seq *k*.  Floats are
+The exclusion polygons are the scenario's no-fly zones (:func:`no_fly_fence_polygons`; as
+QGroundControl writes them).  Home (seq 0 of our items) is ``plannedHomePosition``, not an item; item *k* of the file is seq *k*.  Floats are
 written by :mod:`json` (``repr``, exact float64), NaN params as ``null`` (as QGC does), so reading back a file we
 wrote gives identical items.  MAVSDK's ``import_qgroundcontrol_mission`` needs ``geoFence`` and ``rallyPoints``
 to exist (checked), so they are always written.
@@ -39,7 +42,8 @@ VEHICLE_TYPE_QUADROTOR = 2
 @dataclass(frozen=True)
 class PlanDocument:
     """What a ``.plan`` file holds: items (seq 0 = home), the geofence polygons (``[(lat, lon), ...]`` each,
-    inclusion ones) and rally points ``(lat, lon, alt_rel)``, and the mission's header values."""
+    inclusion ones), rally points ``(lat, lon, alt_rel)``, the mission's header values and the exclusion
+    polygons (no-fly zones)."""
 
     items: list[MissionItem]
     fence_polygons: list[list[tuple[float, float]]] = field(default_factory=list)
@@ -47,6 +51,7 @@ class PlanDocument:
     cruise_speed_mps: float | None = None
     hover_speed_mps: float | None = None
     firmware_type: int = FIRMWARE_TYPES["ardupilot"]
+    fence_exclusions: list[list[tuple[float, float]]] = field(default_factory=list)
 
 
 # ------------------------------------------------------------------------------------------------ writing
@@ -76,9 +81,10 @@ def plan_document_dict(doc: PlanDocument) -> dict[str, Any]:
     return {
         "fileType": "Plan", "version": 1, "groundStation": "ebtas-mav", "mission": mission,
         "geoFence": {"version": 2, "circles": [],
-                     "polygons": [{"inclusion": True, "version": 1,
+                     "polygons": [{"inclusion": inclusion, "version": 1,
                                    "polygon": [[float(lat), float(lon)] for lat, lon in poly]}
-                                  for poly in doc.fence_polygons]},
+                                  for inclusion, polys in ((True, doc.fence_polygons), (False, doc.fence_exclusions))
+                                  for poly in polys]},
         "rallyPoints": {"version": 2, "points": [[float(a), float(b), float(c)] for a, b, c in doc.rally_points]},
     }
 
@@ -87,14 +93,16 @@ def write_plan_file(items: Sequence[MissionItem], path: str | Path, *,
                     fence_polygons: Sequence[Sequence[tuple[float, float]]] = (),
                     rally_points: Sequence[tuple[float, float, float]] = (),
                     cruise_speed_mps: float | None = None, hover_speed_mps: float | None = None,
-                    firmware: str = "ardupilot") -> Path:
-    """Write ``items`` (seq 0 = home) as a QGC ``.plan`` file, atomically."""
+                    firmware: str = "ardupilot",
+                    exclusion_polygons: Sequence[Sequence[tuple[float, float]]] = ()) -> Path:
+    """Write ``items`` (seq 0 = home) as a QGC ``.plan`` file, atomically; ``exclusion_polygons`` (``[(lat, lon),
+    ...]`` each, e.g. :func:`no_fly_fence_polygons`) become the geofence's exclusion polygons."""
     if firmware not in FIRMWARE_TYPES:
         raise ValueError(f"unknown firmware {firmware!r} (choose {', '.join(FIRMWARE_TYPES)})")
     if not items or items[0].frame != FRAME_GLOBAL:
         raise ValueError("items[0] must be home (frame 0, AMSL)")
     doc = PlanDocument(list(items), [list(p) for p in fence_polygons], list(rally_points), cruise_speed_mps,
-                       hover_speed_mps, FIRMWARE_TYPES[firmware])
+                       hover_speed_mps, FIRMWARE_TYPES[firmware], [list(p) for p in exclusion_polygons])
     return atomic_write_text(Path(path), json.dumps(plan_document_dict(doc), indent=2) + "\n")
 
 
@@ -199,12 +207,13 @@ def parse_plan_document(text: str, source: str = "<plan>") -> PlanDocument:
             r.fail(raw, f"{where}.autoContinue", f"expected true/false, got {auto!r}")
         items.append(MissionItem(len(items), frame, command, 0, int(auto), *values))
     fence = data["geoFence"]
-    polygons = []
+    polygons, exclusions = [], []
     for k, poly in enumerate(fence.get("polygons", [])):
         pts = r.get(poly, "polygon", f"geoFence.polygons[{k}]", list)
-        if poly.get("inclusion", True) is not True:
-            continue
-        polygons.append([(r.number(poly, p[0], f"geoFence.polygons[{k}].polygon[{j}][0]"),
+        inclusion = poly.get("inclusion", True)
+        if not isinstance(inclusion, bool):
+            r.fail(poly, f"geoFence.polygons[{k}].inclusion", f"expected true/false, got {inclusion!r}")
+        (polygons if inclusion else exclusions).append([(r.number(poly, p[0], f"geoFence.polygons[{k}].polygon[{j}][0]"),
                           r.number(poly, p[1], f"geoFence.polygons[{k}].polygon[{j}][1]"))
                          if isinstance(p, list) and len(p) == 2 else r.fail(poly, f"geoFence.polygons[{k}]",
                                                                             f"bad vertex {p!r}")
@@ -221,7 +230,19 @@ def parse_plan_document(text: str, source: str = "<plan>") -> PlanDocument:
 
     firmware = mission.get("firmwareType", FIRMWARE_TYPES["ardupilot"])
     return PlanDocument(items, polygons, rally, optional_speed("cruiseSpeed"), optional_speed("hoverSpeed"),
-                        int(firmware) if isinstance(firmware, int) else FIRMWARE_TYPES["ardupilot"])
+                        int(firmware) if isinstance(firmware, int) else FIRMWARE_TYPES["ardupilot"], exclusions)
+
+
+def no_fly_fence_polygons(scenario) -> list[list[tuple[float, float]]]:
+    """The scenario's no-fly zones as geofence exclusion polygons ``[(lat, lon), ...]`` (the polygons themselves,
+    without the planning margin: what the vehicle must never enter), converted about the scenario's origin."""
+    from .geodesy import horizontal_to_geodetic
+
+    out = []
+    for zone in getattr(scenario, "no_fly", ()):
+        lat, lon = horizontal_to_geodetic(zone.polygon, scenario.origin)
+        out.append([(float(a), float(b)) for a, b in zip(lat, lon)])
+    return out
 
 
 def read_plan_document(path: str | Path) -> PlanDocument:
