@@ -21,6 +21,20 @@ WAYPOINTS = """QGC WPL 110
 """
 
 
+def arducopter_stored(row):
+    """A row as ArduCopter 4.5.6 returns it (ardupilot-sitl/README.md): DO_CHANGE_SPEED in frame 0, a waypoint's
+    acceptance radius (param 2) 0, NAV_LAND's param 4 1."""
+    row = list(row)
+    command = row[3]
+    if command == 178:
+        row[2] = 0.0
+    if command == 16 and row[0] > 0:
+        row[5] = 0.0
+    if command == 21:
+        row[7] = 1.0
+    return row
+
+
 def rows(path: Path):
     lines = path.read_text().splitlines()
     assert lines[0].strip() == "QGC WPL 110"
@@ -67,7 +81,7 @@ def test_mavproxy_loads_waypoints_and_reads_them_back(tmp_path):
         assert "Sent all 6 waypoints" in out, out
         assert len(v.missions.mission) == 6
         assert v.mode == "GUIDED"
-    want, got = rows(src), rows(back)
+    want, got = [arducopter_stored(w) for w in rows(src)], rows(back)
     assert len(got) == len(want)
     for w, g in zip(want, got):
         assert g[:8] == w[:8] and g[11] == w[11]          # index, current, frame, command, params, autocontinue
