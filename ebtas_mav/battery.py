@@ -1,0 +1,285 @@
+"""Batteries (issue 18): does every UAV of a plan fit its battery, and if not, which points move where.
+
+What a UAV needs is its planned energy ``E_i`` (the plan's ``energy_j``: every leg's flight, transmission,
+computing and hover energy from the start to the end point) plus the take-off climb and the landing, which the
+plan leaves out (it is flat at ``h_uav_m``) but every flight pays (:func:`vertical_energy_j`: 22.2 kJ for the
+default 100 m and the calibration vehicle's climb and descent rates, 6 % of the default 100 Wh battery).  It
+must not exceed the vehicle profile's budget ``battery_wh * 3600 * (1 - reserve_fraction)``
+(:attr:`ebtas_mav.vehicle.VehicleProfile.energy_budget_j`).  The reserve is left for what the plan does not
+model (the autopilot's corners and accelerations, wind); the flight report shows what was left at touchdown.
+
+:func:`check_battery` refuses a plan that does not fit, naming each UAV and the figures.
+:func:`rebalance` moves cruise points away from the UAVs over their budget, one at a time, through the planner's
+public pieces (:class:`~ebtas_mav.planner.LegSolver`, :class:`~ebtas_mav.planner.LegEstimator`,
+:func:`~ebtas_mav.planner.uav_plan`):
+
+1. every move of one point from an over-budget UAV to another UAV with room (``c_max``) is scored with the
+   planner's straight-leg estimate, anchored on the planned figures (planned ``E``/``T`` of the route plus the
+   estimated change), both changed routes re-ordered (P2);
+2. of the moves that lower the fleet's estimated energy over budget (the sum of every UAV's excess), the one
+   that pays the least estimated P0 per joule of excess removed is taken (a move that makes everything fit
+   counts only the excess there was: two cheap moves can beat one dear one);
+3. the two changed routes are planned in full (every new leg optimised) and the loop goes on until every UAV
+   fits; assignments already seen are not revisited, so the loop ends; when no move is left the plan cannot be
+   made to fit and :class:`BatteryError` says by how much.
+
+What it costs (``delta_p0``, ``delta_energy_j``: the rebalanced plan's P0 and total energy minus the original's)
+is reported by :class:`Rebalance`.
+"""
+from __future__ import annotations
+
+from concurrent.futures import Executor
+from dataclasses import dataclass, fields, replace
+from typing import Callable, Sequence
+
+from .errors import EbtasError
+from .plan import FleetPlan, UavPlan, p0_objective
+
+
+class BatteryError(EbtasError):
+    """A plan whose UAV needs more energy than its battery allows (less the reserve); names the UAV and figures."""
+
+    exit_code = 2
+
+
+def vertical_energy_j(scenario) -> float:
+    """Energy of the take-off climb to ``h_uav_m`` and the landing from it [J], as the vehicle profile flies
+    them (ArduCopter: climb at WPNAV_SPEED_UP, descend at WPNAV_SPEED_DN to 10 m and at LAND_SPEED below):
+    eq. 7 at zero horizontal speed plus ``W v_up`` while climbing (the mock's meter), nothing recovered
+    descending.  Acceleration phases are neglected (a second or two at each end)."""
+    from .physics.propulsion import hover_power
+
+    p, v = scenario.params, scenario.vehicle
+    h = float(p.h_uav_m)
+    hover = hover_power(p)
+    low = min(h, LAND_ALT_LOW_M)
+    climb = (hover + p.uav_weight_newtons * v.climb_mps) * h / v.climb_mps
+    descent = hover * ((h - low) / v.descent_mps + low / v.land_mps)
+    return float(climb + descent)
+
+
+#: ArduCopter's LAND_ALT_LOW: below it the landing descends at LAND_SPEED [m].
+LAND_ALT_LOW_M = 10.0
+
+
+@dataclass(frozen=True)
+class BatteryUse:
+    """One UAV's planned energy against its battery."""
+
+    uav_id: str
+    energy_j: float     #: planned E_i [J]
+    vertical_j: float   #: take-off and landing [J]
+    budget_j: float     #: battery less reserve [J]
+    battery_j: float    #: usable battery [J]
+
+    @property
+    def need_j(self) -> float:
+        """What the flight needs: E_i + take-off and landing [J]."""
+        return self.energy_j + self.vertical_j
+
+    @property
+    def fits(self) -> bool:
+        return self.need_j <= self.budget_j * (1 + 1e-12)
+
+    @property
+    def excess_j(self) -> float:
+        return max(0.0, self.need_j - self.budget_j)
+
+    @property
+    def fraction(self) -> float:
+        """Share of the usable battery the flight needs."""
+        return self.need_j / self.battery_j
+
+    def describe(self) -> str:
+        return (f"UAV {self.uav_id} needs {self.need_j / 1e3:.1f} kJ (planned E_i {self.energy_j / 1e3:.1f} kJ + "
+                f"take-off and landing {self.vertical_j / 1e3:.1f} kJ), {self.excess_j / 1e3:.1f} kJ "
+                f"({100 * self.excess_j / self.budget_j:.1f} %) more than its battery allows "
+                f"({self.budget_j / 1e3:.1f} kJ: {self.battery_j / 3600:g} Wh less the "
+                f"{100 * (1 - self.budget_j / self.battery_j):g} % reserve)")
+
+
+def battery_use(plan: FleetPlan) -> list[BatteryUse]:
+    """Every UAV's planned energy against the scenario's vehicle battery."""
+    vehicle = plan.scenario.vehicle
+    vertical = vertical_energy_j(plan.scenario)
+    return [BatteryUse(u.id, float(u.energy_j), vertical, vehicle.energy_budget_j, vehicle.battery_j)
+            for u in plan.uavs]
+
+
+def over_budget(plan: FleetPlan) -> list[BatteryUse]:
+    """The UAVs of ``plan`` that need more than their battery allows, most over first."""
+    return sorted((b for b in battery_use(plan) if not b.fits), key=lambda b: -b.excess_j)
+
+
+def check_battery(plan: FleetPlan, hint: str = "plan with --rebalance to move points to other UAVs, or raise "
+                                              "--battery-wh") -> None:
+    """Raise :class:`BatteryError` (one line: each UAV over budget with its figures) unless every UAV fits."""
+    over = over_budget(plan)
+    if over:
+        raise BatteryError("battery: " + "; ".join(b.describe() for b in over) + (f"; {hint}" if hint else ""))
+
+
+def battery_summary(plan: FleetPlan) -> str:
+    """One line: each UAV's planned energy as a share of its battery, and the budget."""
+    uses = battery_use(plan)
+    if not uses:
+        return "battery: no UAVs"
+    b = uses[0]
+    return (f"battery {b.battery_j / 3600:g} Wh ({b.battery_j / 1e3:.1f} kJ), budget {b.budget_j / 1e3:.1f} kJ per "
+            f"UAV; needs (E_i + {b.vertical_j / 1e3:.1f} kJ take-off and landing): "
+            + ", ".join(f"{u.uav_id} {u.need_j / 1e3:.1f} kJ ({100 * u.fraction:.0f} %)" + ("" if u.fits else " OVER")
+                        for u in uses))
+
+
+@dataclass(frozen=True)
+class Move:
+    point_id: str
+    from_uav: str
+    to_uav: str
+
+    def __str__(self) -> str:
+        return f"{self.point_id} {self.from_uav}->{self.to_uav}"
+
+
+@dataclass(frozen=True)
+class Rebalance:
+    """A rebalanced plan and what it cost against the original."""
+
+    plan: FleetPlan
+    original: FleetPlan
+    moves: tuple[Move, ...] = ()
+    legs_solved: int = 0
+
+    @property
+    def delta_p0(self) -> float:
+        return float(self.plan.objective - self.original.objective)
+
+    @property
+    def delta_energy_j(self) -> float:
+        return float(self.plan.total_energy_j - self.original.total_energy_j)
+
+    def describe(self) -> str:
+        if not self.moves:
+            return "rebalance: every UAV already fits its battery; nothing moved"
+        p0 = self.original.objective
+        e0 = self.original.total_energy_j
+        return (f"rebalance: moved {len(self.moves)} point(s) ({', '.join(map(str, self.moves))}); cost "
+                f"dP0 {self.delta_p0:+.1f} J ({100 * self.delta_p0 / p0:+.2f} %), dE {self.delta_energy_j:+.1f} J "
+                f"({100 * self.delta_energy_j / e0:+.2f} %); " + battery_summary(self.plan))
+
+    def to_dict(self) -> dict:
+        return {"moves": [{"point": m.point_id, "from": m.from_uav, "to": m.to_uav} for m in self.moves],
+                "delta_p0": self.delta_p0, "delta_energy_j": self.delta_energy_j,
+                "original_p0": self.original.objective, "original_total_energy_j": self.original.total_energy_j,
+                "original_routes": {u.id: list(u.route) for u in self.original.uavs}}
+
+
+def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | None = None,
+              trajectory_options=None, progress: Callable[[str, int, int], None] | None = None,
+              max_moves: int | None = None) -> Rebalance:
+    """Move cruise points from the UAVs over their battery budget to others until every UAV fits (module
+    docstring); the legs of changed routes are optimised in full with the plan's data margin.  Raises
+    :class:`BatteryError` when no sequence of single-point moves makes every UAV fit."""
+    from .planner import LegEstimator, LegSolver, default_executor, uav_plan
+
+    if not over_budget(plan):
+        return Rebalance(plan, plan)
+    scenario = plan.scenario
+    params = scenario.params
+    budget = scenario.vehicle.energy_budget_j - vertical_energy_j(scenario)  # what E_i may be
+    margin = float(plan.info.get("data_margin", 0.0)) if isinstance(plan.info, dict) else 0.0
+    own = executor is None
+    if own:
+        executor = default_executor(workers)
+    try:
+        legs = LegSolver(scenario, executor, trajectory_options, progress, margin)
+        est = LegEstimator(scenario, None)
+        plans: dict[str, UavPlan] = {u.id: u for u in plan.uavs}
+        order = [u.id for u in plan.uavs]
+        uavs = {u.id: scenario.uav(u.id) for u in scenario.uavs}
+        seen = {_key(plans)}
+        moves: list[Move] = []
+        limit = max_moves if max_moves is not None else scenario.n_points * max(1, scenario.n_uavs)
+        while True:
+            over = [uid for uid in order if plans[uid].energy_j > budget * (1 + 1e-12)]
+            if not over:
+                break
+            if len(moves) >= limit:
+                raise _cannot_fit(plans, budget, moves, "move limit reached")
+            best = None
+            for src in over:
+                src_pts = list(plans[src].points)
+                if len(src_pts) <= 1:
+                    continue  # a UAV keeps at least one point (as the planner's moves do)
+                # anchored estimates: planned figures plus the estimated change of a route
+                base = {uid: est.route(uavs[uid], plans[uid].route) for uid in order}
+                excess_now = sum(max(0.0, plans[uid].energy_j - budget) for uid in order)
+                p0_now = p0_objective([plans[u].time_s for u in order], [plans[u].energy_j for u in order], params)
+                for p in src_pts:
+                    new_src = est.order(uavs[src], [q for q in src_pts if q != p])
+                    e_src, t_src = _anchored(est, uavs[src], new_src, plans[src], base[src])
+                    for dst in order:
+                        if dst == src or len(plans[dst].points) >= scenario.c_max:
+                            continue
+                        new_dst = est.order(uavs[dst], list(plans[dst].points) + [p])
+                        routes = {uid: plans[uid].route for uid in order}
+                        routes[src], routes[dst] = new_src, new_dst
+                        key = tuple(sorted((uid, tuple(sorted(r[1:-1]))) for uid, r in routes.items()))
+                        if key in seen:
+                            continue
+                        e_dst, t_dst = _anchored(est, uavs[dst], new_dst, plans[dst], base[dst])
+                        energies = {uid: plans[uid].energy_j for uid in order}
+                        times = {uid: plans[uid].time_s for uid in order}
+                        energies[src], times[src] = e_src, t_src
+                        energies[dst], times[dst] = e_dst, t_dst
+                        excess = sum(max(0.0, e - budget) for e in energies.values())
+                        removed = excess_now - excess
+                        if removed <= 0:
+                            continue  # a move must bring the fleet closer to fitting
+                        p0 = p0_objective([times[u] for u in order], [energies[u] for u in order], params)
+                        score = (p0 - p0_now) / removed  # P0 paid per joule of excess removed
+                        if best is None or score < best[0]:
+                            best = (score, Move(p, src, dst), routes, key)
+            if best is None:
+                raise _cannot_fit(plans, budget, moves, "no single-point move is left to try")
+            _, move, routes, key = best
+            seen.add(key)
+            changed = [move.from_uav, move.to_uav]
+            legs.solve(legs.task(uavs[uid], a, b) for uid in changed
+                       for a, b in zip(routes[uid][:-1], routes[uid][1:]))
+            for uid in changed:
+                plans[uid] = uav_plan(scenario, uavs[uid], routes[uid], legs)
+            moves.append(move)
+    finally:
+        if own and executor is not None:
+            executor.shutdown()
+    new_uavs = tuple(plans[uid] for uid in order)
+    objective = p0_objective([u.time_s for u in new_uavs], [u.energy_j for u in new_uavs], params)
+    # figures derived from the old routes (the flyable figures of mission_export.flyable) no longer hold
+    stale = {"flyable": None} if "flyable" in {f.name for f in fields(FleetPlan)} else {}
+    result = Rebalance(replace(plan, uavs=new_uavs, objective=objective, **stale), plan, tuple(moves),
+                       len(legs.cache))
+    info = dict(plan.info) if isinstance(plan.info, dict) else {}
+    info["rebalance"] = result.to_dict()
+    return replace(result, plan=replace(result.plan, info=info))
+
+
+def _key(plans: dict[str, UavPlan]) -> tuple:
+    return tuple(sorted((uid, tuple(sorted(p.points))) for uid, p in plans.items()))
+
+
+def _anchored(est, uav, route: Sequence[str], planned: UavPlan, base: tuple[float, float]) -> tuple[float, float]:
+    """Estimated (E, T) of ``route``: the planned figures of the UAV's current route plus the estimate's change."""
+    e, t = est.route(uav, route)
+    return planned.energy_j + (e - base[0]), planned.time_s + (t - base[1])
+
+
+def _cannot_fit(plans: dict[str, UavPlan], budget: float, moves: Sequence[Move], why: str) -> BatteryError:
+    """``budget``: what E_i may be (the battery budget less take-off and landing)."""
+    over = [(uid, p.energy_j) for uid, p in plans.items() if p.energy_j > budget]
+    total = sum(p.energy_j for p in plans.values())
+    return BatteryError(
+        f"battery: cannot rebalance so that every UAV fits ({why} after {len(moves)} move(s)): "
+        + ", ".join(f"UAV {uid} still plans E_i {e / 1e3:.1f} kJ where {budget / 1e3:.1f} kJ fit" for uid, e in over)
+        + f"; the fleet plans {total / 1e3:.1f} kJ against {len(plans)} x {budget / 1e3:.1f} = "
+          f"{len(plans) * budget / 1e3:.1f} kJ; add a UAV or raise --battery-wh")
