@@ -14,7 +14,7 @@ Power drawn from the battery while airborne (MODEL.md, "Propulsion" and "Computi
 
 Each step integrates with the midpoint rule at the step's mean speeds (exact for constant speed).  Battery
 figures follow: ``energy_consumed`` [hJ], ``current_consumed`` [mAh] at the nominal voltage, ``battery_remaining``
-[%] of the capacity.
+[%] of the capacity — the vehicle profile's ``battery_wh`` (:func:`profile_battery`).
 """
 from __future__ import annotations
 
@@ -61,6 +61,18 @@ class Battery:
     def __post_init__(self) -> None:
         if not self.capacity_j > 0 or not self.nominal_voltage_v > 0:
             raise ValueError(f"battery: capacity_j and nominal_voltage_v must be > 0, got {self!r}")
+
+
+#: VehicleConfig's default battery_capacity_j: a config left at it takes the vehicle profile's battery_wh.
+DEFAULT_CAPACITY_J = 360_000.0
+
+
+def profile_battery(profile, capacity_j: float = DEFAULT_CAPACITY_J, nominal_voltage_v: float = 22.2) -> Battery:
+    """The battery of a mock flying ``profile`` (issue 18): the profile's usable energy (``battery_wh`` x 3600 J),
+    unless the vehicle's config sets a capacity other than the default (``capacity_j``), which wins."""
+    if profile is not None and capacity_j == DEFAULT_CAPACITY_J:
+        capacity_j = float(profile.battery_j)
+    return Battery(capacity_j, nominal_voltage_v)
 
 
 class EnergyMeter:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Callable
 
 from ._mavlink import mavlink
 from .commands import CAPABILITIES
-from .energy import DATA_VALUES, PERIODIC_VALUES
+from .energy import DATA_VALUES, PERIODIC_VALUES, profile_battery
 
 if TYPE_CHECKING:  # pragma: no cover
     from .vehicle import MockVehicle
@@ -31,6 +31,10 @@ class Telemetry:
     def __init__(self, vehicle: "MockVehicle"):
         self.v = vehicle
         cfg = vehicle.config
+        # SYS_STATUS / BATTERY_STATUS report the remaining share of the profile's battery (issue 18): the meter's
+        # capacity follows the vehicle profile (battery_wh) unless the config sets its own
+        vehicle.energy.battery = profile_battery(getattr(vehicle, "initial_profile", None), cfg.battery_capacity_j,
+                                                 cfg.battery_voltage_v)
         fast, status = 1.0 / cfg.telemetry_hz, 1.0 / cfg.status_hz
         self.builders: dict[int, Callable[[], list]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: lambda: [vehicle.heartbeat()],
