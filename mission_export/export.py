@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -218,10 +218,31 @@ def plan_export_options(plan) -> ExportOptions:
     return ExportOptions()
 
 
+def commanded_plan(plan, scales: Mapping[str, Sequence[float]] | None):
+    """The plan with each leg's slot durations divided by its scale (UAV id -> one factor per leg): the speeds
+    the missions command so that the vehicle, which loses time accelerating and turning, flies each leg in its
+    planned time (``mission_export.flyable``; the exporter caps them at V_max)."""
+    if not scales:
+        return plan
+    uavs = []
+    for u in plan.uavs:
+        k = scales.get(u.id)
+        if k is None:
+            uavs.append(u)
+            continue
+        segments = tuple(replace(seg, durations=np.asarray(seg.durations, float) / float(f),
+                                 duration_s=seg.duration_s / float(f)) for seg, f in zip(u.segments, k))
+        uavs.append(replace(u, segments=segments))
+    return replace(plan, uavs=tuple(uavs))
+
+
 def build_missions(plan, options: ExportOptions | None = None) -> dict[str, Mission]:
-    """One :class:`Mission` per UAV of ``plan`` (an :class:`ebtas_mav.plan.FleetPlan`), keyed by UAV id."""
-    options = options or ExportOptions()
-    return {u.id: _mission_for(plan, u, options) for u in plan.uavs}
+    """One :class:`Mission` per UAV of ``plan`` (an :class:`ebtas_mav.plan.FleetPlan`), keyed by UAV id; a plan
+    with flyable figures commands the speeds they were flown with (``flyable['speed_scales']``)."""
+    options = options or plan_export_options(plan)
+    flyable = getattr(plan, "flyable", None) or {}
+    source = commanded_plan(plan, flyable.get("speed_scales"))
+    return {u.id: _mission_for(source, u, options) for u in source.uavs}
 
 
 def mission_file_name(uav_id: str, fmt: str) -> str:

@@ -26,7 +26,7 @@ from ebtas_mav.plan import FleetPlan, p0_objective
 from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.navigation import FlownTrack
 
-from .export import ExportOptions, Mission, build_missions, plan_vehicle
+from .export import ExportOptions, Mission, build_missions, commanded_plan, plan_vehicle
 from .flown import nav_items
 from .geodesy import geodetic_to_horizontal
 from .report import Tolerances, achievable_bits
@@ -35,6 +35,13 @@ from .report import Tolerances, achievable_bits
 NODE_MATCH_M = 0.5
 #: Data the flown track must be able to process, relative to the leg's Q, for the leg to be ``ok``.
 DATA_TOLERANCE = 1e-3
+#: Rounds of the plan <-> model speed iteration, the largest speed-up of a leg's commanded speeds, and when a
+#: leg's flown flight time counts as matched.
+SPEED_ITERATIONS = 1
+#: Slot length of the data LP on a flown leg [s].
+LP_SLOT_S = 0.5
+MAX_SPEED_SCALE = 2.0
+SPEED_MATCH_TOLERANCE = 0.02
 
 
 class _TrackPositions:
@@ -89,7 +96,7 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
         other = seg.energy_j - seg.energy_breakdown_j.get("flight", seg.energy_j) - seg.energy_breakdown_j.get(
             "hover", 0.0)
         flown_energy = energy_at(t1) - energy_at(t0) + other
-        processable = achievable_bits(plan, positions, t0, t1, seg.q_bits) if seg.q_bits > 0 else 0.0
+        processable = achievable_bits(plan, positions, t0, t1, seg.q_bits, slot_s=LP_SLOT_S) if seg.q_bits > 0 else 0.0
         legs.append({"from": seg.from_id, "to": seg.to_id, "duration_s": t1 - t0, "energy_j": flown_energy,
                      "processable_bits": processable, "q_bits": seg.q_bits,
                      "ok": processable >= seg.q_bits * (1 - DATA_TOLERANCE)})
@@ -98,16 +105,45 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
             "flight_s": (max(track.reached.values()) - times[0]) if track.reached else 0.0}
 
 
-def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None) -> FleetPlan:
-    """The plan with ``flyable`` figures (the missions ``options`` exports, flown by the navigation model)."""
-    options = options or ExportOptions()
-    profile = plan_vehicle(plan) or VehicleProfile()
-    missions = build_missions(plan, options)
-    uavs = [flyable_uav(plan, missions[u.id], profile) for u in plan.uavs]
+def _flyable_dict(plan: FleetPlan, uavs: list[dict], profile: VehicleProfile, options: ExportOptions,
+                  iterations: int) -> dict[str, Any]:
     times = [u["time_s"] for u in uavs]
     energies = [u["energy_j"] for u in uavs]
-    flyable = {"model": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)", "vehicle": profile.to_dict(),
-               "waypoints": options.waypoint_kind, "objective": p0_objective(times, energies, plan.params),
-               "total_energy_j": float(sum(energies)), "avg_time_s": float(np.mean(times)), "uavs": uavs,
-               "legs_ok": all(l["ok"] for u in uavs for l in u["legs"])}
-    return replace(plan, flyable=flyable)
+    return {"model": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)", "vehicle": profile.to_dict(),
+            "waypoints": options.waypoint_kind, "objective": p0_objective(times, energies, plan.params),
+            "total_energy_j": float(sum(energies)), "avg_time_s": float(np.mean(times)), "uavs": uavs,
+            "legs_ok": all(l["ok"] for u in uavs for l in u["legs"]), "speed_iterations": iterations}
+
+
+def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterations: int = SPEED_ITERATIONS,
+                   ) -> FleetPlan:
+    """The plan with ``flyable`` figures: the missions ``options`` exports, flown by the navigation model.
+
+    Plan <-> model iteration (``iterations`` rounds): each leg's commanded speeds are raised by the ratio of its
+    flown to its planned flight time (at most ``MAX_SPEED_SCALE``, never above V_max), the missions exported and
+    flown again; the round with the lowest flown P0 whose every leg still processes its data is kept, and
+    ``plan.flyable['speed_scales']`` says what the missions command: ``build_missions`` and ``ebtas export``
+    write those missions for the plan.
+    """
+    options = options or ExportOptions()
+    plan = replace(plan, flyable=None)
+    profile = plan_vehicle(plan) or VehicleProfile()
+    scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
+    best = None
+    for round_ in range(iterations + 1):
+        missions = build_missions(commanded_plan(plan, scales), options)
+        uavs = [flyable_uav(plan, missions[u.id], profile) for u in plan.uavs]
+        flyable = _flyable_dict(plan, uavs, profile, options, round_)
+        flyable["speed_scales"] = {k: v.tolist() for k, v in scales.items()}
+        if best is None or (flyable["legs_ok"] and (not best["legs_ok"] or flyable["objective"] < best["objective"])):
+            best = flyable
+        done = True
+        for u, fu in zip(plan.uavs, uavs):
+            flown = np.array([l["duration_s"] for l in fu["legs"]]) - np.array([s.hover_s for s in u.segments])
+            planned = np.array([s.duration_s for s in u.segments])
+            ratio = np.where(planned > 0, flown / np.where(planned > 0, planned, 1.0), 1.0)
+            done &= bool(np.all(np.abs(ratio - 1.0) <= SPEED_MATCH_TOLERANCE))
+            scales[u.id] = np.clip(scales[u.id] * ratio, 1.0, MAX_SPEED_SCALE)
+        if done or not flyable["legs_ok"]:
+            break
+    return replace(plan, flyable=best)

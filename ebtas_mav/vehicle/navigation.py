@@ -39,6 +39,7 @@ What the recordings show, and how the model reproduces it:
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -119,6 +120,11 @@ def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: fl
     t3 = a_p / jerk
     d3 = v2 * t3 - 0.5 * a_p * t3 * t3 + jerk * t3 ** 3 / 6.0
     return d0 + d1 + d2 + d3
+
+
+def jerk_dt(jerk: float, dt: float) -> float:
+    """The most a speed can grow in one step from the acceleration's own growth (``J dt^2 / 2``)."""
+    return 0.5 * jerk * dt * dt
 
 
 def leg_peak_speed(length_m: float, accel: float, jerk: float) -> float:
@@ -253,6 +259,13 @@ class _Run:
     stop_index: int                    #: index in seqs of the waypoint where the run stops
     geom_xy: np.ndarray                #: the flown path as a dense polyline (splines sampled)
     geom_s: np.ndarray                 #: along-track position of each of its vertices
+
+    def __post_init__(self) -> None:
+        self.caps_s = [c[0] for c in self.caps]     # for bisection
+        self.geom_s_list = self.geom_s.tolist()
+        self.geom_list = self.geom_xy.tolist()
+        self.s_points_list = self.s_points.tolist()
+        self.ups_list = self.ups.tolist()
 
 
 class Navigator:
@@ -568,9 +581,11 @@ class Navigator:
         leg = min(self._leg, len(run.leg_caps) - 1)
         v_cruise = min(self.cruise, run.leg_caps[leg])
         stop_s = run.s_points[run.stop_index + 1]
-        caps = [c for c in run.caps if c[0] > ax.s - 1e-9]
-        s_before = ax.s
         accel = self.accel * (self.fit.spline_accel_factor if run.spline_legs[leg] else 1.0)
+        # the caps ahead within reach of this step and a full stop (sorted by position: a bisection, not a scan)
+        reach = ax.s + (ax.v + abs(ax.a) * dt) * dt + braking_distance(ax.v + abs(ax.a) * dt + jerk_dt(self.jerk, dt),
+                                                                     max(ax.a, 0.0), 0.0, accel, self.jerk) + 1.0
+        caps = run.caps[bisect.bisect_left(run.caps_s, ax.s - 1e-9):bisect.bisect_right(run.caps_s, reach)]
         ax.step(dt, v_cruise, caps, accel, self.jerk, stop_s, self.fit.speed_tau_s)
         # passed waypoints
         while self._next_wp < len(run.seqs) and ax.s >= run.s_points[self._next_wp + 1] - ARRIVE_M:
@@ -585,7 +600,6 @@ class Navigator:
             reached.append(run.seqs[j])
             self._advance_leg(j)
         self._set_position(ax.s, ax.v)
-        del s_before
         return reached
 
     def _advance_leg(self, j: int) -> None:
@@ -625,15 +639,21 @@ class Navigator:
 
     def _set_position(self, s: float, v: float) -> None:
         run = self._run
-        gs, gxy = run.geom_s, run.geom_xy
-        j = int(np.clip(np.searchsorted(gs, s, side="right") - 1, 0, len(gxy) - 2))
+        gs, gxy = run.geom_s_list, run.geom_list
+        j = min(max(bisect.bisect_right(gs, s) - 1, 0), len(gxy) - 2)
         length = gs[j + 1] - gs[j]
         f = 0.0 if length <= 0 else min(1.0, max(0.0, (s - gs[j]) / length))
-        p = gxy[j] + f * (gxy[j + 1] - gxy[j])
-        self.east, self.north = float(p[0]), float(p[1])
-        self.up = float(np.interp(s, run.s_points, run.ups))
-        direction = (gxy[j + 1] - gxy[j]) / length if length > 0 else np.zeros(2)
-        self.v_east, self.v_north = float(v * direction[0]), float(v * direction[1])
+        (x0, y0), (x1, y1) = gxy[j], gxy[j + 1]
+        self.east, self.north = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+        sp = run.s_points_list
+        k = min(max(bisect.bisect_right(sp, s) - 1, 0), len(sp) - 2)
+        span = sp[k + 1] - sp[k]
+        g = 0.0 if span <= 0 else min(1.0, max(0.0, (s - sp[k]) / span))
+        self.up = run.ups_list[k] + g * (run.ups_list[k + 1] - run.ups_list[k])
+        if length > 0:
+            self.v_east, self.v_north = v * (x1 - x0) / length, v * (y1 - y0) / length
+        else:
+            self.v_east = self.v_north = 0.0
 
     def _index_of(self, seq: int) -> int:
         return next(k for k, it in enumerate(self.items) if it.seq == seq)
