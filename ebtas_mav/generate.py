@@ -3,6 +3,11 @@
 A square map of side ``map_m`` with approximately uniform cruise points (a jittered grid), GBSs on a honeycomb
 (hexagonal) lattice of spacing ``gbs_spacing_m`` and every UAV sharing one start and one end point at opposite
 corners of the map.  The paper's presets fix the data volumes to the lists printed in its figure captions.
+
+The paper does not publish its GBS positions.  :data:`LAYOUTS` names the honeycomb spacings: ``paper`` (the
+presets' default) was chosen by one calibration target — the shortest-distance baseline's total energy on
+``paper-2uav-fig7`` nearest the paper's Table I (184.3 kJ), see ``benchmarks/layout_calibration.py`` and
+``docs/DECISIONS.md`` — and ``dense`` is the earlier 500 m lattice, in which the data rarely binds.
 """
 from __future__ import annotations
 
@@ -23,6 +28,32 @@ Q_FIG10 = (100, 212, 496, 459, 356, 352, 311, 212, 200, 500, 97, 347, 156, 452, 
 #: Fig. 11 caption: 4 UAVs, 40 cruise points [Mbit].
 Q_FIG11 = (167, 109, 124, 140, 234, 154, 139, 351, 309, 119, 468, 377, 278, 409, 115, 135, 439, 192, 353, 474,
            394, 287, 112, 252, 414, 290, 374, 206, 423, 318, 363, 380, 209, 489, 171, 85, 223, 447, 76, 81)
+
+#: The paper's Tables I (2 UAVs, Fig. 7 Q list) and II (4 UAVs, Fig. 11 Q list): per-UAV completion time [s]
+#: and energy [J], average time and total energy, per strategy.
+PAPER_TABLE_I = {
+    "region": {"time_s": (678.3, 708.8), "energy_j": (97134.5, 100563.1), "avg_time_s": 693.6,
+               "total_energy_j": 197697.6},
+    "shortest": {"time_s": (729.9, 595.7), "energy_j": (99439.1, 84851.1), "avg_time_s": 662.8,
+                 "total_energy_j": 184290.2},
+    "ebtas": {"time_s": (624.4, 621.9), "energy_j": (85641.5, 87238.7), "avg_time_s": 623.2,
+              "total_energy_j": 172880.2},
+}
+PAPER_TABLE_II = {
+    "region": {"time_s": (991.0, 837.9, 889.8, 786.3), "energy_j": (140438.0, 118521.5, 125175.2, 116515.3),
+               "avg_time_s": 876.2, "total_energy_j": 500650.0},
+    "shortest": {"time_s": (790.6, 816.4, 809.2, 870.8), "energy_j": (110513.4, 113701.8, 113918.1, 120501.4),
+                 "avg_time_s": 821.8, "total_energy_j": 458634.7},
+    "ebtas": {"time_s": (789.8, 737.1, 800.2, 766.8), "energy_j": (109038.4, 101479.6, 110688.7, 105876.3),
+              "avg_time_s": 773.5, "total_energy_j": 427083.0},
+}
+#: The paper's table for each preset that has one.
+PAPER_TABLES = {"paper-2uav-fig7": PAPER_TABLE_I, "paper-4uav-fig11": PAPER_TABLE_II}
+
+#: Named GBS layouts: honeycomb spacing [m] on the generator's map.  ``paper`` is calibrated (module docstring);
+#: ``dense`` is the 500 m lattice the presets had before (every cruise point within ~290 m of a GBS).
+LAYOUTS = {"paper": 1200.0, "dense": 500.0}
+DEFAULT_LAYOUT = "paper"
 
 #: Default geodetic origin (the PX4/ArduPilot SITL default field near Zurich), ground altitude AMSL.
 DEFAULT_ORIGIN = Origin(lat=47.397742, lon=8.545594, alt_m=488.0)
@@ -107,21 +138,35 @@ def make_scenario(name: str, q_mbit: np.ndarray | list[float], uavs: int, seed: 
                     params=params or SystemParams(), description=description)
 
 
-def preset_scenario(preset: str, map_m: float = 2000.0, gbs_spacing_m: float = 500.0,
-                    seed: int | None = None) -> Scenario:
-    """One of the paper's scenarios (see :data:`PRESETS`)."""
+def layout_spacing(layout: str | None = None, gbs_spacing_m: float | None = None) -> float:
+    """The honeycomb spacing of a named layout (:data:`LAYOUTS`; default :data:`DEFAULT_LAYOUT`), unless an
+    explicit ``gbs_spacing_m`` overrides it."""
+    if gbs_spacing_m is not None:
+        return float(gbs_spacing_m)
+    name = DEFAULT_LAYOUT if layout is None else layout
+    if name not in LAYOUTS:
+        raise ScenarioError(f"unknown GBS layout {name!r}; choose one of {', '.join(LAYOUTS)}")
+    return LAYOUTS[name]
+
+
+def preset_scenario(preset: str, map_m: float = 2000.0, gbs_spacing_m: float | None = None,
+                    seed: int | None = None, layout: str | None = None) -> Scenario:
+    """One of the paper's scenarios (see :data:`PRESETS`), GBSs in the named ``layout`` (default ``paper``) or
+    on a honeycomb of ``gbs_spacing_m``."""
     if preset not in PRESETS:
         raise ScenarioError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)} or random")
     spec = PRESETS[preset]
     return make_scenario(preset, spec.q_mbit, spec.uavs, spec.seed if seed is None else seed, map_m,
-                         gbs_spacing_m, description=spec.caption)
+                         layout_spacing(layout, gbs_spacing_m), description=spec.caption)
 
 
 def random_scenario(points: int, uavs: int, seed: int, q_mbit: float | None = None,
                     q_range: tuple[float, float] = (50.0, 500.0), map_m: float = 2000.0,
-                    gbs_spacing_m: float = 500.0) -> Scenario:
+                    gbs_spacing_m: float = LAYOUTS["dense"]) -> Scenario:
     """A paper-like random scenario: uniform Q in ``q_range`` (the paper's lists span about 50-550 Mbit) or a
-    constant ``q_mbit``."""
+    constant ``q_mbit``.  The library default stays the ``dense`` 500 m honeycomb (existing sweeps and tests
+    keep their scenarios); ``ebtas scenario new --preset random`` draws the ``paper`` layout unless told
+    ``--layout dense``, and ``layout_spacing("paper")`` gives its spacing."""
     rng = np.random.default_rng([seed, 1])
     if q_mbit is not None:
         q = np.full(points, float(q_mbit))
@@ -134,8 +179,13 @@ def random_scenario(points: int, uavs: int, seed: int, q_mbit: float | None = No
                          description=f"random paper-like scenario: {points} points, {uavs} UAVs, seed {seed}")
 
 
-def provenance(command: str) -> str:
+def provenance(command: str, gbs_spacing_m: float | None = None) -> str:
     """The comment header written into generated scenario files."""
+    lattice = "a honeycomb lattice" if gbs_spacing_m is None else f"a honeycomb lattice of {gbs_spacing_m:g} m"
+    named = [n for n, s in LAYOUTS.items() if gbs_spacing_m is not None and s == gbs_spacing_m]
+    if named:
+        lattice += f" (layout '{named[0]}')"
     return (f"Generated by: {command}\n"
-            "Map: square with a jittered-grid of cruise points, GBSs on a honeycomb lattice, shared start and end\n"
-            "at opposite corners (ebtas_mav.generate). Edit freely; `ebtas scenario info` validates it.")
+            f"Map: square with a jittered grid of cruise points, GBSs on {lattice},\n"
+            "shared start and end at opposite corners (ebtas_mav.generate). Edit freely; `ebtas scenario info`\n"
+            "validates it.")

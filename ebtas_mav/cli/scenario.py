@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Create, inspect and draw scenario files (TOML or JSON).")
     ss = p.add_subparsers(dest="scenario_command", metavar="SUBCOMMAND", required=True)
 
-    from ..generate import PRESETS
+    from ..generate import DEFAULT_LAYOUT, LAYOUTS, PRESETS
     from ..sites import DEFAULT_MAX_DISTANCE_M, DEFAULT_MERGE_M, DEFAULT_RADIOS
 
     new = ss.add_parser("new", help="write a paper preset or a random paper-like scenario",
@@ -30,7 +30,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--q-range", type=_q_range, default=(50.0, 500.0),
                    help="uniform data volume range LO,HI [Mbit] (random only; default 50,500)")
     new.add_argument("--map-m", type=float, default=2000.0, help="side of the square map [m] (default 2000)")
-    new.add_argument("--gbs-spacing-m", type=float, default=500.0, help="honeycomb spacing [m] (default 500)")
+    new.add_argument("--layout", choices=list(LAYOUTS), default=None,
+                     help="GBS layout: " + ", ".join(f"{n} (honeycomb {s:g} m)" for n, s in LAYOUTS.items())
+                          + f"; default {DEFAULT_LAYOUT}, calibrated to the paper's Table I (docs/DECISIONS.md)")
+    new.add_argument("--gbs-spacing-m", type=float, default=None,
+                     help="honeycomb spacing [m]; overrides --layout")
     new.add_argument("--seed", type=int, default=None, help="layout seed (default: the preset's own, or 0)")
     new.add_argument("-o", "--output", required=True, type=Path, help="file to write (.toml or .json)")
     new.set_defaults(func=cmd_new)
@@ -86,22 +90,25 @@ def _q_range(text: str) -> tuple[float, float]:
 
 
 def cmd_new(args: argparse.Namespace) -> int:
-    from ..generate import preset_scenario, provenance, random_scenario
+    from ..generate import layout_spacing, preset_scenario, provenance, random_scenario
     from ..scenario import save_scenario
 
     if args.output.suffix.lower() not in (".toml", ".json"):
         raise ScenarioError(f"{args.output}: the output must end in .toml or .json")
+    if args.layout is not None and args.gbs_spacing_m is not None:
+        raise ScenarioError("--layout and --gbs-spacing-m exclude each other (a layout is a spacing)")
+    spacing = layout_spacing(args.layout, args.gbs_spacing_m)
     if args.preset == "random":
         if args.points < 1:
             raise ScenarioError(f"--points must be >= 1, got {args.points}")
         if args.uavs < 1 or args.uavs > args.points:
             raise ScenarioError(f"--uavs must be within 1..{args.points} (the points), got {args.uavs}")
         scenario = random_scenario(args.points, args.uavs, 0 if args.seed is None else args.seed, args.q_mbit,
-                                   args.q_range, args.map_m, args.gbs_spacing_m)
+                                   args.q_range, args.map_m, spacing)
     else:
-        scenario = preset_scenario(args.preset, args.map_m, args.gbs_spacing_m, args.seed)
+        scenario = preset_scenario(args.preset, args.map_m, spacing, args.seed)
     command = "ebtas " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "ebtas scenario new"
-    header = f"{scenario.description}\n{provenance(command)}"
+    header = f"{scenario.description}\n{provenance(command, spacing)}"
     save_scenario(scenario, args.output, header=header)
     print(f"wrote {args.output}: {scenario.n_points} cruise points, {len(scenario.gbs)} GBSs, "
           f"{scenario.n_uavs} UAVs")
