@@ -13,7 +13,7 @@ from typing import Sequence
 from ..errors import EbtasError
 
 #: Command modules in help order.  A module is ``ebtas_mav.cli.<name>`` and defines ``register(subparsers)``.
-COMMAND_MODULES = ["scenario", "assign", "route", "plan", "export", "mock", "fly", "sweep"]
+COMMAND_MODULES = ["scenario", "assign", "route", "plan", "balance", "export", "mock", "fly", "sweep"]
 
 
 def build_parser() -> argparse.ArgumentParser:
