@@ -1,0 +1,109 @@
+"""Flyable plans (issue 15): the plan's figures are those of the exported mission as the vehicle flies it.
+
+Each figure is checked against an independent computation: the exported .waypoints read back from disk and
+flown by the navigation model (``mission_export.flown.predict_flight``), the flight power integrated here.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ebtas_mav.physics.propulsion import flight_power
+from ebtas_mav.plan import load_plan, save_plan
+from mission_export.export import ExportOptions, build_missions, export_plan
+from mission_export.flown import predict_flight
+from mission_export.flyable import attach_flyable
+from mission_export.items import NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
+from mission_export.qgc_wpl import read_waypoints
+
+from test_export_support import synthetic_plan
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return synthetic_plan(11, points=5, uavs=2, waits=False)
+
+
+@pytest.fixture(scope="module")
+def flyable(plan):
+    return attach_flyable(plan)
+
+
+def test_flyable_figures_are_the_exported_mission_flown(flyable, tmp_path):
+    export_plan(flyable, tmp_path, formats=("waypoints",))
+    for u in flyable.uavs:
+        items = read_waypoints(tmp_path / f"uav-{u.id}.waypoints")
+        assert all(it.command != NAV_WAYPOINT for it in items[2:-1])  # the path is written as splines
+        track = predict_flight(items, flyable.scenario.vehicle)
+        fu = next(f for f in flyable.flyable["uavs"] if f["id"] == u.id)
+        # the mission's time from the top of the climb to the end point, and its propulsion energy
+        top = flyable.params.h_uav_m - 0.5
+        t0 = track.t[np.argmax(track.up >= top)]
+        last = max(it.seq for it in items if it.command == NAV_SPLINE_WAYPOINT)
+        t1 = track.reached[last]
+        assert fu["time_s"] == pytest.approx(t1 - t0, abs=0.06)
+        sel = (track.t >= t0) & (track.t <= t1)
+        power = flight_power(track.speed[sel], track.climb[sel], flyable.params)
+        e_flight = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(track.t[sel])))
+        # transmission and computing, as planned (a synthetic leg without a breakdown is all flight)
+        other = sum(s.energy_j - s.energy_breakdown_j.get("flight", s.energy_j) - s.energy_breakdown_j.get("hover", 0)
+                    for s in u.segments)
+        assert fu["energy_j"] == pytest.approx(e_flight + other, rel=5e-3)
+        assert sum(leg["duration_s"] for leg in fu["legs"]) == pytest.approx(fu["time_s"], abs=1e-6)
+
+
+def test_plan_json_keeps_both_figures(flyable, tmp_path):
+    back = load_plan(save_plan(flyable, tmp_path / "plan.json"))
+    assert back.figures() == flyable.figures() and back.flyable == flyable.flyable
+    ideal = back.figures("ideal")
+    for u in back.uavs:
+        assert ideal[u.id] == (u.time_s, u.energy_j)
+        assert back.figures()[u.id][0] > u.time_s          # a real vehicle is slower than the point mass
+    assert back.objective_of("ideal") == back.objective < back.objective_of("flyable")
+
+
+def test_a_leg_the_flown_track_cannot_carry_is_not_ok(plan):
+    """Raise one leg's Q far beyond what any schedule along the (unchanged) flown track can process."""
+    u = plan.uavs[0]
+    k = next(i for i, s in enumerate(u.segments) if s.q_bits > 0)
+    seg = dataclasses.replace(u.segments[k], q_bits=u.segments[k].q_bits * 50)
+    heavy = dataclasses.replace(plan, uavs=(dataclasses.replace(u, segments=u.segments[:k] + (seg,)
+                                                                 + u.segments[k + 1:]),) + plan.uavs[1:])
+    f = attach_flyable(heavy, iterations=0).flyable
+    legs = f["uavs"][0]["legs"]
+    assert not legs[k]["ok"] and legs[k]["processable_bits"] < seg.q_bits
+    assert not f["legs_ok"]
+    assert all(leg["ok"] for i, leg in enumerate(legs) if i != k and leg["q_bits"] > 0)
+
+
+def test_speed_iteration_brings_the_flown_legs_towards_the_planned_times(plan, flyable):
+    def mismatch(f):
+        out = []
+        for u, fu in zip(plan.uavs, f["uavs"]):
+            for s, leg in zip(u.segments, fu["legs"]):
+                out.append(abs((leg["duration_s"] - s.hover_s) / s.duration_s - 1))
+        return float(np.mean(out))
+
+    plain = attach_flyable(plan, iterations=0).flyable
+    assert flyable.flyable["speed_iterations"] in (0, 1)
+    if flyable.flyable["speed_iterations"] == 1:
+        assert mismatch(flyable.flyable) < mismatch(plain)
+        assert flyable.flyable["objective"] <= plain["objective"]
+    # the missions written for the plan command the kept round's speeds
+    scaled = build_missions(flyable)
+    unscaled = build_missions(plan)
+    for uid in scaled:
+        a = [it.param2 for it in scaled[uid].items if it.command == 178]
+        b = [it.param2 for it in unscaled[uid].items if it.command == 178]
+        assert max(a) >= max(b) - 1e-9
+
+
+def test_splines_fly_the_wavy_plan_faster_than_plain_waypoints(plan):
+    spline = attach_flyable(plan, ExportOptions(waypoint_kind="spline"), iterations=0)
+    plain = attach_flyable(plan, ExportOptions(waypoint_kind="waypoint"), iterations=0)
+    assert spline.flyable["avg_time_s"] < plain.flyable["avg_time_s"]
+    assert plain.flyable["waypoints"] == "waypoint"
+    with pytest.raises(Exception, match="waypoint_kind"):
+        ExportOptions(waypoint_kind="bezier")
