@@ -49,6 +49,8 @@ CLEARANCE_M = 1.0
 BUFFER_QUAD_SEGS = 8
 #: Pairs evaluated at once in the (pairs x nodes x nodes) minimum of a path-length query.
 _CHUNK_ELEMENTS = 4_000_000
+#: Geometry caches of the maps unpickled in this process (worker processes), by (zones, clearance).
+_SHARED: dict[tuple, dict] = {}
 
 
 @dataclass(frozen=True)
@@ -121,7 +123,14 @@ class NoFlyMap:
         return {"zones": self.zones, "clearance_m": self.clearance_m}
 
     def __setstate__(self, state: dict) -> None:
-        self.zones, self.clearance_m, self._cache = state["zones"], state["clearance_m"], {}
+        # a worker process receives the map with every leg: share the geometry built for the first one
+        self.zones, self.clearance_m = state["zones"], state["clearance_m"]
+        key = (self.zones, self.clearance_m)
+        if key not in _SHARED:
+            if len(_SHARED) >= 8:
+                _SHARED.pop(next(iter(_SHARED)))
+            _SHARED[key] = {}
+        self._cache = _SHARED[key]
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, NoFlyMap) and (self.zones, self.clearance_m) == (other.zones, other.clearance_m)
@@ -163,20 +172,33 @@ class NoFlyMap:
             return geom
         return self._get("union", build)
 
-    def zone_of(self, xy: Sequence[float]) -> str | None:
-        """The id of the first zone whose buffered polygon holds the point (or encloses it), else None."""
+    @property
+    def keep_out(self):
+        """The obstacles grown by half the clearance (prepared): what a straight line must not touch."""
+        def build():
+            import shapely
+
+            geom = self.union.buffer(0.5 * self.clearance_m, quad_segs=BUFFER_QUAD_SEGS)
+            shapely.prepare(geom)
+            return geom
+        return self._get("keep_out", build)
+
+    def zone_of(self, xy: Sequence[float]) -> str:
+        """The id of the zone whose buffered polygon is nearest the point (the first that holds it)."""
         import shapely
 
-        x, y = float(xy[0]), float(xy[1])
-        for zone, poly in zip(self.zones, self.buffered):
-            if shapely.intersects_xy(poly, x, y):
-                return zone.id
-        for obstacle in self.obstacles:       # inside a hole closed by several zones
-            if shapely.intersects_xy(obstacle, x, y):
-                for zone, poly in zip(self.zones, self.buffered):
-                    if poly.intersects(obstacle):
-                        return zone.id
-        return None
+        pt = shapely.points(float(xy[0]), float(xy[1]))
+        dist = [float(shapely.distance(poly, pt)) for poly in self.buffered]
+        return self.zones[int(np.argmin(dist))].id
+
+    def too_close(self, xy: np.ndarray) -> np.ndarray:
+        """True for each position (..., 2) in or within half the clearance of a buffered zone (or a hole they
+        enclose): no route node may be there (every line from it would count as blocked)."""
+        import shapely
+
+        pts = np.asarray(xy, dtype=float)
+        flat = pts.reshape(-1, 2)
+        return shapely.intersects_xy(self.keep_out, flat[:, 0], flat[:, 1]).reshape(pts.shape[:-1])
 
     def inside(self, xy: np.ndarray) -> np.ndarray:
         """True for each position (..., 2) strictly inside a buffered zone (or a hole they enclose)."""
@@ -199,7 +221,7 @@ class NoFlyMap:
         moving = np.any(a != b, axis=1)
         if moving.any():
             lines = shapely.linestrings(np.stack([a[moving], b[moving]], axis=1))
-            out[moving] = shapely.dwithin(lines, self.union, 0.5 * self.clearance_m)
+            out[moving] = shapely.intersects(lines, self.keep_out)
         if (~moving).any():
             out[~moving] = shapely.intersects_xy(self.union, a[~moving, 0], a[~moving, 1])
         return out.reshape(shape)
@@ -522,12 +544,14 @@ def load_no_fly_geojson(path: str | Path, origin, margin_m: float = DEFAULT_MARG
 
 # ---------------------------------------------------------------------- random zones (tests, benchmarks)
 def random_zones(scenario, count: int, seed: int, size_m: tuple[float, float] = (150.0, 400.0),
-                 margin_m: float = DEFAULT_MARGIN_M, tries: int = 500) -> tuple[NoFlyZone, ...]:
+                 margin_m: float = DEFAULT_MARGIN_M, tries: int = 500,
+                 across: Sequence[tuple[Sequence[float], Sequence[float]]] | None = None) -> tuple[NoFlyZone, ...]:
     """``count`` random convex zones (the convex hull of 5-8 random points in a box of a random side in
     ``size_m``) inside the scenario's map, each keeping every cruise point, start and end outside its margin and
     not overlapping another zone's margin, and each crossing at least one straight line between two of those
-    nodes (so that it matters).  Deterministic in ``seed``; raises :class:`ScenarioError` if ``tries`` draws do
-    not place them."""
+    nodes (so that it matters).  With ``across`` (segments ``(a, b)``, e.g. the legs of a plan without zones),
+    each zone is centred near a random point of a random one of them, so that it blocks flights that would be
+    flown.  Deterministic in ``seed``; raises :class:`ScenarioError` if ``tries`` draws do not place them."""
     from shapely.geometry import LineString, MultiPoint
 
     rng = np.random.default_rng([seed, 18])
@@ -540,7 +564,11 @@ def random_zones(scenario, count: int, seed: int, size_m: tuple[float, float] = 
         if len(zones) == count:
             break
         side = rng.uniform(*size_m)
-        centre = rng.uniform(lo, hi)
+        if across:
+            a, b = (np.asarray(v, float) for v in across[int(rng.integers(len(across)))])
+            centre = a + rng.uniform(0.3, 0.7) * (b - a) + rng.uniform(-0.2, 0.2, 2) * side
+        else:
+            centre = rng.uniform(lo, hi)
         pts = centre + rng.uniform(-side / 2, side / 2, size=(int(rng.integers(5, 9)), 2))
         hull = MultiPoint([tuple(p) for p in pts]).convex_hull
         if hull.geom_type != "Polygon" or hull.area < 0.2 * side * side:

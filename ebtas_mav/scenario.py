@@ -457,8 +457,7 @@ def _no_fly_zones(c: _Checker, raw_list: Any, points, uavs) -> tuple[NoFlyZone, 
         nodes = [(f"cruise_points[{i}] {p.id!r}", (p.east_m, p.north_m)) for i, p in enumerate(points)]
         for i, u in enumerate(uavs):
             nodes += [(f"uavs[{i}].start", u.start), (f"uavs[{i}].end", u.end)]
-        inside = zmap.inside(np.array([xy for _, xy in nodes], dtype=float)) | \
-            zmap.blocked(*(np.array([xy for _, xy in nodes], dtype=float),) * 2)
+        inside = zmap.too_close(np.array([xy for _, xy in nodes], dtype=float))
         for (where, xy), bad in zip(nodes, inside):
             if bad:
                 zid = zmap.zone_of(xy)

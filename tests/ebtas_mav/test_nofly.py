@@ -377,9 +377,9 @@ def test_a_planned_fleet_keeps_out_of_random_zones():
     assert len(s.no_fly) == 2
     assert check_plan_outside(s, plan)
     # the plan round-trips with its zones
-    from ebtas_mav.plan import FleetPlan
+    from ebtas_mav.plan import plan_from_dict
 
-    again = FleetPlan.from_dict(json.loads(json.dumps(plan.to_dict()))) if hasattr(FleetPlan, "from_dict") else plan
+    again = plan_from_dict(json.loads(json.dumps(plan.to_dict())))
     assert again.scenario.no_fly == s.no_fly
 
 
