@@ -151,3 +151,48 @@ def test_uav_report_carries_the_breach_check():
     names = {c.name: c for c in rep.checks}
     assert "no-fly zones kept out" in names and not names["no-fly zones kept out"].ok
     assert "'tower'" in names["no-fly zones kept out"].detail
+
+
+@pytest.mark.timeout(180)
+def test_a_zoned_plan_flown_on_the_mock_stays_out_and_keeps_its_fence(tmp_path):
+    """Plan around a zone, export, upload the fence, fly on the mock (ArduPilot navigation model): the report's
+    check passes, an independent shapely check of every flown sample agrees, and the fence read back after the
+    flight is the one uploaded."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    from ebtas_mav.planner import PlannerOptions, plan_fleet
+    from mission_export.export import build_missions
+    from mission_export.flight import FlightOptions, fly_fleet
+    from mission_export.report import build_report
+    from mission_export.telemetry import read_flight_log
+    from sitl_mock.fleet import MockFleet
+
+    s = zone_scenario()
+    plan = plan_fleet(s, "ebtas", workers=1, options=PlannerOptions(outer_loop=False))
+    missions = {k: m.items for k, m in build_missions(plan).items()}
+    fence = no_fly_fence_polygons(s)
+    speedup = 100.0
+    with MockFleet(1, base_port=0, scenario=s, speedup=speedup) as fleet:
+        with VehicleLink(fleet.addresses[0], name="a") as link:
+            link.wait_heartbeat()
+            link.upload_fence(fence)
+            link.verify_fence(fence)
+        outcomes = fly_fleet(missions, {"a": fleet.addresses[0]}, tmp_path, FlightOptions(speedup=speedup),
+                             {u.id: u.time_s + 200 for u in plan.uavs})
+        assert [o.status for o in outcomes] == ["completed"], [o.error for o in outcomes]
+        with VehicleLink(fleet.addresses[0], name="a") as link:
+            link.wait_heartbeat()
+            assert fence_polygons_from_items(link.verify_fence(fence)) == [
+                [(round(a * 1e7) / 1e7, round(b * 1e7) / 1e7) for a, b in p] for p in fence]
+    report, logs = build_report(plan, tmp_path, outcomes)
+    check = next(c for c in report.uav("a").checks if c.name == "no-fly zones kept out")
+    assert check.ok, check.detail
+    log = read_flight_log(tmp_path / "uav-a.tlog", plan.origin)
+    assert len(log.t_s) > 100
+    pts = shapely.points(log.xy)
+    for zone in s.no_fly:
+        assert not np.any(shapely.contains(Polygon(zone.polygon), pts)), zone.id
+    # the flown track passes the tower, not through it (it was on the straight line p1 -> p2)
+    tower = Polygon(s.no_fly[0].polygon)
+    assert float(np.min(shapely.distance(tower, pts))) > 0.0
