@@ -13,12 +13,14 @@ model (the autopilot's corners and accelerations, wind); the flight report shows
 public pieces (:class:`~ebtas_mav.planner.LegSolver`, :class:`~ebtas_mav.planner.LegEstimator`,
 :func:`~ebtas_mav.planner.uav_plan`):
 
-1. every move of one point from an over-budget UAV to another UAV with room (``c_max``) is scored with the
-   planner's straight-leg estimate, anchored on the planned figures (planned ``E``/``T`` of the route plus the
-   estimated change), both changed routes re-ordered (P2);
+1. every move of one point from an over-budget UAV to another UAV with room (``c_max``), and every swap of one
+   point each between them, is scored with the planner's straight-leg estimate, anchored on the planned
+   figures (planned ``E``/``T`` of the route plus the estimated change), both changed routes re-ordered (P2);
 2. of the moves that lower the fleet's estimated energy over budget (the sum of every UAV's excess), the one
    that pays the least estimated P0 per joule of excess removed is taken (a move that makes everything fit
-   counts only the excess there was: two cheap moves can beat one dear one);
+   counts only the excess there was: two cheap moves can beat one dear one); when none does by the estimate,
+   the one that leaves the least estimated excess (the estimate errs by a few per cent, which can be more than
+   the excess);
 3. the two changed routes are planned in full (every new leg optimised) and the loop goes on until every UAV
    fits; assignments already seen are not revisited, so the loop ends; when no move is left the plan cannot be
    made to fit and :class:`BatteryError` says by how much.
@@ -187,6 +189,11 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
     scenario = plan.scenario
     params = scenario.params
     budget = scenario.vehicle.energy_budget_j - vertical_energy_j(scenario)  # what E_i may be
+    if budget <= 0:
+        raise BatteryError(f"battery: take-off and landing alone need {vertical_energy_j(scenario) / 1e3:.1f} kJ, more "
+                           f"than the {scenario.vehicle.energy_budget_j / 1e3:.1f} kJ the battery allows "
+                           f"({scenario.vehicle.battery_wh:g} Wh less the {100 * scenario.vehicle.reserve_fraction:g} "
+                           "% reserve); no assignment can fit; raise --battery-wh")
     margin = float(plan.info.get("data_margin", 0.0)) if isinstance(plan.info, dict) else 0.0
     own = executor is None
     if own:
@@ -206,50 +213,46 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
                 break
             if len(moves) >= limit:
                 raise _cannot_fit(plans, budget, moves, "move limit reached")
-            best = None
-            for src in over:
-                src_pts = list(plans[src].points)
-                if len(src_pts) <= 1:
-                    continue  # a UAV keeps at least one point (as the planner's moves do)
-                # anchored estimates: planned figures plus the estimated change of a route
-                base = {uid: est.route(uavs[uid], plans[uid].route) for uid in order}
-                excess_now = sum(max(0.0, plans[uid].energy_j - budget) for uid in order)
-                p0_now = p0_objective([plans[u].time_s for u in order], [plans[u].energy_j for u in order], params)
-                for p in src_pts:
-                    new_src = est.order(uavs[src], [q for q in src_pts if q != p])
-                    e_src, t_src = _anchored(est, uavs[src], new_src, plans[src], base[src])
-                    for dst in order:
-                        if dst == src or len(plans[dst].points) >= scenario.c_max:
-                            continue
-                        new_dst = est.order(uavs[dst], list(plans[dst].points) + [p])
-                        routes = {uid: plans[uid].route for uid in order}
-                        routes[src], routes[dst] = new_src, new_dst
-                        key = tuple(sorted((uid, tuple(sorted(r[1:-1]))) for uid, r in routes.items()))
-                        if key in seen:
-                            continue
-                        e_dst, t_dst = _anchored(est, uavs[dst], new_dst, plans[dst], base[dst])
-                        energies = {uid: plans[uid].energy_j for uid in order}
-                        times = {uid: plans[uid].time_s for uid in order}
-                        energies[src], times[src] = e_src, t_src
-                        energies[dst], times[dst] = e_dst, t_dst
-                        excess = sum(max(0.0, e - budget) for e in energies.values())
-                        removed = excess_now - excess
-                        if removed <= 0:
-                            continue  # a move must bring the fleet closer to fitting
-                        p0 = p0_objective([times[u] for u in order], [energies[u] for u in order], params)
-                        score = (p0 - p0_now) / removed  # P0 paid per joule of excess removed
-                        if best is None or score < best[0]:
-                            best = (score, Move(p, src, dst), routes, key)
+            # anchored estimates: planned figures plus the estimated change of a route
+            base = {uid: est.route(uavs[uid], plans[uid].route) for uid in order}
+            excess_now = sum(max(0.0, plans[uid].energy_j - budget) for uid in order)
+            p0_now = p0_objective([plans[u].time_s for u in order], [plans[u].energy_j for u in order], params)
+            best = fallback = None
+            for src, dst, give, take in _candidates(plans, over, order, scenario.c_max):
+                src_pts = [q for q in plans[src].points if q != give] + ([take] if take else [])
+                dst_pts = [q for q in plans[dst].points if q != take] + [give]
+                key = tuple(sorted((uid, tuple(sorted(src_pts if uid == src else dst_pts if uid == dst
+                                                       else plans[uid].points))) for uid in order))
+                if key in seen:
+                    continue
+                routes = {uid: plans[uid].route for uid in order}
+                routes[src], routes[dst] = est.order(uavs[src], src_pts), est.order(uavs[dst], dst_pts)
+                energies = {uid: plans[uid].energy_j for uid in order}
+                times = {uid: plans[uid].time_s for uid in order}
+                for uid in (src, dst):
+                    energies[uid], times[uid] = _anchored(est, uavs[uid], routes[uid], plans[uid], base[uid])
+                excess = sum(max(0.0, e - budget) for e in energies.values())
+                removed = excess_now - excess
+                p0 = p0_objective([times[u] for u in order], [energies[u] for u in order], params)
+                step = (Move(give, src, dst),) + ((Move(take, dst, src),) if take else ())
+                candidate = (step, routes, key, (src, dst))
+                if removed <= 0:  # not closer to fitting by the estimate: only if nothing else is
+                    if fallback is None or (excess, p0) < fallback[0]:
+                        fallback = ((excess, p0), *candidate)
+                    continue
+                score = (p0 - p0_now) / removed  # P0 paid per joule of excess removed
+                if best is None or score < best[0]:
+                    best = (score, *candidate)
+            best = best or fallback  # the estimate can be wrong by more than the excess: keep searching
             if best is None:
-                raise _cannot_fit(plans, budget, moves, "no single-point move is left to try")
-            _, move, routes, key = best
+                raise _cannot_fit(plans, budget, moves, "every move and swap of points has been tried")
+            _, step, routes, key, changed = best
             seen.add(key)
-            changed = [move.from_uav, move.to_uav]
             legs.solve(legs.task(uavs[uid], a, b) for uid in changed
                        for a, b in zip(routes[uid][:-1], routes[uid][1:]))
             for uid in changed:
                 plans[uid] = uav_plan(scenario, uavs[uid], routes[uid], legs)
-            moves.append(move)
+            moves.extend(step)
     finally:
         if own and executor is not None:
             executor.shutdown()
@@ -262,6 +265,21 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
     info = dict(plan.info) if isinstance(plan.info, dict) else {}
     info["rebalance"] = result.to_dict()
     return replace(result, plan=replace(result.plan, info=info))
+
+
+def _candidates(plans: dict[str, UavPlan], over: Sequence[str], order: Sequence[str], c_max: int):
+    """(source, destination, point given, point taken back or None): every single-point move from an over-budget
+    UAV to one with room (``c_max``; a UAV keeps at least one point), and every swap of one point each."""
+    for src in over:
+        src_pts = plans[src].points
+        for dst in order:
+            if dst == src:
+                continue
+            for give in src_pts:
+                if len(src_pts) > 1 and len(plans[dst].points) < c_max:
+                    yield src, dst, give, None
+                for take in plans[dst].points:
+                    yield src, dst, give, take
 
 
 def _key(plans: dict[str, UavPlan]) -> tuple:

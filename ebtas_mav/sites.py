@@ -163,14 +163,15 @@ def _unique(items: Sequence[SitePoint | CellSite], path: Path) -> None:
         seen[it.id] = it.where
 
 
-def _column(header: Sequence[str], names: Sequence[str], path: Path, what: str, required: bool = True) -> int | None:
+def _column(header: Sequence[str], names: Sequence[str], path: Path, what: str, required: bool = True,
+            hint: str = "") -> int | None:
     lowered = [h.strip().lower() for h in header]
     for name in names:
         if name.lower() in lowered:
             return lowered.index(name.lower())
     if required:
         raise SiteError(f"{path}: line 1: no {what} column (looked for {', '.join(names)}; the header has "
-                        f"{', '.join(h.strip() for h in header) or 'nothing'})")
+                        f"{', '.join(h.strip() for h in header) or 'nothing'}){hint}")
     return None
 
 
@@ -271,7 +272,7 @@ def _points_csv(path: Path, q_property: str) -> list[SitePoint]:
         raise SiteError(f"{path}: empty file (expected a header row with lat, lon and {q_property} columns)")
     i_lat = _column(header, LAT_NAMES, path, "latitude")
     i_lon = _column(header, LON_NAMES, path, "longitude")
-    i_q = _column(header, (q_property,), path, f"data volume ({q_property!r}; choose one with --q-property)")
+    i_q = _column(header, (q_property,), path, "data volume [Mbit]", hint="; choose one with --q-property")
     i_id = _column(header, ID_NAMES, path, "id", required=False)
     i_hover = _column(header, ("hover_s",), path, "hover", required=False)
     out = []
