@@ -388,3 +388,20 @@ def test_a_planned_fleet_keeps_out_of_random_zones():
 def test_planned_fleets_keep_out_of_random_zones_more_seeds(seed, zones):
     s, plan = plan_with_zones(seed=seed, zones=zones)
     assert check_plan_outside(s, plan)
+
+
+def test_a_leg_out_of_the_notch_of_a_non_convex_zone_keeps_out():
+    """From inside the notch of an L-shaped zone (convex pieces: the corridor has one half-plane per piece)."""
+    from ebtas_mav.trajectory import evaluate_segment, optimise_segment
+
+    zone = NoFlyZone("L", ((300, 300), (700, 300), (700, 400), (400, 400), (400, 700), (300, 700)), 20.0)
+    m = NoFlyMap([zone])
+    assert len(m.convex_parts()) >= 2
+    gbs = np.array([[550.0, 550.0], [100.0, 100.0], [900.0, 900.0]])
+    p = SystemParams()
+    for a, b, q in (((550.0, 550.0), (800.0, 200.0), 500e6), ((200.0, 200.0), (800.0, 800.0), 50e6)):
+        assert m.blocked(np.array(a), np.array(b))
+        seg = optimise_segment(a, b, q, gbs, p, no_fly=m)
+        ev = evaluate_segment(seg, gbs, p, no_fly=m)
+        assert ev.ok, ev.violations
+        assert clear_of([zone], fine_samples(seg.waypoints)) >= 0.0
