@@ -5,8 +5,9 @@ exports the plan's missions (:func:`~mission_export.export.build_missions`), fli
 (:mod:`ebtas_mav.vehicle.navigation`, fitted to ArduCopter 4.5.6) and puts the figures of that flight in the plan,
 beside the idealised ones:
 
-* per leg: the flown time between the two route nodes (the model's passes of their mission items; the first
-  leg from the top of the take-off climb, as the report measures it), the energy (flight power, eq. 7 plus climb, integrated over the
+* per leg: the flown time between the two route nodes, found on the predicted track exactly as the flight report
+  finds them on a flown one (``report.node_times``: the top of the climb, then each node's first pass within
+  the reach radius), the energy (flight power, eq. 7 plus climb, integrated over the
   flown speeds, plus the leg's planned transmission and computing energy), and the bits any scheduler could
   process along the flown positions before the next point (the report's LP, ``achievable_bits``);
 * per UAV: ``T_i`` and ``E_i`` as flown, and the fleet's P0 (``p0_objective``) from them.
@@ -28,8 +29,7 @@ from ebtas_mav.vehicle.navigation import FlownTrack
 
 from .export import ExportOptions, Mission, build_missions, commanded_plan, plan_vehicle
 from .flown import nav_items
-from .geodesy import geodetic_to_horizontal
-from .report import Tolerances, achievable_bits
+from .report import Tolerances, achievable_bits, node_times
 
 #: A mission item counts as a route node's when it lies this close to the node [m].
 NODE_MATCH_M = 0.5
@@ -44,36 +44,22 @@ MAX_SPEED_SCALE = 2.0
 SPEED_MATCH_TOLERANCE = 0.02
 
 
-class _TrackPositions:
-    """``position_at(t)`` on a predicted track, in the scenario's east/north frame (what ``achievable_bits``
-    reads)."""
+class _PredictedLog:
+    """A predicted track in the shape the report reads a flight log (``t_s``, ``xy``, ``speed_mps``, ``up_m``,
+    ``position_at``), in the scenario's east/north frame, so that node times and the data LP are defined once
+    (``report.node_times``, ``report.achievable_bits``) for the plan and for the flight."""
 
     def __init__(self, track: FlownTrack, offset: np.ndarray):
-        self.track, self.offset = track, offset
+        self.t_s = track.t
+        self.east_m, self.north_m = track.east + offset[0], track.north + offset[1]
+        self.up_m, self.speed_mps = track.up, track.speed
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.column_stack([self.east_m, self.north_m])
 
     def position_at(self, t):
-        tr = self.track
-        return np.stack([np.interp(t, tr.t, tr.east) + self.offset[0],
-                         np.interp(t, tr.t, tr.north) + self.offset[1]], axis=-1)
-
-
-def node_pass_times(mission: Mission, track: FlownTrack, node_xy: np.ndarray) -> list[float]:
-    """Times the flown track passes each route node; the first leg starts where the report starts it, when the
-    climb reaches the flight altitude less the report's altitude tolerance."""
-    items = mission.items
-    positional = [it for it in items[1:] if it.command in (16, 82) and not (it.x == 0 and it.y == 0)]
-    xy = geodetic_to_horizontal([it.x for it in positional], [it.y for it in positional], mission.origin)
-    top = mission.altitude_m - Tolerances().altitude_tol_m
-    times = [float(track.t[np.argmax(track.up >= top)]) if np.any(track.up >= top) else float(track.t[0])]
-    k = 0
-    for node in node_xy[1:]:
-        while k < len(positional) and float(np.hypot(*(xy[k] - node))) > NODE_MATCH_M:
-            k += 1
-        if k >= len(positional):
-            raise ValueError(f"UAV {mission.uav_id!r}: no mission item over route node at {node.round(1)}")
-        times.append(track.reached[positional[k].seq])
-        k += 1
-    return times
+        return np.stack([np.interp(t, self.t_s, self.east_m), np.interp(t, self.t_s, self.north_m)], axis=-1)
 
 
 def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> dict[str, Any]:
@@ -84,19 +70,20 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
     uav = plan.scenario.uav(mission.uav_id)
     nav, _ = nav_items(mission.items)
     track = fly_mission(nav, profile, start=(0.0, 0.0, 0.0), dt=dt)
-    home = np.asarray(uav.start, float)
-    nodes = np.array([plan.scenario.node_xy(uav, n) for n in uav_plan.route], float)
-    times = node_pass_times(mission, track, nodes)
+    predicted = _PredictedLog(track, np.asarray(uav.start, float))
+    times = node_times(predicted, plan, uav_plan, Tolerances())
+    if any(t is None for t in times):
+        missing = uav_plan.route[times.index(None)]
+        raise ValueError(f"UAV {mission.uav_id!r}: the flown mission does not reach route node {missing!r}")
     power = flight_power(track.speed, track.climb, plan.params)
     cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(track.t))])
     energy_at = lambda t: float(np.interp(t, track.t, cumulative))  # noqa: E731
-    positions = _TrackPositions(track, home)
     legs = []
     for seg, t0, t1 in zip(uav_plan.segments, times[:-1], times[1:]):
         other = seg.energy_j - seg.energy_breakdown_j.get("flight", seg.energy_j) - seg.energy_breakdown_j.get(
             "hover", 0.0)
         flown_energy = energy_at(t1) - energy_at(t0) + other
-        processable = achievable_bits(plan, positions, t0, t1, seg.q_bits, slot_s=LP_SLOT_S) if seg.q_bits > 0 else 0.0
+        processable = achievable_bits(plan, predicted, t0, t1, seg.q_bits, slot_s=LP_SLOT_S) if seg.q_bits > 0 else 0.0
         legs.append({"from": seg.from_id, "to": seg.to_id, "duration_s": t1 - t0, "energy_j": flown_energy,
                      "processable_bits": processable, "q_bits": seg.q_bits,
                      "ok": processable >= seg.q_bits * (1 - DATA_TOLERANCE)})

@@ -270,6 +270,25 @@ def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: fl
     return float(max(when, after_s))
 
 
+def node_times(log, plan: FleetPlan, uav_plan: UavPlan, tol: "Tolerances") -> list[float | None]:
+    """When a track reaches each node of the UAV's route: the start when the climb reaches the flight altitude
+    (less ``tol.altitude_tol_m``), then each node's first pass within ``tol.reach_m`` after the previous one
+    (:func:`arrival_time`); ``None`` from the first node not reached on.  ``log``: a :class:`FlightLog` or
+    anything with its ``t_s``, ``xy``, ``speed_mps`` and ``up_m`` (a predicted track, ``mission_export.flyable``)."""
+    uav = plan.scenario.uav(uav_plan.id)
+    t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
+    times: list[float | None] = [t_alt]
+    after = t_alt
+    for node in uav_plan.route[1:]:
+        if after is None:
+            times.append(None)
+            continue
+        t = arrival_time(log, plan.scenario.node_xy(uav, node), after, tol.reach_m)
+        times.append(t)
+        after = t
+    return times
+
+
 def altitude_time(log: FlightLog, height_m: float) -> float | None:
     """First time the height above home reaches ``height_m`` (interpolated between samples)."""
     up = log.up_m
@@ -513,7 +532,6 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
                status: str | None = None, error: str | None = None) -> UavReport:
     """Compare one UAV's flown log with its plan (see the module docstring for every definition)."""
     scenario = plan.scenario
-    uav = scenario.uav(uav_plan.id)
     planned = planned_figures(plan, uav_plan)
     rep = UavReport(id=uav_plan.id, status=status or "incomplete", planned_time_s=planned["time_s"],
                     planned_energy_j=planned["energy_j"], points_planned=len(uav_plan.points), error=error)
@@ -545,17 +563,7 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
                     f"{ENERGY_BATTERY}: {battery_from}; not compared with the plan"),
     }
 
-    t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
-    reach_m = tol.reach_m
-    times: list[float | None] = [t_alt]
-    after = t_alt
-    for node in uav_plan.route[1:]:
-        if after is None:
-            times.append(None)
-            continue
-        t = arrival_time(log, scenario.node_xy(uav, node), after, reach_m)
-        times.append(t)
-        after = t
+    times = node_times(log, plan, uav_plan, tol)
     reached_nodes = sum(t is not None for t in times[1:])
     rep.points_reached = min(reached_nodes, len(uav_plan.points))
     t_start, t_end = times[0], times[-1]

@@ -230,7 +230,10 @@ class MockVehicle:
             while self.sim_time + dt <= target and steps < MAX_STEPS_PER_PASS:
                 self.step()
                 steps += 1
-            self.telemetry.send_due(now)
+                # telemetry on the simulated clock: a vehicle that falls behind the wall clock under load still
+                # streams every sample its rates ask for (on the wall clock it would skip them and leave gaps)
+                self.telemetry.send_due(self._sim_wall())
+            self.telemetry.send_due(self._sim_wall())
             self.link.flush_delayed(now)
             self.missions.tick(now)
             for msg in self.link.receive(wait, now, self.sim_time):
@@ -238,6 +241,10 @@ class MockVehicle:
                     self.handle(msg, time.monotonic())
                 except Exception as exc:  # noqa: BLE001 - one odd message must not take the vehicle down
                     self.handler_errors.append((msg.get_type(), repr(exc)))
+
+    def _sim_wall(self) -> float:
+        """The wall-clock time the simulation stands at (start + simulated time / speed-up)."""
+        return self._wall0 + self.sim_time / self.config.speedup
 
     # ------------------------------------------------------------------ messages
     def send(self, msg) -> None:

@@ -41,9 +41,15 @@ def test_flyable_figures_are_the_exported_mission_flown(flyable, tmp_path):
         # the mission's time from the top of the climb to the end point, and its propulsion energy
         top = flyable.params.h_uav_m - 0.5
         t0 = track.t[np.argmax(track.up >= top)]
-        last = max(it.seq for it in items if it.command == NAV_SPLINE_WAYPOINT)
-        t1 = track.reached[last]
-        assert fu["time_s"] == pytest.approx(t1 - t0, abs=0.06)
+        # the end: the first pass within 5 m of the end point, until it closes slower than 0.2 m/s (the report's
+        # definition of arriving over a point)
+        uav = flyable.scenario.uav(u.id)
+        d = np.hypot(track.east + uav.start[0] - uav.end[0], track.north + uav.start[1] - uav.end[1])
+        k = int(np.argmax((d <= 5.0) & (track.t > t0 + 1.0)))
+        while k + 1 < len(d) and d[k + 1] < d[k] - 0.2 * (track.t[k + 1] - track.t[k]):
+            k += 1
+        t1 = track.t[k]
+        assert fu["time_s"] == pytest.approx(t1 - t0, abs=0.15)
         sel = (track.t >= t0) & (track.t <= t1)
         power = flight_power(track.speed[sel], track.climb[sel], flyable.params)
         e_flight = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(track.t[sel])))
