@@ -30,7 +30,7 @@ from typing import Any, Callable, Iterable, Sequence
 from .link import (STARTUP_RETRY_INTERVAL_S, AddressError, STARTUP_RETRY_S, TRANSIENT_COUNT_RESULTS, MissionItemLike,
                    MissionUploadError, VehicleAddress, VehicleCommandError, VehicleIdentity, VehicleLinkError,
                    WireItem, compare_downloaded, mavlink, parse_address, result_name)
-from .telemetry import RELAY_COMPONENT_ID, RELAY_SYSTEM_ID, TlogRelay
+from .telemetry import RecordingRelay, TlogRelay
 
 #: Wall seconds to wait for a vehicle's TCP server to accept the connection.
 TCP_CONNECT_TIMEOUT_S = 3.0
@@ -46,21 +46,7 @@ def vehicle_endpoint(address: str) -> tuple[str, int]:
     return parsed.host, parsed.port
 
 
-class _Encoder:
-    """File-like buffer for a pymavlink encoder (the relay's own messages)."""
-
-    def __init__(self) -> None:
-        self.buf = b""
-
-    def write(self, data: bytes) -> None:
-        self.buf += bytes(data)
-
-    def take(self) -> bytes:
-        data, self.buf = self.buf, b""
-        return data
-
-
-class StreamRelay:
+class StreamRelay(RecordingRelay):
     """The recording relay for a vehicle reached over TCP or by listening on UDP (``udpin``).
 
     Same surface as :class:`~mission_export.telemetry.TlogRelay`: MAVSDK sends UDP to ``127.0.0.1:self.port``
@@ -72,7 +58,6 @@ class StreamRelay:
                  name: str = "", text: str = ""):
         self.address = address
         self.name = name or text
-        self.listeners = list(on_message or [])
         where = text or f"{address.kind}:{address.host}:{address.port}"
         if address.kind == "tcp":
             try:
@@ -95,24 +80,9 @@ class StreamRelay:
         else:
             raise ValueError(f"StreamRelay: tcp or udpin, got {address.kind!r}")
         self._vehicle_sock.setblocking(False)
-        self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._client_sock.bind(("127.0.0.1", 0))
-        self.port = self._client_sock.getsockname()[1]
-        self._client_addr: tuple[str, int] | None = None
-        self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
-        self._own: Any = None
         self._send_lock = threading.Lock()
-        self.last_message_time: float | None = None
-        self.messages_received = 0
         self.vehicle_closed = False
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name=f"relay-{self.name}", daemon=True)
-        self._thread.start()
-
-    @property
-    def client_url(self) -> str:
-        return f"udpout://127.0.0.1:{self.port}"
+        self._start(on_message)
 
     def _to_vehicle(self, data: bytes) -> None:
         try:
@@ -128,13 +98,6 @@ class StreamRelay:
                     self._vehicle_sock.sendto(data, self._vehicle_addr)
         except OSError:
             pass
-
-    def send_to_vehicle(self, method: str, *args: Any) -> None:
-        """Send a message of the relay's own (system 255, component USER1) to the vehicle."""
-        if self._own is None:
-            self._own = mavlink.MAVLink(_Encoder(), srcSystem=RELAY_SYSTEM_ID, srcComponent=RELAY_COMPONENT_ID)
-        getattr(self._own, method)(*args)
-        self._to_vehicle(self._own.file.take())
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -168,32 +131,6 @@ class StreamRelay:
                         self._client_sock.sendto(data, self._client_addr)
                     except OSError:
                         pass
-
-    def _record(self, data: bytes) -> None:
-        try:
-            messages = self._parser.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - a corrupt frame is skipped, like any GCS does
-            return
-        for msg in messages:
-            if msg.get_type() == "BAD_DATA":
-                continue
-            self.last_message_time = time.monotonic()
-            self.messages_received += 1
-            for listener in self.listeners:
-                listener(msg)
-
-    def seconds_since_last_message(self) -> float:
-        if self.last_message_time is None:
-            return float("inf")
-        return time.monotonic() - self.last_message_time
-
-    def close(self) -> None:
-        if self._stop.is_set():
-            return
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self._client_sock.close()
-        self._vehicle_sock.close()
 
 
 def make_relay(address: str, on_message: list[Callable[[Any], None]], name: str) -> Any:

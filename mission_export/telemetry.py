@@ -115,24 +115,17 @@ class _Sink:
         return data
 
 
-class TlogRelay:
-    """A recording UDP relay between a client that owns its own socket (MAVSDK) and one vehicle.
+class RecordingRelay:
+    """The client side of a recording relay (shared by :class:`TlogRelay` and the MAVSDK client's TCP / udpin
+    relay): a UDP socket on 127.0.0.1 the client sends to (:attr:`client_url`), a pymavlink parser that hands
+    every frame from the vehicle to the listeners, the relay's own messages to the vehicle, and the thread.
+    Subclasses open the vehicle side, then call :meth:`_start`, and define ``_loop`` and ``_to_vehicle``."""
 
-    The client sends to ``127.0.0.1:self.port``; datagrams are forwarded to ``vehicle`` (host, port); every
-    datagram from the vehicle is parsed with pymavlink, each frame of ``vehicle``'s messages is handed to
-    ``on_message`` (a :class:`TlogRecorder`, progress) and the datagram goes on to the client unchanged.
-    """
-
-    def __init__(self, vehicle: tuple[str, int], on_message: list[Callable[[Any], None]] | None = None,
-                 name: str = ""):
-        self.vehicle = vehicle
-        self.name = name or f"{vehicle[0]}:{vehicle[1]}"
+    def _start(self, on_message: list[Callable[[Any], None]] | None) -> None:
         self.listeners = list(on_message or [])
         self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._client_sock.bind(("127.0.0.1", 0))
         self.port = self._client_sock.getsockname()[1]
-        self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._vehicle_sock.bind(("127.0.0.1", 0))
         self._client_addr: tuple[str, int] | None = None
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
@@ -143,46 +136,23 @@ class TlogRelay:
         self._thread = threading.Thread(target=self._loop, name=f"relay-{self.name}", daemon=True)
         self._thread.start()
 
+    def _loop(self) -> None:  # pragma: no cover - defined by every subclass
+        raise NotImplementedError
+
+    def _to_vehicle(self, data: bytes) -> None:  # pragma: no cover - defined by every subclass
+        raise NotImplementedError
+
     def send_to_vehicle(self, method: str, *args: Any) -> None:
         """Send a message of the relay's own (system 255, component USER1) to the vehicle, e.g. a stream rate."""
         if self._own is None:
             self._own = mavlink.MAVLink(_Sink(), srcSystem=RELAY_SYSTEM_ID, srcComponent=RELAY_COMPONENT_ID)
         getattr(self._own, method)(*args)
-        try:
-            self._vehicle_sock.sendto(self._own.file.take(), self.vehicle)
-        except OSError:
-            pass
+        self._to_vehicle(self._own.file.take())
 
     @property
     def client_url(self) -> str:
         """Where the client should send (MAVSDK connection string)."""
         return f"udpout://127.0.0.1:{self.port}"
-
-    def _loop(self) -> None:
-        socks = [self._client_sock, self._vehicle_sock]
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select(socks, [], [], 0.1)
-            except (OSError, ValueError):
-                return
-            for s in ready:
-                try:
-                    data, addr = s.recvfrom(65535)
-                except OSError:  # ECONNREFUSED from a vehicle that went away, or closed
-                    continue
-                if s is self._client_sock:
-                    self._client_addr = addr
-                    try:
-                        self._vehicle_sock.sendto(data, self.vehicle)
-                    except OSError:
-                        pass
-                else:
-                    self._record(data)
-                    if self._client_addr is not None:
-                        try:
-                            self._client_sock.sendto(data, self._client_addr)
-                        except OSError:
-                            pass
 
     def _record(self, data: bytes) -> None:
         try:
@@ -209,6 +179,55 @@ class TlogRelay:
         self._thread.join(timeout=2.0)
         self._client_sock.close()
         self._vehicle_sock.close()
+
+
+class TlogRelay(RecordingRelay):
+    """A recording UDP relay between a client that owns its own socket (MAVSDK) and one vehicle.
+
+    The client sends to ``127.0.0.1:self.port``; datagrams are forwarded to ``vehicle`` (host, port); every
+    datagram from the vehicle is parsed with pymavlink, each frame of ``vehicle``'s messages is handed to
+    ``on_message`` (a :class:`TlogRecorder`, progress) and the datagram goes on to the client unchanged.
+    """
+
+    def __init__(self, vehicle: tuple[str, int], on_message: list[Callable[[Any], None]] | None = None,
+                 name: str = ""):
+        self.vehicle = vehicle
+        self.name = name or f"{vehicle[0]}:{vehicle[1]}"
+        self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._vehicle_sock.bind(("127.0.0.1", 0))
+        self._start(on_message)
+
+    def _to_vehicle(self, data: bytes) -> None:
+        try:
+            self._vehicle_sock.sendto(data, self.vehicle)
+        except OSError:
+            pass
+
+    def _loop(self) -> None:
+        socks = [self._client_sock, self._vehicle_sock]
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select(socks, [], [], 0.1)
+            except (OSError, ValueError):
+                return
+            for s in ready:
+                try:
+                    data, addr = s.recvfrom(65535)
+                except OSError:  # ECONNREFUSED from a vehicle that went away, or closed
+                    continue
+                if s is self._client_sock:
+                    self._client_addr = addr
+                    try:
+                        self._vehicle_sock.sendto(data, self.vehicle)
+                    except OSError:
+                        pass
+                else:
+                    self._record(data)
+                    if self._client_addr is not None:
+                        try:
+                            self._client_sock.sendto(data, self._client_addr)
+                        except OSError:
+                            pass
 
 
 # ------------------------------------------------------------------------------------------- reading
