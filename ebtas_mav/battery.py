@@ -73,6 +73,7 @@ class BatteryUse:
     vertical_j: float   #: take-off and landing [J]
     budget_j: float     #: battery less reserve [J]
     battery_j: float    #: usable battery [J]
+    figures: str = "idealised"  #: what energy_j is (plan_figures)
 
     @property
     def need_j(self) -> float:
@@ -93,42 +94,58 @@ class BatteryUse:
         return self.need_j / self.battery_j
 
     def describe(self) -> str:
-        return (f"UAV {self.uav_id} needs {self.need_j / 1e3:.1f} kJ (planned E_i {self.energy_j / 1e3:.1f} kJ + "
+        return (f"UAV {self.uav_id} needs {self.need_j / 1e3:.1f} kJ (planned E_i {self.energy_j / 1e3:.1f} kJ "
+                f"{self.figures} + "
                 f"take-off and landing {self.vertical_j / 1e3:.1f} kJ), {self.excess_j / 1e3:.1f} kJ "
                 f"({100 * self.excess_j / self.budget_j:.1f} %) more than its battery allows "
                 f"({self.budget_j / 1e3:.1f} kJ: {self.battery_j / 3600:g} Wh less the "
                 f"{100 * (1 - self.budget_j / self.battery_j):g} % reserve)")
 
 
-def battery_use(plan: FleetPlan) -> list[BatteryUse]:
-    """Every UAV's planned energy against the scenario's vehicle battery."""
+def plan_figures(plan: FleetPlan, kind: str = "flyable") -> tuple[dict[str, tuple[float, float]], str]:
+    """UAV id -> (T_i [s], E_i [J]) and what they are: ``"flyable"`` — as the vehicle flies the exported mission
+    (``FleetPlan.figures``, issue 15), where the plan has them — else the planner's idealised optimum."""
+    if kind == "flyable" and getattr(plan, "flyable", None) and hasattr(plan, "figures"):
+        return plan.figures("flyable"), "as flown by the vehicle"
+    return {u.id: (float(u.time_s), float(u.energy_j)) for u in plan.uavs}, "idealised"
+
+
+def _objective(plan: FleetPlan, kind: str) -> float:
+    figures, _ = plan_figures(plan, kind)
+    ids = [u.id for u in plan.uavs]
+    return p0_objective([figures[i][0] for i in ids], [figures[i][1] for i in ids], plan.params)
+
+
+def battery_use(plan: FleetPlan, kind: str = "flyable") -> list[BatteryUse]:
+    """Every UAV's planned energy (of :func:`plan_figures` ``kind``) against the scenario's vehicle battery."""
     vehicle = plan.scenario.vehicle
     vertical = vertical_energy_j(plan.scenario)
-    return [BatteryUse(u.id, float(u.energy_j), vertical, vehicle.energy_budget_j, vehicle.battery_j)
+    figures, label = plan_figures(plan, kind)
+    return [BatteryUse(u.id, float(figures[u.id][1]), vertical, vehicle.energy_budget_j, vehicle.battery_j, label)
             for u in plan.uavs]
 
 
-def over_budget(plan: FleetPlan) -> list[BatteryUse]:
+def over_budget(plan: FleetPlan, kind: str = "flyable") -> list[BatteryUse]:
     """The UAVs of ``plan`` that need more than their battery allows, most over first."""
-    return sorted((b for b in battery_use(plan) if not b.fits), key=lambda b: -b.excess_j)
+    return sorted((b for b in battery_use(plan, kind) if not b.fits), key=lambda b: -b.excess_j)
 
 
 def check_battery(plan: FleetPlan, hint: str = "plan with --rebalance to move points to other UAVs, or raise "
-                                              "--battery-wh") -> None:
+                                              "--battery-wh", kind: str = "flyable") -> None:
     """Raise :class:`BatteryError` (one line: each UAV over budget with its figures) unless every UAV fits."""
-    over = over_budget(plan)
+    over = over_budget(plan, kind)
     if over:
         raise BatteryError("battery: " + "; ".join(b.describe() for b in over) + (f"; {hint}" if hint else ""))
 
 
-def battery_summary(plan: FleetPlan) -> str:
+def battery_summary(plan: FleetPlan, kind: str = "flyable") -> str:
     """One line: each UAV's planned energy as a share of its battery, and the budget."""
-    uses = battery_use(plan)
+    uses = battery_use(plan, kind)
     if not uses:
         return "battery: no UAVs"
     b = uses[0]
     return (f"battery {b.battery_j / 3600:g} Wh ({b.battery_j / 1e3:.1f} kJ), budget {b.budget_j / 1e3:.1f} kJ per "
-            f"UAV; needs (E_i + {b.vertical_j / 1e3:.1f} kJ take-off and landing): "
+            f"UAV; needs (E_i {b.figures} + {b.vertical_j / 1e3:.1f} kJ take-off and landing): "
             + ", ".join(f"{u.uav_id} {u.need_j / 1e3:.1f} kJ ({100 * u.fraction:.0f} %)" + ("" if u.fits else " OVER")
                         for u in uses))
 
@@ -151,41 +168,63 @@ class Rebalance:
     original: FleetPlan
     moves: tuple[Move, ...] = ()
     legs_solved: int = 0
+    kind: str = "flyable"   #: the figures compared (plan_figures)
+
+    @property
+    def net_moves(self) -> tuple[Move, ...]:
+        """The points whose UAV differs between the original plan and the rebalanced one (in point order)."""
+        before = {p: u.id for u in self.original.uavs for p in u.points}
+        after = {p: u.id for u in self.plan.uavs for p in u.points}
+        return tuple(Move(p, before[p], after[p]) for p in self.plan.scenario.point_ids
+                     if p in before and p in after and before[p] != after[p])
 
     @property
     def delta_p0(self) -> float:
-        return float(self.plan.objective - self.original.objective)
+        """P0 of the rebalanced plan minus the original's (of the figures compared) [J]."""
+        return _objective(self.plan, self.kind) - _objective(self.original, self.kind)
 
     @property
     def delta_energy_j(self) -> float:
-        return float(self.plan.total_energy_j - self.original.total_energy_j)
+        """Total energy of the rebalanced plan minus the original's (of the figures compared) [J]."""
+        return _total(self.plan, self.kind) - _total(self.original, self.kind)
 
     def describe(self) -> str:
         if not self.moves:
             return "rebalance: every UAV already fits its battery; nothing moved"
-        p0 = self.original.objective
-        e0 = self.original.total_energy_j
-        return (f"rebalance: moved {len(self.moves)} point(s) ({', '.join(map(str, self.moves))}); cost "
+        p0 = _objective(self.original, self.kind)
+        e0 = _total(self.original, self.kind)
+        net = self.net_moves
+        steps = "" if len(net) == len(self.moves) else f" in {len(self.moves)} moves"
+        return (f"rebalance: moved {len(net)} point(s) ({', '.join(map(str, net))}){steps}; cost "
                 f"dP0 {self.delta_p0:+.1f} J ({100 * self.delta_p0 / p0:+.2f} %), dE {self.delta_energy_j:+.1f} J "
-                f"({100 * self.delta_energy_j / e0:+.2f} %); " + battery_summary(self.plan))
+                f"({100 * self.delta_energy_j / e0:+.2f} %); " + battery_summary(self.plan, self.kind))
 
     def to_dict(self) -> dict:
-        return {"moves": [{"point": m.point_id, "from": m.from_uav, "to": m.to_uav} for m in self.moves],
+        return {"moves": [{"point": m.point_id, "from": m.from_uav, "to": m.to_uav} for m in self.net_moves],
+                "steps": [{"point": m.point_id, "from": m.from_uav, "to": m.to_uav} for m in self.moves],
                 "delta_p0": self.delta_p0, "delta_energy_j": self.delta_energy_j,
-                "original_p0": self.original.objective, "original_total_energy_j": self.original.total_energy_j,
+                "figures": plan_figures(self.plan, self.kind)[1],
+                "original_p0": _objective(self.original, self.kind),
+                "original_total_energy_j": _total(self.original, self.kind),
                 "original_routes": {u.id: list(u.route) for u in self.original.uavs}}
 
 
 def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | None = None,
               trajectory_options=None, progress: Callable[[str, int, int], None] | None = None,
-              max_moves: int | None = None) -> Rebalance:
+              max_moves: int | None = None, kind: str = "flyable",
+              refigure: Callable[[FleetPlan], FleetPlan] | None = None) -> Rebalance:
     """Move cruise points from the UAVs over their battery budget to others until every UAV fits (module
-    docstring); the legs of changed routes are optimised in full with the plan's data margin.  Raises
-    :class:`BatteryError` when no sequence of single-point moves makes every UAV fit."""
+    docstring); the legs of changed routes are optimised in full with the plan's data margin.  ``kind``: the
+    figures compared with the battery (:func:`plan_figures`); ``refigure`` recomputes a changed plan's figures
+    (``mission_export.flyable.attach_flyable``, which the planner cannot import); without it the flyable figures
+    of changed routes are unknown and the idealised ones are used.  Raises :class:`BatteryError` when no
+    sequence of moves makes every UAV fit."""
     from .planner import LegEstimator, LegSolver, default_executor, uav_plan
 
-    if not over_budget(plan):
-        return Rebalance(plan, plan)
+    if not over_budget(plan, kind):
+        return Rebalance(plan, plan, kind=kind)
+    if refigure is None:
+        kind = "ideal"
     scenario = plan.scenario
     params = scenario.params
     budget = scenario.vehicle.energy_budget_j - vertical_energy_j(scenario)  # what E_i may be
@@ -195,6 +234,8 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
                            f"({scenario.vehicle.battery_wh:g} Wh less the {100 * scenario.vehicle.reserve_fraction:g} "
                            "% reserve); no assignment can fit; raise --battery-wh")
     margin = float(plan.info.get("data_margin", 0.0)) if isinstance(plan.info, dict) else 0.0
+    # figures derived from the old routes (the flyable figures of mission_export.flyable) no longer hold
+    stale = {"flyable": None} if "flyable" in {f.name for f in fields(FleetPlan)} else {}
     own = executor is None
     if own:
         executor = default_executor(workers)
@@ -206,17 +247,22 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
         uavs = {u.id: scenario.uav(u.id) for u in scenario.uavs}
         seen = {_key(plans)}
         moves: list[Move] = []
+        current = plan
         limit = max_moves if max_moves is not None else scenario.n_points * max(1, scenario.n_uavs)
         while True:
-            over = [uid for uid in order if plans[uid].energy_j > budget * (1 + 1e-12)]
+            figures, _ = plan_figures(current, kind)   # (T, E) per UAV
+            over = [uid for uid in order if figures[uid][1] > budget * (1 + 1e-12)]
             if not over:
                 break
             if len(moves) >= limit:
-                raise _cannot_fit(plans, budget, moves, "move limit reached")
-            # anchored estimates: planned figures plus the estimated change of a route
+                raise _cannot_fit(figures, budget, moves, "move limit reached")
+            # anchored estimates: the figures of the current route plus the estimate's change, scaled by how
+            # the figures compare with the idealised plan of that route
             base = {uid: est.route(uavs[uid], plans[uid].route) for uid in order}
-            excess_now = sum(max(0.0, plans[uid].energy_j - budget) for uid in order)
-            p0_now = p0_objective([plans[u].time_s for u in order], [plans[u].energy_j for u in order], params)
+            scale = {uid: (figures[uid][1] / plans[uid].energy_j if plans[uid].energy_j > 0 else 1.0,
+                           figures[uid][0] / plans[uid].time_s if plans[uid].time_s > 0 else 1.0) for uid in order}
+            excess_now = sum(max(0.0, figures[uid][1] - budget) for uid in order)
+            p0_now = p0_objective([figures[u][0] for u in order], [figures[u][1] for u in order], params)
             best = fallback = None
             for src, dst, give, take in _candidates(plans, over, order, scenario.c_max):
                 src_pts = [q for q in plans[src].points if q != give] + ([take] if take else [])
@@ -227,10 +273,12 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
                     continue
                 routes = {uid: plans[uid].route for uid in order}
                 routes[src], routes[dst] = est.order(uavs[src], src_pts), est.order(uavs[dst], dst_pts)
-                energies = {uid: plans[uid].energy_j for uid in order}
-                times = {uid: plans[uid].time_s for uid in order}
+                energies = {uid: figures[uid][1] for uid in order}
+                times = {uid: figures[uid][0] for uid in order}
                 for uid in (src, dst):
-                    energies[uid], times[uid] = _anchored(est, uavs[uid], routes[uid], plans[uid], base[uid])
+                    e, t = est.route(uavs[uid], routes[uid])
+                    energies[uid] = figures[uid][1] + (e - base[uid][0]) * scale[uid][0]
+                    times[uid] = figures[uid][0] + (t - base[uid][1]) * scale[uid][1]
                 excess = sum(max(0.0, e - budget) for e in energies.values())
                 removed = excess_now - excess
                 p0 = p0_objective([times[u] for u in order], [energies[u] for u in order], params)
@@ -245,7 +293,7 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
                     best = (score, *candidate)
             best = best or fallback  # the estimate can be wrong by more than the excess: keep searching
             if best is None:
-                raise _cannot_fit(plans, budget, moves, "every move and swap of points has been tried")
+                raise _cannot_fit(figures, budget, moves, "every move and swap of points has been tried")
             _, step, routes, key, changed = best
             seen.add(key)
             legs.solve(legs.task(uavs[uid], a, b) for uid in changed
@@ -253,18 +301,22 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
             for uid in changed:
                 plans[uid] = uav_plan(scenario, uavs[uid], routes[uid], legs)
             moves.extend(step)
+            new_uavs = tuple(plans[uid] for uid in order)
+            current = replace(plan, uavs=new_uavs, objective=p0_objective(
+                [u.time_s for u in new_uavs], [u.energy_j for u in new_uavs], params), **stale)
+            if refigure is not None:
+                current = refigure(current)
     finally:
         if own and executor is not None:
             executor.shutdown()
-    new_uavs = tuple(plans[uid] for uid in order)
-    objective = p0_objective([u.time_s for u in new_uavs], [u.energy_j for u in new_uavs], params)
-    # figures derived from the old routes (the flyable figures of mission_export.flyable) no longer hold
-    stale = {"flyable": None} if "flyable" in {f.name for f in fields(FleetPlan)} else {}
-    result = Rebalance(replace(plan, uavs=new_uavs, objective=objective, **stale), plan, tuple(moves),
-                       len(legs.cache))
-    info = dict(plan.info) if isinstance(plan.info, dict) else {}
+    result = Rebalance(current, plan, tuple(moves), len(legs.cache), kind)
+    info = dict(current.info) if isinstance(current.info, dict) else {}
     info["rebalance"] = result.to_dict()
-    return replace(result, plan=replace(result.plan, info=info))
+    return replace(result, plan=replace(current, info=info))
+
+
+def _total(plan: FleetPlan, kind: str) -> float:
+    return float(sum(e for _, e in plan_figures(plan, kind)[0].values()))
 
 
 def _candidates(plans: dict[str, UavPlan], over: Sequence[str], order: Sequence[str], c_max: int):
@@ -286,18 +338,13 @@ def _key(plans: dict[str, UavPlan]) -> tuple:
     return tuple(sorted((uid, tuple(sorted(p.points))) for uid, p in plans.items()))
 
 
-def _anchored(est, uav, route: Sequence[str], planned: UavPlan, base: tuple[float, float]) -> tuple[float, float]:
-    """Estimated (E, T) of ``route``: the planned figures of the UAV's current route plus the estimate's change."""
-    e, t = est.route(uav, route)
-    return planned.energy_j + (e - base[0]), planned.time_s + (t - base[1])
-
-
-def _cannot_fit(plans: dict[str, UavPlan], budget: float, moves: Sequence[Move], why: str) -> BatteryError:
-    """``budget``: what E_i may be (the battery budget less take-off and landing)."""
-    over = [(uid, p.energy_j) for uid, p in plans.items() if p.energy_j > budget]
-    total = sum(p.energy_j for p in plans.values())
+def _cannot_fit(figures: dict[str, tuple[float, float]], budget: float, moves: Sequence[Move],
+                why: str) -> BatteryError:
+    """``figures``: UAV id -> (T, E); ``budget``: what E_i may be (the battery budget less take-off and landing)."""
+    over = [(uid, e) for uid, (_, e) in figures.items() if e > budget]
+    total = sum(e for _, e in figures.values())
     return BatteryError(
         f"battery: cannot rebalance so that every UAV fits ({why} after {len(moves)} move(s)): "
         + ", ".join(f"UAV {uid} still plans E_i {e / 1e3:.1f} kJ where {budget / 1e3:.1f} kJ fit" for uid, e in over)
-        + f"; the fleet plans {total / 1e3:.1f} kJ against {len(plans)} x {budget / 1e3:.1f} = "
-          f"{len(plans) * budget / 1e3:.1f} kJ; add a UAV or raise --battery-wh")
+        + f"; the fleet plans {total / 1e3:.1f} kJ against {len(figures)} x {budget / 1e3:.1f} = "
+          f"{len(figures) * budget / 1e3:.1f} kJ; add a UAV or raise --battery-wh")

@@ -179,24 +179,25 @@ def with_battery(scenario, args):
 
 def check_or_rebalance(plan, args, stream=None):
     """Refuse a plan whose UAV needs more than its battery allows (BatteryError, exit 2), or with ``--rebalance``
-    move points until every UAV fits and print what it cost; prints each UAV's share of its battery."""
+    move points until every UAV fits and print what it cost; prints each UAV's share of its battery.  The figures
+    compared are those ``--figures`` names (flyable by default: as the vehicle flies the exported mission)."""
     from ..battery import battery_summary, check_battery, over_budget, rebalance
 
     stream = stream or sys.stdout
-    if over_budget(plan):
+    kind = getattr(args, "figures", "flyable")
+    if over_budget(plan, kind):
         if not getattr(args, "rebalance", False):
-            check_battery(plan)
+            check_battery(plan, kind=kind)
         progress = _Progress("rebalance")
         try:
-            result = rebalance(plan, workers=args.workers, progress=progress)
+            result = rebalance(plan, workers=args.workers, progress=progress, kind=kind,
+                               refigure=lambda p: with_flyable(p, args))  # flyable figures of the new routes
         finally:
             progress.close()
         plan = result.plan
-        if getattr(plan, "flyable", False) is None and "with_flyable" in globals():
-            plan = with_flyable(plan, args)  # the flyable figures of the new routes (mission_export.flyable)
         print(result.describe(), file=stream)
     else:
-        print(battery_summary(plan), file=stream)
+        print(battery_summary(plan, kind), file=stream)
     return plan
 
 

@@ -55,15 +55,17 @@ def independent_vertical_j(data: dict) -> float:
 
 
 def independent_needs(path: Path) -> tuple[dict[str, float], float]:
-    """UAV id -> need [J] and the budget [J], read from plan.json alone."""
+    """UAV id -> need [J] and the budget [J], read from plan.json alone: its flyable figures (the exported mission
+    as the vehicle flies it) where it has them, else the idealised legs."""
     data = json.loads(Path(path).read_text())
     vehicle = data["scenario"].get("vehicle", {})
     battery = vehicle.get("battery_wh", 100.0) * 3600.0
     budget = battery * (1 - vehicle.get("reserve_fraction", 0.2))
     vertical = independent_vertical_j(data)
     needs = {}
-    for u in data["uavs"]:
-        legs = sum(s["energy_j"] for s in u["segments"])
+    flyable = data.get("flyable")
+    for u in (flyable["uavs"] if flyable else data["uavs"]):
+        legs = sum(s["energy_j"] for s in (u["legs"] if flyable else u["segments"]))
         assert legs == pytest.approx(u["energy_j"], rel=1e-9)
         needs[u["id"]] = legs + vertical
     return needs, budget
@@ -118,7 +120,7 @@ def test_check_names_each_uav_over_budget_with_its_figures():
         check_battery(plan)
     msg = str(err.value)
     assert "\n" not in msg and err.value.exit_code == 2
-    assert msg.startswith("battery: UAV a needs 31.8 kJ (planned E_i 9.6 kJ + take-off and landing 22.2 kJ), "
+    assert msg.startswith("battery: UAV a needs 31.8 kJ (planned E_i 9.6 kJ idealised + take-off and landing 22.2 kJ), "
                           "3.0 kJ (10.4 %) more than its battery allows (28.8 kJ: 10 Wh less the 20 % reserve)")
     assert "UAV b" not in msg and "--rebalance" in msg
     fits = _synthetic_plan({"a": budget - vertical, "b": 0.0}, 10.0)
@@ -152,16 +154,17 @@ def test_rebalance_moves_points_until_every_uav_fits(small_plan, tmp_path):
     # every point still visited exactly once; the moves say what changed
     pts = sorted(p for u in result.plan.uavs for p in u.points)
     assert pts == sorted(small_plan.scenario.point_ids)
-    assert [str(m) for m in result.moves] == ["s3 a->b", "s2 b->a"]
+    assert [str(m) for m in result.moves] == ["s3 a->b", "s2 b->a"]   # one swap
+    assert [str(m) for m in result.net_moves] == ["s2 b->a", "s3 a->b"]
     for m in result.moves:
         assert m.point_id in result.plan.uav(m.to_uav).points
     # the cost, against the figures of both plans
     assert result.delta_p0 == pytest.approx(result.plan.objective - small_plan.objective)
     assert result.delta_energy_j == pytest.approx(result.plan.total_energy_j - small_plan.total_energy_j)
     loaded = load_plan(path)
-    assert loaded.info["rebalance"]["moves"][0] == {"point": "s3", "from": "a", "to": "b"}
+    assert loaded.info["rebalance"]["moves"][1] == {"point": "s3", "from": "a", "to": "b"}
     assert loaded.info["rebalance"]["delta_p0"] == pytest.approx(result.delta_p0)
-    assert re.match(r"rebalance: moved 2 point\(s\) \(s3 a->b, s2 b->a\); cost dP0 [+-]\d+\.\d J", result.describe())
+    assert re.match(r"rebalance: moved 2 point\(s\) \(s2 b->a, s3 a->b\); cost dP0 [+-]\d+\.\d J", result.describe())
     # a plan that fits is left as it is
     again = rebalance(result.plan, workers=1)
     assert again.moves == () and again.plan is result.plan
@@ -184,26 +187,29 @@ def _cli(capsys, *argv):
 
 
 def test_cli_refuses_a_plan_over_the_battery_and_rebalances_on_request(tmp_path, capsys):
+    """The command line compares the flyable figures (the exported mission as the vehicle flies it, about 20 %
+    above the idealised on these short legs), so its battery is 14 Wh."""
     src = save_scenario(scenario_from_dict(SMALL), tmp_path / "s.toml")
     out = tmp_path / "plan"
     common = ("plan", src, "--no-outer-loop", "--workers", 1, "--no-plots", "--no-missions", "--out", out,
-              "--battery-wh", BATTERY_WH)
+              "--battery-wh", 14.0)
     code, stdout, err = _cli(capsys, *common)
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("ebtas: error: battery: UAV a needs ")
-    m = re.search(r"UAV a needs (\d+\.\d) kJ \(planned E_i (\d+\.\d) kJ \+ take-off and landing 22\.2 kJ\), "
-                  r"(\d+\.\d) kJ .* allows \(35\.1 kJ: 12\.2 Wh less the 20 % reserve\)", err)
+    m = re.search(r"UAV a needs (\d+\.\d) kJ \(planned E_i (\d+\.\d) kJ as flown by the vehicle \+ take-off and "
+                  r"landing 22\.2 kJ\), (\d+\.\d) kJ .* allows \(40\.3 kJ: 14 Wh less the 20 % reserve\)", err)
     assert m, err
     assert float(m.group(1)) == pytest.approx(float(m.group(2)) + 22.2, abs=0.11)
     assert not (out / "plan.json").exists()                       # nothing written for a refused plan
 
     code, stdout, err = _cli(capsys, *common, "--rebalance")
     assert code == 0, err
-    assert "rebalance: moved 2 point(s) (s3 a->b, s2 b->a); cost dP0 " in stdout
+    assert "rebalance: moved 2 point(s) (s2 b->a, s3 a->b); cost dP0 " in stdout
     needs, budget = independent_needs(out / "plan.json")
-    assert budget == pytest.approx(35_136.0)
+    assert budget == pytest.approx(40_320.0)
+    assert json.loads((out / "plan.json").read_text())["flyable"]   # the figures of the new routes
     assert all(n <= budget for n in needs.values()), needs
-    assert "budget 35.1 kJ per UAV" in stdout
+    assert "budget 40.3 kJ per UAV" in stdout
 
     code, _, err = _cli(capsys, "plan", src, "--workers", 1, "--out", out, "--battery-wh", -3)
     assert code == 2 and "vehicle.battery_wh: must be a number > 0 [Wh], got -3.0" in err
