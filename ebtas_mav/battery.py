@@ -1,9 +1,11 @@
 """Batteries (issue 18): does every UAV of a plan fit its battery, and if not, which points move where.
 
-What a UAV needs is its planned energy ``E_i`` (the plan's ``energy_j``: every leg's flight, transmission,
-computing and hover energy from the start to the end point) plus the take-off climb and the landing, which the
-plan leaves out (it is flat at ``h_uav_m``) but every flight pays (:func:`vertical_energy_j`: 22.2 kJ for the
-default 100 m and the calibration vehicle's climb and descent rates, 6 % of the default 100 Wh battery).  It
+What a UAV needs is its planned energy ``E_i`` from the start to the end point — by default the plan's flyable
+figure (the exported mission as the vehicle's navigation model flies it, ``FleetPlan.figures("flyable")``, issue
+15; on short legs about 20 % above the idealised optimum), else the idealised ``energy_j`` (every leg's flight,
+transmission, computing and hover energy) — plus the take-off climb and the landing, which the plan leaves out
+(it is flat at ``h_uav_m``) but every flight pays (:func:`vertical_energy_j`: 22.2 kJ for the default 100 m and
+the calibration vehicle's climb and descent rates, 6 % of the default 100 Wh battery).  It
 must not exceed the vehicle profile's budget ``battery_wh * 3600 * (1 - reserve_fraction)``
 (:attr:`ebtas_mav.vehicle.VehicleProfile.energy_budget_j`).  The reserve is left for what the plan does not
 model (the autopilot's corners and accelerations, wind); the flight report shows what was left at touchdown.
@@ -21,7 +23,8 @@ public pieces (:class:`~ebtas_mav.planner.LegSolver`, :class:`~ebtas_mav.planner
    counts only the excess there was: two cheap moves can beat one dear one); when none does by the estimate,
    the one that leaves the least estimated excess (the estimate errs by a few per cent, which can be more than
    the excess);
-3. the two changed routes are planned in full (every new leg optimised) and the loop goes on until every UAV
+3. the two changed routes are planned in full (every new leg optimised), their figures recomputed
+   (``refigure``: the command line passes ``mission_export.flyable``), and the loop goes on until every UAV
    fits; assignments already seen are not revisited, so the loop ends; when no move is left the plan cannot be
    made to fit and :class:`BatteryError` says by how much.
 
