@@ -111,6 +111,7 @@ class Mission:
     fence_polygon: list[tuple[float, float]] = field(default_factory=list)
     rally_points: list[tuple[float, float, float]] = field(default_factory=list)
     vehicle: object = None  #: the plan's VehicleProfile (None: the calibration vehicle)
+    exclusion_polygons: list = field(default_factory=list)  #: the no-fly zones [(lat, lon), ...] (geofence)
 
     @property
     def flight_time_s(self) -> float:
@@ -154,8 +155,11 @@ def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
     fence = _fence_polygon(flown, uav, plan.origin, options.fence_margin_m)
     end_lat, end_lon = horizontal_to_geodetic(np.array(uav.end, float), plan.origin)
     rally = [(float(end_lat[0]), float(end_lon[0]), float(params.h_uav_m))]
+    from .qgc_plan import no_fly_fence_polygons
+
     return Mission(uav_plan.id, items, (home.x, home.y, home.z), flown, float(full.flight_time_s),
-                   float(params.h_uav_m), plan.origin, tolerance, tuple(notes), fence, rally, plan_vehicle(plan))
+                   float(params.h_uav_m), plan.origin, tolerance, tuple(notes), fence, rally, plan_vehicle(plan),
+                   no_fly_fence_polygons(scenario))
 
 
 def plan_vehicle(plan):
@@ -261,7 +265,8 @@ def write_mission(mission: Mission, out_dir: Path, fmt: str, options: ExportOpti
         speed = mission.cruise_speed_mps
         return write_plan_file(mission.items, target, fence_polygons=[mission.fence_polygon] if
                                mission.fence_polygon else [], rally_points=mission.rally_points,
-                               cruise_speed_mps=speed, hover_speed_mps=speed, firmware=options.firmware)
+                               cruise_speed_mps=speed, hover_speed_mps=speed, firmware=options.firmware,
+                               exclusion_polygons=mission.exclusion_polygons)
     if fmt == "geojson":
         return write_track_geojson(mission.timed_path, mission.origin, mission.altitude_m, mission.uav_id, target)
     if fmt == "csv":

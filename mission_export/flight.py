@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -89,6 +89,7 @@ class VehicleOutcome:
     system_id: int | None = None
     wall_s: float = 0.0
     messages: int = 0
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -97,7 +98,7 @@ class VehicleOutcome:
     def to_dict(self) -> dict[str, Any]:
         return {"uav": self.uav_id, "address": self.address, "tlog": str(self.tlog), "status": self.status,
                 "error": self.error, "items_total": self.items_total, "last_item_reached": self.last_item_reached,
-                "system_id": self.system_id, "wall_s": self.wall_s, "messages": self.messages}
+                "system_id": self.system_id, "wall_s": self.wall_s, "messages": self.messages, "notes": self.notes}
 
 
 class MissionMonitor:
@@ -212,8 +213,12 @@ class FleetProgress:
 
 def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlog: Path,
                 options: FlightOptions, expected_mission_s: float,
-                progress: FleetProgress | None = None) -> VehicleOutcome:
-    """Fly one vehicle end to end; never raises for vehicle-side problems (they become the outcome's status)."""
+                progress: FleetProgress | None = None, fence: Sequence = ()) -> VehicleOutcome:
+    """Fly one vehicle end to end; never raises for vehicle-side problems (they become the outcome's status).
+
+    ``fence``: exclusion polygons ``[[(lat, lon), ...], ...]`` (the scenario's no-fly zones), uploaded as the
+    vehicle's fence list and read back after the mission (pymavlink client; MAVSDK 4's mission_raw has no fence
+    upload, so it flies without and the outcome says so)."""
     outcome = VehicleOutcome(uav_id=uav_id, address=address, tlog=Path(tlog), items_total=len(items))
     report = (lambda phase, done=None: progress.update(uav_id, phase, done, len(items))) if progress else \
         (lambda phase, done=None: None)
@@ -241,6 +246,13 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
             report("uploading")
             session.upload_mission(items)
             session.verify_mission(items)
+            if fence:
+                if hasattr(session, "upload_fence"):
+                    session.upload_fence(fence)
+                    session.verify_fence(fence)
+                else:
+                    outcome.notes.append(f"vehicle {uav_id}: the {options.client} client uploads no geofence; "
+                                         f"flown without the {len(fence)} no-fly polygon(s)")
             report("starting")
             session.start_mission()
             report("flying", 0)
@@ -278,11 +290,12 @@ def _watch(session: Any, monitor: MissionMonitor, options: FlightOptions, deadli
 
 def fly_fleet(missions: Mapping[str, Sequence[MissionItemLike]], addresses: Mapping[str, str], out_dir: str | Path,
               options: FlightOptions, expected_mission_s: Mapping[str, float],
-              show_progress: bool = False) -> list[VehicleOutcome]:
+              show_progress: bool = False, fences: Mapping[str, Sequence] | None = None) -> list[VehicleOutcome]:
     """Fly every UAV of ``missions`` at once (one thread each); tlogs go to ``out_dir/uav-<id>.tlog``.
 
     ``addresses`` maps UAV id -> vehicle address; ``expected_mission_s`` maps UAV id -> the planned flight
-    duration in vehicle seconds (sets the wall-clock deadline with the speedup).
+    duration in vehicle seconds (sets the wall-clock deadline with the speedup); ``fences`` maps UAV id -> its
+    exclusion polygons (see :func:`fly_vehicle`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -297,7 +310,7 @@ def fly_fleet(missions: Mapping[str, Sequence[MissionItemLike]], addresses: Mapp
 
     def run(uav: str) -> None:
         outcomes[uav] = fly_vehicle(uav, addresses[uav], missions[uav], tlog_path(out_dir, uav), options,
-                                    expected_mission_s.get(uav, 0.0), progress)
+                                    expected_mission_s.get(uav, 0.0), progress, (fences or {}).get(uav, ()))
 
     threads = [threading.Thread(target=run, args=(u,), name=f"fly-{u}", daemon=True) for u in uav_ids]
     for t in threads:

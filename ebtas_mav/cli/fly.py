@@ -206,13 +206,19 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
           + ", ".join(f"{u} -> {addresses[u]} ({len(missions[u])} items)" for u in uav_ids), flush=True)
     try:
         _preflight(plan, plandir, missions, addresses, getattr(args, "set_params", False))  # issue 14: parameters
-        outcomes = fly_fleet(missions, addresses, flight_dir, options, expected, show_progress=progress_enabled())
+        from mission_export.qgc_plan import no_fly_fence_polygons
+
+        zones = no_fly_fence_polygons(plan.scenario)
+        outcomes = fly_fleet(missions, addresses, flight_dir, options, expected, show_progress=progress_enabled(),
+                             fences={u: zones for u in missions} if zones else None)
     finally:
         if fleet is not None:
             fleet.stop()
     (flight_dir / "outcomes.json").write_text(json.dumps([o.to_dict() for o in outcomes], indent=1) + "\n",
                                               encoding="utf-8")
     for o in outcomes:
+        for note in getattr(o, "notes", ()):
+            print(f"fly: warning: {note}", file=sys.stderr)
         line = f"fly: UAV {o.uav_id}: {o.status} after {o.wall_s:.1f} s wall, {o.messages} messages"
         print(line + (f" - {o.error}" if o.error else ""), flush=True)
     report, logs = build_report(plan, flight_dir, outcomes)

@@ -176,15 +176,23 @@ def test_a_zoned_plan_flown_on_the_mock_stays_out_and_keeps_its_fence(tmp_path):
     with MockFleet(1, base_port=0, scenario=s, speedup=speedup) as fleet:
         with VehicleLink(fleet.addresses[0], name="a") as link:
             link.wait_heartbeat()
-            link.upload_fence(fence)
-            link.verify_fence(fence)
+            assert link.download_fence() == []
+        # fly_fleet uploads the fence with the mission and reads it back (as ebtas fly does for a zoned plan)
         outcomes = fly_fleet(missions, {"a": fleet.addresses[0]}, tmp_path, FlightOptions(speedup=speedup),
-                             {u.id: u.time_s + 200 for u in plan.uavs})
+                             {u.id: u.time_s + 200 for u in plan.uavs}, fences={"a": fence})
         assert [o.status for o in outcomes] == ["completed"], [o.error for o in outcomes]
         with VehicleLink(fleet.addresses[0], name="a") as link:
             link.wait_heartbeat()
             assert fence_polygons_from_items(link.verify_fence(fence)) == [
                 [(round(a * 1e7) / 1e7, round(b * 1e7) / 1e7) for a, b in p] for p in fence]
+    # the exported .plan carries the zones as exclusion polygons (QGC's geoFence), beside the inclusion fence
+    import json
+
+    from mission_export.export import export_plan
+    export_plan(plan, tmp_path / "export", formats=("plan",))
+    polygons = json.loads((tmp_path / "export" / "uav-a.plan").read_text())["geoFence"]["polygons"]
+    excluded = [p["polygon"] for p in polygons if not p["inclusion"]]
+    assert [[tuple(v) for v in p] for p in excluded] == [[tuple(v) for v in p] for p in fence]
     report, logs = build_report(plan, tmp_path, outcomes)
     check = next(c for c in report.uav("a").checks if c.name == "no-fly zones kept out")
     assert check.ok, check.detail
