@@ -82,8 +82,13 @@ def test_demo_flies_every_point_as_planned(demo):
     out, proc, _ = demo
     report = json.loads((out / "flight" / "report.json").read_text())
     _flown_as_planned(report, out)
+    # every one of the scenario's 20 cruise points planned exactly once, each UAV's as many as its plan holds
+    # (EBTAS splits paper-2uav-fig7 11/9 in the calibrated layout, 10/10 in the dense one)
+    plan = json.loads((out / "plan.json").read_text())
+    points = {p["id"]: p["route"][1:-1] for p in plan["uavs"]}   # the route without start and end
+    assert sorted(pt for pts in points.values() for pt in pts) == sorted(f"s{i}" for i in range(1, 21))
     for u in report["uavs"]:
-        assert u["points_planned"] == 10
+        assert u["points_planned"] == len(points[u["id"]]) >= 1
         assert mavloss_pct(out / "flight" / f"uav-{u['id']}.tlog") == 0.0
 
 
