@@ -12,12 +12,10 @@ HEARTBEAT ``custom_mode`` of ArduCopter or PX4 and back (MAVLINK.md, "Commands a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from ._mavlink import mavlink
+from .services import CommandTarget
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .vehicle import MockVehicle
 
 #: Flavour-neutral modes and what the vehicle does in them.
 MODES = {
@@ -103,7 +101,7 @@ class CommandService:
 
     HANDLED = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE"})
 
-    def __init__(self, vehicle: "MockVehicle"):
+    def __init__(self, vehicle: CommandTarget):
         self.v = vehicle
 
     def handle(self, msg) -> None:

@@ -9,14 +9,13 @@ whole group).  ``SET_MESSAGE_INTERVAL``: interval in microseconds, ``-1`` disabl
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 from ._mavlink import mavlink
+from .services import TelemetrySource
 from .commands import CAPABILITIES
 from .energy import DATA_VALUES, PERIODIC_VALUES, profile_battery
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .vehicle import MockVehicle
 
 M = mavlink
 #: Sensors announced in SYS_STATUS (gyro, accel, mag, baro, GPS, motor outputs, battery).
@@ -28,7 +27,7 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
 class Telemetry:
     """Builds the stream messages from the vehicle state and sends those that are due."""
 
-    def __init__(self, vehicle: "MockVehicle"):
+    def __init__(self, vehicle: TelemetrySource):
         self.v = vehicle
         cfg = vehicle.config
         # SYS_STATUS / BATTERY_STATUS report the remaining share of the profile's battery (issue 18): the meter's
