@@ -233,8 +233,11 @@ def plot_balance(sweep: BalanceSweep, path: str | Path, paper: dict | None = Non
             colour = _colour(i)
             if any(p.planned_with_lambda for p in pts):
                 ax.plot(xs, ys, "-o", color=colour, label=f"{strategy} (planned per lambda)", zorder=3)
+                labels: dict[tuple, list[str]] = {}   # one label per distinct point: "λ=0, 1" for equal plans
                 for p, x, y in zip(pts, xs, ys):
-                    ax.annotate(f"λ={p.lambda_balance:g}", (x, y), textcoords="offset points", xytext=(5, 4),
+                    labels.setdefault((round(x, 6), round(y, 6)), []).append(f"{p.lambda_balance:g}")
+                for (x, y), lams in labels.items():
+                    ax.annotate(f"λ={', '.join(lams)}", (x, y), textcoords="offset points", xytext=(5, 4),
                                 fontsize=7, color=colour)
             else:
                 ax.plot(xs[:1], ys[:1], "s", color=colour, markersize=8, label=f"{strategy} (any lambda)", zorder=3)
