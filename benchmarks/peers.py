@@ -3,6 +3,13 @@
     python benchmarks/peers.py --quick            # 2 seeds at K=20/N=2 and K=40/N=4, 1 seed at K=100/N=6
     python benchmarks/peers.py                    # 30 seeds per size (long: background it; it resumes)
     python benchmarks/peers.py --seeds 10 --sizes 20x2,40x4 --out peers.csv
+    python benchmarks/peers.py --quick --layout dense   # the 500 m honeycomb (benchmarks/results/peers-full.*)
+
+Scenarios are drawn on a 2 km map with the GBSs in the named layout (``--layout``, default ``paper``: the
+honeycomb calibrated to the paper's Table I, see ``ebtas_mav.generate.LAYOUTS``); ``--gbs-spacing-m`` sets any
+other spacing.  The committed full grid ``benchmarks/results/peers-full.*`` was run before the layouts were
+named, on the 500 m (``dense``) honeycomb; ``benchmarks/results/peers-quick-paper.*`` is ``--quick`` on the
+``paper`` layout.
 
 Peers, each followed by our same ordering (P2) and trajectory (P3) stages (``plan_fleet`` with the strategy):
 
@@ -54,12 +61,17 @@ def size_name(k: int, n: int) -> str:
     return f"k{k}-n{n}"
 
 
-def build_cells(sizes, seeds_for, strategies=STRATEGIES):
-    """The grid: one random paper-like scenario spec per size (2 km map, GBSs 500 m apart, Q in 50-500 Mbit),
-    ``seeds_for(k)`` seeds each, every strategy."""
+def build_cells(sizes, seeds_for, strategies=STRATEGIES, gbs_spacing_m: float | None = None):
+    """The grid: one random paper-like scenario spec per size (2 km map, GBSs on a honeycomb of
+    ``gbs_spacing_m``, default the ``paper`` layout's; Q in 50-500 Mbit), ``seeds_for(k)`` seeds each, every
+    strategy."""
+    from ebtas_mav.generate import layout_spacing
+
+    spacing = layout_spacing(None, gbs_spacing_m)
     cells = []
     for k, n in sizes:
-        config = SweepConfig(name="peers", scenarios=(ScenarioSpec(size_name(k, n), points=k, uavs=n),),
+        config = SweepConfig(name="peers", scenarios=(ScenarioSpec(size_name(k, n), points=k, uavs=n,
+                                                                   gbs_spacing_m=spacing),),
                              strategies=tuple(strategies), seeds=tuple(seeds_for(k)))
         cells += config.cells()
     return cells
@@ -132,8 +144,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=30, help="seeds per size (default 30; --quick overrides)")
     ap.add_argument("--sizes", default=None, help="comma-separated KxN, e.g. 20x2,40x4 (default: the issue's)")
     ap.add_argument("--workers", type=int, default=2, help="cells in parallel (default 2)")
-    ap.add_argument("--out", type=Path, default=None, help="results CSV (default peers-quick.csv / peers-full.csv "
-                                                           "in the current directory); resumed if it exists")
+    from ebtas_mav.generate import DEFAULT_LAYOUT, LAYOUTS
+
+    ap.add_argument("--layout", choices=list(LAYOUTS), default=DEFAULT_LAYOUT,
+                    help=f"GBS layout of the random scenarios (default {DEFAULT_LAYOUT})")
+    ap.add_argument("--gbs-spacing-m", type=float, default=None, help="honeycomb spacing [m]; overrides --layout")
+    ap.add_argument("--out", type=Path, default=None, help="results CSV (default peers-quick-<layout>.csv / "
+                                                           "peers-full-<layout>.csv in the current directory); "
+                                                           "resumed if it exists")
     args = ap.parse_args()
     check_dependencies()
     sizes = SIZES if args.sizes is None else tuple(tuple(int(v) for v in s.split("x")) for s in args.sizes.split(","))
@@ -143,12 +161,18 @@ def main() -> None:
     else:
         def seeds_for(k):
             return range(args.seeds)
-    out = args.out or Path(f"peers-{'quick' if args.quick else 'full'}.csv")
-    cells = build_cells(sizes, seeds_for)
+    from ebtas_mav.generate import layout_spacing
+
+    spacing = layout_spacing(args.layout, args.gbs_spacing_m)
+    layout = args.layout if args.gbs_spacing_m is None else f"spacing{spacing:g}"
+    # the layout is in the default file name: a resumed file never mixes cells of two layouts
+    out = args.out or Path(f"peers-{'quick' if args.quick else 'full'}-{layout}.csv")
+    cells = build_cells(sizes, seeds_for, gbs_spacing_m=spacing)
     started = time.perf_counter()
     result = run_sweep(cells, out, workers=args.workers)
     print(f"{len(cells)} cells ({len(result.ran)} planned now, {len(result.skipped)} from {out}) in "
-          f"{time.perf_counter() - started:.0f} s, {args.workers} cells in parallel\n")
+          f"{time.perf_counter() - started:.0f} s, {args.workers} cells in parallel; GBS layout {layout} "
+          f"(honeycomb {spacing:g} m)\n")
     print_tables(result.rows)
 
 
