@@ -108,6 +108,9 @@ def table(rows: list[dict], extra: list[str] = ()) -> str:
         lines.append(line)
     worst = max(abs(r["worst_pct"]) for r in rows)
     lines.append(f"worst reach-time error over all flights: {worst:.2f} % (target: within 3 %)")
+    if "mock_worst_%" in extra:
+        mock = max(abs(r["mock_worst_%"]) for r in rows)
+        lines.append(f"worst reach-time error of the mock (ArduPilot flavour) over all flights: {mock:.2f} %")
     return "\n".join(lines)
 
 

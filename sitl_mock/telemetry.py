@@ -14,7 +14,7 @@ from typing import Callable
 from ._mavlink import mavlink
 from .services import TelemetrySource
 from .commands import CAPABILITIES
-from .energy import DATA_VALUES, PERIODIC_VALUES, profile_battery
+from .energy import DATA_VALUES, PERIODIC_VALUES
 
 
 M = mavlink
@@ -30,10 +30,6 @@ class Telemetry:
     def __init__(self, vehicle: TelemetrySource):
         self.v = vehicle
         cfg = vehicle.config
-        # SYS_STATUS / BATTERY_STATUS report the remaining share of the profile's battery (issue 18): the meter's
-        # capacity follows the vehicle profile (battery_wh) unless the config sets its own
-        vehicle.energy.battery = profile_battery(getattr(vehicle, "initial_profile", None), cfg.battery_capacity_j,
-                                                 cfg.battery_voltage_v)
         fast, status = 1.0 / cfg.telemetry_hz, 1.0 / cfg.status_hz
         self.builders: dict[int, Callable[[], list]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: lambda: [vehicle.heartbeat()],

@@ -34,7 +34,7 @@ from ._mavlink import mavlink
 from .commands import CommandService, ModeEncoding
 from .config import DEFAULT_HOME, VehicleConfig
 from .data_model import DataModel
-from .energy import LEG_EVENT_VALUES, Battery, EnergyMeter
+from .energy import LEG_EVENT_VALUES, EnergyMeter, profile_battery
 from .faults import FaultConfig
 from .kinematics import Limits, PointMass
 from .link import Link
@@ -82,7 +82,6 @@ class MockVehicle:
                              dt_s=config.dt_s)
         self._setup_world(config)
         self.body = PointMass(self.limits, *self.home_en, 0.0)
-        self.energy = EnergyMeter(self.params, Battery(config.battery_capacity_j, config.battery_voltage_v))
         faults = FaultConfig(loss=config.loss, latency_s=config.latency_s, duplicate=config.duplicate,
                              link_cut=config.link_cut, seed=config.seed)
         self.link = Link(config.system_id, config.host, config.port, config.transport, config.gcs,
@@ -94,6 +93,9 @@ class MockVehicle:
                                        flavour=config.autopilot, refuse_until_s=config.mission_refuse_until_s,
                                        home=lambda: self.home, clock=lambda: self.sim_time)
         self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
+        # the battery is the profile's (battery_wh) unless the config sets its own capacity (issue 18)
+        self.energy = EnergyMeter(self.params, profile_battery(self.initial_profile, config.battery_capacity_j,
+                                                               config.battery_voltage_v))
         named = self.initial_profile if self.initial_profile.autopilot == config.autopilot \
             else replace(self.initial_profile, autopilot=config.autopilot)  # PX4 answers with PX4's names
         self.params_service = ParamService(self.send, named,

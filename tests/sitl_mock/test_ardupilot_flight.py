@@ -16,7 +16,7 @@ sys.path.insert(0, str(ROOT))
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 @pytest.mark.parametrize("name", ["straight-v18", "corner-90deg-v15", "arc-R200-seg50-v14", "speed-steps",
-                                  "hold-5s", "zigzag-60m-30deg-v12"])
+                                  "hold-5s", "zigzag-60m-30deg-v12", "arc-R200-seg25-v14-spline"])
 def test_mock_reach_times_match_the_sitl_within_3_percent(name):
     from benchmarks._mock_flights import mock_reach_times
     from benchmarks.navigation import compare, load_flights
