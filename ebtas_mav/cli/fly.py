@@ -74,6 +74,9 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
                    help="mock only (ardupilot): answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S "
                         "simulated seconds after boot, as ArduCopter does (default: 5 s, at least one wall "
                         "second at the speed-up; 0: off)")
+    p.add_argument("--nav-model", choices=["ardupilot", "point-mass"], default="ardupilot",
+                   help="mock only: how the mock vehicles fly (default ardupilot, the navigation model fitted to "
+                        "ArduCopter 4.5.6; point-mass: the idealised kinematics, for comparison)")
     p.add_argument("--upload-retry", type=float, default=None, metavar="S",
                    help="wall seconds to keep retrying an upload that a vehicle still starting up refuses at the "
                         "item count (NO_SPACE, DENIED, ERROR) before it is an error (default 10)")
@@ -188,7 +191,7 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
         from sitl_mock.fleet import refuse_uploads_s
 
         fleet = MockFleet(len(order), base_port=0, scenario=plan.scenario, speedup=speedup, loss=args.loss,
-                          autopilot=args.autopilot,
+                          autopilot=args.autopilot, nav_model=getattr(args, "nav_model", "ardupilot"),
                           mission_refuse_until_s=refuse_uploads_s(args.autopilot, speedup, args.refuse_uploads_s))
         addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
         fleet.start()

@@ -42,6 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="ardupilot only: answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S simulated "
                         "seconds after boot, as ArduCopter does (default: 5 s, at least one wall second at the "
                         "speed-up; 0: off)")
+    p.add_argument("--nav-model", choices=["ardupilot", "point-mass"], default="ardupilot",
+                   help="how the vehicles fly: ardupilot (default; the navigation model fitted to ArduCopter 4.5.6) "
+                        "or point-mass (the idealised kinematics, for comparison)")
     p.set_defaults(func=cmd_mock)
 
 
@@ -103,7 +106,7 @@ def cmd_mock(args: argparse.Namespace) -> int:
                           signing_key=key, transport="tcp" if args.tcp else "udp",
                           gcs=_parse_gcs(args.gcs) if args.gcs else None, host=args.host,
                           autopilot=args.autopilot, telemetry_hz=args.telemetry_hz,
-                          mission_refuse_until_s=refuse_s)
+                          mission_refuse_until_s=refuse_s, nav_model=args.nav_model)
     except OSError as exc:
         raise MockError(f"cannot open the vehicle sockets on {args.host} from port {args.base_port}: "
                         f"{exc.strerror}") from None
