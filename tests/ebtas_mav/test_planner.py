@@ -131,11 +131,23 @@ def test_cli_compare_and_sweep_q(small, tmp_path, capsys):
     assert main(["compare", str(scen), "--out", str(out), "--workers", "1"]) == 0
     comp = json.loads((out / "comparison.json").read_text())
     assert set(comp["strategies"]) == {"region", "shortest", "ebtas"}
+    assert comp["figures"] == "flyable"
     for name, row in comp["strategies"].items():
+        # the table's figures are the plan file's flyable ones (the exported mission as the vehicle flies it),
+        # each at least the idealised optimum's time
         plan = load_plan(out / f"plan-{name}.json")
+        flyable = {u["id"]: u for u in plan.flyable["uavs"]}
+        assert row["total_energy_j"] == pytest.approx(sum(u["energy_j"] for u in flyable.values()))
+        assert row["avg_time_s"] == pytest.approx(np.mean([u["time_s"] for u in flyable.values()]))
+        assert all(flyable[u.id]["time_s"] > u.time_s for u in plan.uavs)
+        assert [u["id"] for u in row["uavs"]] == [u.id for u in small.uavs]
+    ideal = tmp_path / "ideal"
+    assert main(["compare", str(scen), "--out", str(ideal), "--workers", "1", "--figures", "ideal"]) == 0
+    comp = json.loads((ideal / "comparison.json").read_text())
+    for name, row in comp["strategies"].items():
+        plan = load_plan(ideal / f"plan-{name}.json")
         assert row["total_energy_j"] == pytest.approx(sum(u.energy_j for u in plan.uavs))
         assert row["avg_time_s"] == pytest.approx(np.mean([u.time_s for u in plan.uavs]))
-        assert [u["id"] for u in row["uavs"]] == [u.id for u in small.uavs]
     assert "completion time (s)" in capsys.readouterr().out
     sweep = tmp_path / "sq"
     assert main(["sweep-q", str(scen), "--q-mbit", "0,300", "--out", str(sweep), "--workers", "1"]) == 0
