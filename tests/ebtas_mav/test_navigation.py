@@ -17,23 +17,30 @@ SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
 
 def _brake_by_simulation(v, a, v_target, accel, jerk, dt=1e-4):
     """Brute force: the distance of the best bang-bang jerk braking from (v, a) down to v_target with zero
-    acceleration at the end, found by trying switching times on a grid (jerk -J until the switch, then +J until
-    a = 0); the earliest switch that ends at or below v_target is the shortest."""
-    best = math.inf
-    for switch in np.linspace(0.0, 30.0, 3001):
+    acceleration at the end (jerk -J until a switch time, then +J until a = 0, integrated in small steps); the
+    earliest switch that ends at or below v_target is the shortest, found by bisection on the switch time (a
+    later switch always ends slower)."""
+    def run(switch):
         s, vv, aa, t = 0.0, v, a, 0.0
         while True:
             j = -jerk if t < switch else jerk
             aa_new = max(-accel, aa + j * dt)
             if t >= switch and aa_new >= 0.0:
-                break
+                return s, vv
             vv_new = vv + 0.5 * (aa + aa_new) * dt
             s += 0.5 * (vv + vv_new) * dt
             vv, aa, t = vv_new, aa_new, t + dt
-        if vv <= v_target + 1e-3:
-            best = min(best, s)
-            break  # the first switch time that gets there is the shortest braking
-    return best
+
+    lo, hi = 0.0, 30.0
+    if run(lo)[1] <= v_target + 1e-3:
+        return run(lo)[0]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if run(mid)[1] <= v_target + 1e-3:
+            hi = mid
+        else:
+            lo = mid
+    return run(hi)[0]
 
 
 @pytest.mark.parametrize("v,a,vt", [(15.0, 0.0, 0.0), (15.0, 1.5, 3.0), (10.0, -1.0, 2.0), (6.0, 0.0, 5.0)])
