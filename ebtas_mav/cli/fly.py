@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ..errors import EbtasError, PlanFileError
-from .common import progress_enabled
+from .common import add_real_autopilot_options, progress_enabled
 
 FLIGHT_DIR = "flight"
 DEFAULT_MOCK_SPEEDUP = 50.0
@@ -70,13 +70,7 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="mock only: packet loss to inject, both ways (0..1)")
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
                    help="mock only: the vehicle flavour (default ardupilot)")
-    p.add_argument("--refuse-uploads-s", type=float, default=None, metavar="S",
-                   help="mock only (ardupilot): answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S "
-                        "simulated seconds after boot, as ArduCopter does (default: 5 s, at least one wall "
-                        "second at the speed-up; 0: off)")
-    p.add_argument("--nav-model", choices=["ardupilot", "point-mass"], default="ardupilot",
-                   help="mock only: how the mock vehicles fly (default ardupilot, the navigation model fitted to "
-                        "ArduCopter 4.5.6; point-mass: the idealised kinematics, for comparison)")
+    add_real_autopilot_options(p, "mock only, ")
     p.add_argument("--upload-retry", type=float, default=None, metavar="S",
                    help="wall seconds to keep retrying an upload that a vehicle still starting up refuses at the "
                         "item count (NO_SPACE, DENIED, ERROR) before it is an error (default 10)")

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from ..errors import EbtasError
+from .common import add_real_autopilot_options
 
 
 class MockError(EbtasError):
@@ -38,13 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
                    help="heartbeat type and mode encoding (default ardupilot)")
     p.add_argument("--telemetry-hz", type=float, default=10.0, help="position/attitude stream rate (default 10)")
-    p.add_argument("--refuse-uploads-s", type=float, default=None, metavar="S",
-                   help="ardupilot only: answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S simulated "
-                        "seconds after boot, as ArduCopter does (default: 5 s, at least one wall second at the "
-                        "speed-up; 0: off)")
-    p.add_argument("--nav-model", choices=["ardupilot", "point-mass"], default="ardupilot",
-                   help="how the vehicles fly: ardupilot (default; the navigation model fitted to ArduCopter 4.5.6) "
-                        "or point-mass (the idealised kinematics, for comparison)")
+    add_real_autopilot_options(p)
     p.set_defaults(func=cmd_mock)
 
 
