@@ -48,11 +48,3 @@ def predict_flight(items: Sequence, profile: VehicleProfile | None = None, start
     nav, _ = nav_items(items)
     return fly_mission(nav, profile or VehicleProfile(), start=(0.0, 0.0, start_up_m),
                        vertical_speed=start_climb_mps, fit=fit, dt=dt)
-
-
-def flight_time_s(track: FlownTrack) -> float:
-    """Seconds from the start to the last reached item."""
-    return max(track.reached.values()) if track.reached else 0.0
-
-
-__all__ = ["nav_items", "predict_flight", "flight_time_s"]

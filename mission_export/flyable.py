@@ -28,8 +28,8 @@ from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.navigation import FlownTrack
 
 from .export import ExportOptions, Mission, build_missions, commanded_plan, plan_vehicle
-from .flown import nav_items
-from .report import Tolerances, achievable_bits, node_times
+from .flown import predict_flight
+from .report import Tolerances, achievable_bits, flight_part, node_times
 
 #: A mission item counts as a route node's when it lies this close to the node [m].
 NODE_MATCH_M = 0.5
@@ -64,12 +64,9 @@ class _PredictedLog:
 
 def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> dict[str, Any]:
     """The flown figures of one UAV's mission (see the module docstring)."""
-    from ebtas_mav.vehicle.navigation import fly_mission
-
     uav_plan = plan.uav(mission.uav_id)
     uav = plan.scenario.uav(mission.uav_id)
-    nav, _ = nav_items(mission.items)
-    track = fly_mission(nav, profile, start=(0.0, 0.0, 0.0), dt=dt)
+    track = predict_flight(mission.items, profile, dt=dt)
     predicted = _PredictedLog(track, np.asarray(uav.start, float))
     times = node_times(predicted, plan, uav_plan, Tolerances())
     if any(t is None for t in times):
@@ -80,8 +77,7 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
     energy_at = lambda t: float(np.interp(t, track.t, cumulative))  # noqa: E731
     legs = []
     for seg, t0, t1 in zip(uav_plan.segments, times[:-1], times[1:]):
-        other = seg.energy_j - seg.energy_breakdown_j.get("flight", seg.energy_j) - seg.energy_breakdown_j.get(
-            "hover", 0.0)
+        other = seg.energy_j - flight_part(seg.energy_j, seg.energy_breakdown_j)  # transmission + computing
         flown_energy = energy_at(t1) - energy_at(t0) + other
         processable = achievable_bits(plan, predicted, t0, t1, seg.q_bits, slot_s=LP_SLOT_S) if seg.q_bits > 0 else 0.0
         legs.append({"from": seg.from_id, "to": seg.to_id, "duration_s": t1 - t0, "energy_j": flown_energy,

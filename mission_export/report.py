@@ -364,21 +364,22 @@ def planned_figures(plan: FleetPlan, uav_plan: UavPlan) -> dict[str, Any]:
     if flyable is not None and len(flyable) == len(segments):
         legs = []
         for s, leg in zip(segments, flyable):
-            other = s.energy_j - _flight_part(s.energy_j, s.energy_breakdown_j)  # transmission + computing
+            other = s.energy_j - flight_part(s.energy_j, s.energy_breakdown_j)  # transmission + computing
             legs.append({"time_s": float(leg["duration_s"]), "energy_j": float(leg["energy_j"]),
                          "flight_energy_j": float(leg["energy_j"]) - other})
         time_s, energy_j = plan.figures("flyable")[uav_plan.id]
         return {"time_s": time_s, "energy_j": energy_j, "flight_energy_j": sum(l["flight_energy_j"] for l in legs),
                 "legs": legs, "source": PLAN_FLYABLE}
     legs = [{"time_s": s.hover_s + s.duration_s, "energy_j": s.energy_j,
-             "flight_energy_j": _flight_part(s.energy_j, s.energy_breakdown_j)} for s in segments]
+             "flight_energy_j": flight_part(s.energy_j, s.energy_breakdown_j)} for s in segments]
     return {"time_s": uav_plan.time_s, "energy_j": uav_plan.energy_j,
-            "flight_energy_j": _flight_part(uav_plan.energy_j, uav_plan.energy_breakdown_j), "legs": legs,
+            "flight_energy_j": flight_part(uav_plan.energy_j, uav_plan.energy_breakdown_j), "legs": legs,
             "source": PLAN_IDEAL}
 
 
-def _flight_part(energy_j: float, breakdown: Mapping[str, float] | None) -> float:
-    """The propulsion part of a planned energy: flight + hover of its breakdown (all of it without one)."""
+def flight_part(energy_j: float, breakdown: Mapping[str, float] | None) -> float:
+    """The propulsion part of a planned energy: flight + hover of its breakdown (all of it without one); the rest
+    is transmission and computing."""
     if not breakdown:
         return float(energy_j)
     return float(breakdown.get("flight", 0.0) + breakdown.get("hover", 0.0))

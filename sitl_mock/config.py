@@ -2,9 +2,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from ebtas_mav.params import SystemParams
 from ebtas_mav.scenario import Scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ebtas_mav.vehicle import VehicleProfile
 
 #: Home without a scenario: the PX4/ArduPilot SITL default location (Zurich), ground altitude AMSL [m].
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)

@@ -501,11 +501,8 @@ class MockVehicle:
     # --- the mission executive, ArduPilot navigation model (ebtas_mav.vehicle.navigation)
     @property
     def profile(self) -> VehicleProfile:
-        """The vehicle profile flown: the parameter service's current values, else the configured profile."""
-        service = getattr(self, "params_service", None)
-        if service is not None:
-            return service.profile()
-        return self.initial_profile
+        """The vehicle profile flown: that of the parameter service's current values (a PARAM_SET changes it)."""
+        return self.params_service.profile()
 
     def _nav_items(self) -> list[NavItem]:
         out = []

@@ -239,9 +239,6 @@ class FlownTrack:
     reached: dict[int, float]         #: seq -> seconds since the start of the flight
     landed_s: float | None = None     #: touch-down time, if the mission lands
 
-    def time_to(self, seq: int) -> float:
-        return self.reached[seq]
-
 
 @dataclass
 class _Run:
@@ -467,7 +464,7 @@ class Navigator:
                 kinds.append(it.command)
                 speeds.append(pending_speed)
                 pending_speed = None
-                hold = max(0.0, float(it.param1)) if it.command != NAV_LOITER_TIME else max(0.0, float(it.param1))
+                hold = max(0.0, float(it.param1))
                 is_stop = it.command == NAV_LOITER_TIME or hold > 0
                 holds.append(hold if is_stop else -1.0)
                 k += 1
