@@ -25,6 +25,8 @@ class TrajectoryOptions:
     per shape; longer legs re-canonicalise each solve, since DPP's one-off compile grows faster than the slot
     count (measured: path block 0.07 s at 32 slots, 0.35 s at 64, 1.9 s at 128) and long legs converge in few
     iterations.
+    ``backend``: ``"conic"`` states each block directly as a Clarabel program (:mod:`.conic`); ``"cvxpy"``
+    builds the same blocks with cvxpy (the reference the conic one is tested against).
     """
 
     max_gbs: int | None = None
@@ -40,6 +42,7 @@ class TrajectoryOptions:
     time_budget_s: float | None = None
     shortcut_zero_data: bool = True
     dpp_max_slots: int = 64
+    backend: str = "conic"
 
     def __post_init__(self) -> None:
         if self.max_gbs is not None and self.max_gbs < 1:
@@ -51,6 +54,8 @@ class TrajectoryOptions:
         if not 1 <= self.min_slots <= self.max_slots:
             raise ScenarioError(f"TrajectoryOptions: need 1 <= min_slots <= max_slots, got "
                                 f"{self.min_slots!r}, {self.max_slots!r}")
+        if self.backend not in ("conic", "cvxpy"):
+            raise ScenarioError(f"TrajectoryOptions.backend: 'conic' or 'cvxpy', got {self.backend!r}")
         if self.max_iterations < 1:
             raise ScenarioError(f"TrajectoryOptions.max_iterations: must be >= 1, got {self.max_iterations!r}")
         if not self.rel_tol > 0:

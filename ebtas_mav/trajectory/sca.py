@@ -52,6 +52,7 @@ from ..params import SystemParams
 from ..physics.channel import rate_per_gbs
 from ..physics.computing import computing_energy, transmission_energy
 from ..physics.propulsion import hover_power, propulsion_power, reference_speed
+from .conic import Affine, ConicProgram
 from .bounds import induced_slack, rate_bound_slopes, rate_is_convex_in_squared_distance
 from .discretise import Discretisation, discretise
 from .options import TrajectoryOptions
@@ -67,6 +68,9 @@ _AIRTIME_FLOOR_UNITS = 1e-6
 #: on the path block ("InsufficientProgress"); our variables are already scaled, so without it is the fallback.
 _RETRY_SETTINGS: dict[str, tuple[dict[str, Any], ...]] = {
     "CLARABEL": ({}, {"direct_solve_method": "faer"}, {"equilibrate_enable": False})}
+#: The conic backend tries without iterative refinement first: on these scaled blocks it changes the optimum by
+#: about 1e-6 (relative) and costs 40 % of Clarabel's time (measured on 80-slot blocks); the settings above follow.
+_CONIC_SETTINGS = ({"iterative_refinement_enable": False},) + _RETRY_SETTINGS["CLARABEL"]
 #: Statuses accepted from the solver.
 _OK = ("optimal",)
 _OK_INACCURATE = ("optimal_inaccurate",)
@@ -159,6 +163,14 @@ class _Block:
         solver_time = float(stats.solve_time) if stats is not None and stats.solve_time is not None else 0.0
         self.solves += 1
         return status, wall, solver_time
+
+    def value(self, name: str) -> np.ndarray:
+        """A variable's value after :meth:`solve` (scaled units)."""
+        return self.vars[name].value
+
+    @property
+    def objective_value(self) -> float:
+        return self.problem.value
 
 
 def _hyperbolic(x: cp.Expression, y: cp.Expression, z: cp.Expression) -> cp.Constraint:
@@ -276,6 +288,132 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     return _Block(cp.Problem(cp.Minimize(objective), cons), P, V)
 
 
+def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[str, Any], pieces: int = 1,
+                      with_budget: bool = False, corridor: int = 0) -> tuple[ConicProgram, dict[str, np.ndarray]]:
+    """The same block as :func:`build_block`, stated directly as a Clarabel program at ``values``.
+
+    Row for row the constraints of :func:`build_block` (the parameters are numbers here), so both give the same
+    optimum; the one difference of form is ``l^3 / delta^2 <= t_drag`` of the schedule block, a
+    :func:`_cube_over_square` with the constant ``l`` (cvxpy writes it through ``power(delta, -2)``).  Returns the
+    program and the variables' index arrays (``L`` of the path block is ``phi * rho`` and is read from ``rho``).
+    """
+    prog = ConicProgram()
+    var = prog.var
+    A = Affine.of
+    d = var(n)
+    w, z, t_blade, t_drag, t_cpu, I, r_cpu = (var(n, nonneg=True) for _ in range(7))
+    O = var(n, g, nonneg=True)
+    backlog = var(n, g, nonneg=True)
+    idx: dict[str, np.ndarray] = {"d": d, "w": w, "O": O, "I": I}
+    d_cols = A(np.repeat(d[:, None], g, axis=1))                 # delta[k] for each (k, j), row-major
+    if kind == "schedule":
+        L = idx["L"] = var(n, g, nonneg=True)
+        phi = idx["phi"] = var(n, g, nonneg=True)
+        ell = Affine.constant(values["ell"])
+        L_expr = A(L)
+        phi_rows = Affine([(phi, np.ones((n, g)))], np.zeros(n))    # sum_j phi[k, j]
+        phi_total = A(phi).sum()
+        slack_rhs = 2.0 * A(w, values["w_k"]) + values["rhs_const"]
+        prog.leq(ell * (1.0 / u.v_max), A(d))
+        prog.leq(L_expr, A(phi, values["rate"]))
+        r_drag = var(n, nonneg=True)                                 # l^3 / delta^2 <= t_drag with l fixed
+        prog.hyperbolic(ell, A(r_drag), A(d))
+        prog.hyperbolic(A(r_drag), A(t_drag), ell)
+    elif kind == "path":
+        q = idx["q"] = var(n + 1, 2)
+        ell_idx = var(n, nonneg=True)
+        r_drag = var(n, nonneg=True)
+        phi_val = np.asarray(values["phi"], dtype=float)
+        rho = idx["rho"] = var(n, g, nonneg=True)
+        L_expr = A(rho, phi_val)
+        phi_rows = Affine.constant(phi_val.sum(axis=1))
+        phi_total = Affine.constant([phi_val.sum()])
+        ell = A(ell_idx)
+        dx = A(q[1:, 0]) - A(q[:-1, 0])
+        dy = A(q[1:, 1]) - A(q[:-1, 1])
+        D_k = np.asarray(values["D_k"], dtype=float)
+        lin_l2 = 2.0 * (dx * D_k[:, 0] + dy * D_k[:, 1]) - values["D_k2"]
+        slack_rhs = 2.0 * A(w, values["w_k"]) - values["w_k2"] + u.speed_ratio_sq * lin_l2
+        prog.zero(A(q[0]) - np.asarray(values["start"], dtype=float))
+        prog.zero(A(q[n]) - np.asarray(values["end"], dtype=float))
+        prog.soc(ell, [dx, dy])
+        prog.leq(ell, u.max_step)
+        prog.leq(ell, A(d, u.v_max))
+        prog.hyperbolic(ell, A(r_drag), A(d))                        # l^3 / delta^2 <= t_drag
+        prog.hyperbolic(A(r_drag), A(t_drag), ell)
+        S = var(n + 1, g, nonneg=True)
+        gbs = np.asarray(values["gbs"], dtype=float)
+        for j in range(g):                                           # ||q - w_j||^2 <= S_j
+            s_j = A(S[:, j])
+            prog.soc(s_j + 1.0, [2.0 * (A(q[:, 0]) - gbs[j, 0]), 2.0 * (A(q[:, 1]) - gbs[j, 1]), s_j - 1.0])
+        rate_lb = var(n + 1, g)
+        for piece in range(pieces):                                  # rate_lb <= a - c S
+            prog.leq(A(rate_lb), np.asarray(values[f"pa_{piece}"], float).reshape(-1) -
+                     A(S, np.asarray(values[f"pc_{piece}"], float)))
+        prog.leq(A(rho), A(rate_lb[:-1]))
+        prog.leq(A(rho), A(rate_lb[1:]))
+        for c in range(corridor):                                    # both slot ends in the half-plane
+            normal = np.asarray(values[f"cA_{c}"], dtype=float)
+            offset = np.asarray(values[f"cB_{c}"], dtype=float)
+            for ends in (q[:-1], q[1:]):
+                prog.leq(Affine.constant(offset), A(ends[:, 0], normal[:, 0]) + A(ends[:, 1], normal[:, 1]))
+    else:  # pragma: no cover
+        raise ValueError(kind)
+    prog.minimise(A(d, u.blade_time + u.time_weight) + A(t_blade, u.blade_speed) + A(w, u.induced)
+                  + A(t_drag, u.parasite) + A(t_cpu, u.computing))
+    prog.minimise(phi_total * u.transmit)
+    d_aff = A(d)
+    prog.leq(_MIN_DURATION_UNITS, d_aff)
+    prog.hyperbolic(ell, d_aff, A(t_blade))                          # l^2 / delta <= t_blade
+    prog.hyperbolic(d_aff, A(w), A(z))                               # delta^2 / w <= z
+    prog.hyperbolic(A(z), slack_rhs, Affine.constant(1.0, n))        # z^2 <= lin(w^2 + l^2/v0^2)
+    prog.leq(phi_rows, d_aff)                                        # TDMA
+    prog.leq(A(O), d_cols * u.gbs_rate)
+    prog.leq(A(I), d_aff * u.uav_rate)
+    prog.hyperbolic(A(I), A(r_cpu), d_aff)                           # I^3 / delta^2 <= t_cpu
+    prog.hyperbolic(A(r_cpu), A(t_cpu), A(I))
+    # causality, eq. 4, as the non-negative backlog recursion
+    prog.zero(A(backlog[0]) - L_expr.take(np.arange(g)) + A(O[0]))
+    if n > 1:
+        rest = np.arange(g, n * g)
+        prog.zero(A(backlog[1:]) - A(backlog[:-1]) - L_expr.take(rest) + A(O[1:]))
+    handled_gbs = A(O).sum()
+    prog.leq(float(values["q"]), A(I).sum() + handled_gbs)              # latency rule
+    prog.leq(A(I).sum() + L_expr.sum(), float(values["q"]))            # no more than captured
+    if with_budget:
+        prog.leq(d_aff.sum(), float(values["budget"]))
+    return prog, idx
+
+
+class _ConicBlock:
+    """One block solve through :func:`build_conic_block` (same interface as :class:`_Block`)."""
+
+    use_dpp = False
+
+    def __init__(self, n: int, g: int, u: ScaledUnits, kind: str, pieces: int, with_budget: bool, corridor: int):
+        self.shape = (n, g, u, kind, pieces, with_budget, corridor)
+        self.solves = 0
+        self._values: dict[str, np.ndarray] = {}
+        self.objective_value = np.nan
+
+    def solve(self, values: dict[str, Any], solver: str) -> tuple[str, float, float]:
+        n, g, u, kind, pieces, with_budget, corridor = self.shape
+        t0 = time.perf_counter()
+        prog, idx = build_conic_block(n, g, u, kind, values, pieces, with_budget, corridor)
+        result = prog.solve(_CONIC_SETTINGS)
+        self.solves += 1
+        self._values = {}
+        self.objective_value = result.objective
+        if result.x is not None:
+            self._values = {name: result.x[i] for name, i in idx.items()}
+            if kind == "path":
+                self._values["L"] = np.asarray(values["phi"], dtype=float) * self._values["rho"]
+        return result.status, time.perf_counter() - t0, result.solve_time_s
+
+    def value(self, name: str) -> np.ndarray:
+        return self._values[name]
+
+
 #: Compiled blocks, per thread: a cvxpy problem (and the Clarabel solver object cvxpy keeps in it) must not be
 #: solved by two threads at once, so a thread pool gets one cache per worker thread, as a process pool does.
 _LOCAL = threading.local()
@@ -370,8 +508,11 @@ class _LegSolver:
     def block(self, kind: str, g: int) -> _Block:
         """The cached block for this leg's shape with ``g`` GBS columns (construction counted as compile)."""
         t0 = time.perf_counter()
+        corridor = self.corridor if kind == "path" else 0
+        if self.options.backend == "conic":
+            return _ConicBlock(self.n, g, self.u, kind, self.pieces, self.with_budget, corridor)
         block, new = cached_block(kind, self.n, g, self.u, self.pieces, self.with_budget, use_dpp=self.use_dpp,
-                                  corridor=self.corridor if kind == "path" else 0)
+                                  corridor=corridor)
         if new:
             self.compile_time += time.perf_counter() - t0
         return block
@@ -408,12 +549,12 @@ class _LegSolver:
         status = self._run(block, values)
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
-        v = block.vars
-        new = _Iterate(q=it.q, d=np.maximum(v["d"].value, 0) * u.time_s,
-                       phi=np.maximum(v["phi"].value, 0) * u.time_s,
-                       L=np.maximum(v["L"].value, 0) * u.bits, O=np.maximum(v["O"].value, 0) * u.bits,
-                       I=np.maximum(v["I"].value, 0) * u.bits)
-        surrogate = block.problem.value * u.energy_j
+        v = block.value
+        new = _Iterate(q=it.q, d=np.maximum(v("d"), 0) * u.time_s,
+                       phi=np.maximum(v("phi"), 0) * u.time_s,
+                       L=np.maximum(v("L"), 0) * u.bits, O=np.maximum(v("O"), 0) * u.bits,
+                       I=np.maximum(v("I"), 0) * u.bits)
+        surrogate = block.objective_value * u.energy_j
         return status, new, surrogate
 
     def path_step(self, it: _Iterate) -> tuple[str, _Iterate | None, float]:
@@ -462,17 +603,17 @@ class _LegSolver:
         status = self._run(block, values)
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
-        v = block.vars
-        q = v["q"].value * u.length_m + self.origin
+        v = block.value
+        q = v("q") * u.length_m + self.origin
         q[0], q[-1] = self.disc.start_xy, self.disc.end_xy
         L = np.zeros((n, self.g))
         O = np.zeros((n, self.g))
         if len(active):
-            L[:, active] = np.maximum(v["L"].value, 0) * u.bits
-            O[:, active] = np.maximum(v["O"].value, 0) * u.bits
-        new = _Iterate(q=q, d=np.maximum(v["d"].value, 0) * u.time_s, phi=it.phi, L=L, O=O,
-                       I=np.maximum(v["I"].value, 0) * u.bits)
-        surrogate = block.problem.value * u.energy_j
+            L[:, active] = np.maximum(v("L"), 0) * u.bits
+            O[:, active] = np.maximum(v("O"), 0) * u.bits
+        new = _Iterate(q=q, d=np.maximum(v("d"), 0) * u.time_s, phi=it.phi, L=L, O=O,
+                       I=np.maximum(v("I"), 0) * u.bits)
+        surrogate = block.objective_value * u.energy_j
         return status, new, surrogate
 
     def objective(self, it: _Iterate) -> float:

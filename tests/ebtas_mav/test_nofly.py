@@ -275,9 +275,12 @@ def test_without_zones_the_zone_code_is_never_entered(monkeypatch):
     s = scenario_from_dict(base_dict())
     assert s.no_fly == () and s.no_fly_map is None and "no_fly" not in s.to_dict()
     sca.clear_cache()
-    plan = plan_fleet(s, "ebtas", workers=1, options=PlannerOptions(outer_loop=False))
+    from ebtas_mav.trajectory import TrajectoryOptions
+
+    plan = plan_fleet(s, "ebtas", workers=1, options=PlannerOptions(
+        outer_loop=False, trajectory_options=TrajectoryOptions(backend="cvxpy")))
     assert plan.uavs[0].energy_j > 0
-    assert all(len(key) == 7 for key in sca.compiled_blocks())
+    assert sca.compiled_blocks() and all(len(key) == 7 for key in sca.compiled_blocks())
 
 
 def test_without_zones_a_leg_is_identical_whatever_no_fly_says():

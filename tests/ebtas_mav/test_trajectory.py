@@ -215,11 +215,11 @@ def test_slot_count_grows_with_length_and_with_a_needed_detour():
 
 
 def test_compiled_problems_are_reused_for_legs_of_one_shape():
-    opts = TrajectoryOptions(min_slots=10, max_slots=10, quantise_slots=False)
+    opts = TrajectoryOptions(min_slots=10, max_slots=10, quantise_slots=False, backend="cvxpy")
     first = optimise_segment((0, 0), (150, 0), 60 * MBIT, GBS, P, options=opts)
     second = optimise_segment((500, 0), (650, 40), 90 * MBIT, GBS, P, options=opts)
     assert first.n_slots == second.n_slots == 10
-    assert second.stats["compile_time_s"] == 0.0
+    assert second.stats["compile_time_s"] == 0.0 and sca.compiled_blocks()
     for block in sca.compiled_blocks().values():
         assert block.problem.is_dcp(dpp=True)
 
@@ -292,14 +292,15 @@ def test_evaluator_energy_is_the_propulsion_integral_of_the_flown_path():
 
 def test_long_leg_beyond_the_dpp_threshold_is_solved_without_compiling():
     start, end = np.array([0.0, 0.0]), np.array([1400.0, 300.0])
-    opts = TrajectoryOptions(dpp_max_slots=32)
+    opts = TrajectoryOptions(dpp_max_slots=32, backend="cvxpy")
     seg = optimise_segment(start, end, 250 * MBIT, GBS, P, options=opts)
     assert seg.n_slots > 32
     shapes = [block.use_dpp for key, block in sca.compiled_blocks().items() if key[1] == seg.n_slots]
     assert shapes and not any(shapes)
     check_solved(seg, GBS, P, start, end)
     # the same leg through the DPP-compiled problem: the same answer
-    same = optimise_segment(start, end, 250 * MBIT, GBS, P, options=TrajectoryOptions(dpp_max_slots=256))
+    same = optimise_segment(start, end, 250 * MBIT, GBS, P, options=TrajectoryOptions(dpp_max_slots=256,
+                                                                                         backend="cvxpy"))
     assert same.n_slots == seg.n_slots and same.stats["compile_time_s"] > 0
     assert same.energy_j == pytest.approx(seg.energy_j, rel=2e-3)
 

@@ -1,0 +1,90 @@
+"""The conic backend of the leg blocks (ebtas_mav.trajectory.conic) against cvxpy's build of the same blocks.
+
+Every block the conic backend solves on a set of legs — schedule and path blocks, with and without no-fly
+corridors, with a time budget — is re-solved by cvxpy from the same parameter values; the optima must agree.
+And whole legs solved both ways agree in energy and both pass the independent evaluator.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ebtas_mav.nofly import NoFlyMap, NoFlyZone
+from ebtas_mav.params import SystemParams
+from ebtas_mav.trajectory import TrajectoryOptions, evaluate_segment, optimise_segment
+from ebtas_mav.trajectory import sca
+from ebtas_mav.trajectory.conic import Affine, ConicProgram
+
+P = SystemParams()
+MBIT = 1e6
+GBS = np.array([[0.0, 134.0], [500.0, 134.0], [1000.0, 134.0], [250.0, 567.0], [750.0, 567.0], [250.0, -299.0]])
+ZONE = NoFlyMap([NoFlyZone("z", ((220.0, -60.0), (300.0, -60.0), (300.0, 60.0), (220.0, 60.0)), 10.0)])
+
+LEGS = [  # (start, end, Q, options, no_fly)
+    ((0.0, 0.0), (300.0, 0.0), 60 * MBIT, {}, None),
+    ((0.0, 0.0), (600.0, 200.0), 350 * MBIT, {}, None),
+    ((100.0, 100.0), (160.0, 120.0), 200 * MBIT, {}, None),                   # short leg, lots of data
+    ((0.0, 0.0), (500.0, 0.0), 150 * MBIT, {}, ZONE),                         # around a zone
+    ((0.0, 0.0), (400.0, 0.0), 120 * MBIT, {"time_budget_s": 40.0}, None),
+]
+
+
+def _record_conic_blocks(monkeypatch) -> list:
+    calls = []
+    real = sca._ConicBlock.solve
+
+    def recording(self, values, solver):
+        out = real(self, values, solver)
+        calls.append((self.shape, dict(values), out[0], self.objective_value))
+        return out
+
+    monkeypatch.setattr(sca._ConicBlock, "solve", recording)
+    return calls
+
+
+def test_every_conic_block_has_the_optimum_cvxpy_finds_for_the_same_values(monkeypatch):
+    calls = _record_conic_blocks(monkeypatch)
+    for start, end, q, opts, zones in LEGS:
+        optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(**opts), no_fly=zones)
+    kinds = {(shape[3], shape[6] > 0, shape[5]) for shape, *_ in calls}
+    assert {("schedule", False, False), ("path", False, False), ("path", True, False),
+            ("schedule", False, True)} <= kinds
+    checked = 0
+    for (n, g, u, kind, pieces, budget, corridor), values, status, objective in calls[::3]:
+        assert status == "optimal"
+        block = sca.build_block(n, g, u, kind, pieces, budget, corridor)
+        block.solve(values, "CLARABEL")
+        assert block.problem.status == "optimal"
+        assert objective == pytest.approx(block.problem.value, rel=1e-6, abs=1e-7)
+        checked += 1
+    assert checked >= 10
+
+
+@pytest.mark.parametrize("leg", LEGS, ids=["light", "heavy", "short", "zone", "budget"])
+def test_a_leg_solved_by_either_backend_has_the_same_energy_and_passes_the_evaluator(leg):
+    start, end, q, opts, zones = leg
+    segs = {b: optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(backend=b, **opts), no_fly=zones)
+            for b in ("conic", "cvxpy")}
+    for seg in segs.values():
+        ev = evaluate_segment(seg, GBS, P, start_xy=start, end_xy=end, no_fly=zones)
+        assert ev.ok, ev.violations
+        assert ev.processed_bits >= q * (1 - 1e-4)
+    assert segs["conic"].energy_j == pytest.approx(segs["cvxpy"].energy_j, rel=1e-3)
+
+
+def test_the_builder_solves_a_small_program_with_a_known_answer():
+    """min x + y  s.t.  ||(x - 1, y - 2)|| <= 1 : the optimum 3 - sqrt(2) at (1 - 1/sqrt2, 2 - 1/sqrt2)."""
+    prog = ConicProgram()
+    x = prog.var(2)
+    prog.minimise(Affine.of(x))
+    prog.soc(Affine.constant(1.0, 1), [Affine.of(x[:1]) - 1.0, Affine.of(x[1:]) - 2.0])
+    sol = prog.solve()
+    assert sol.status == "optimal"
+    assert sol.objective == pytest.approx(3 - np.sqrt(2), abs=1e-7)
+    np.testing.assert_allclose(sol.x, [1 - 2 ** -0.5, 2 - 2 ** -0.5], atol=1e-7)
+    # hyperbolic rows: x^2 <= y z with y = 2, z = 8 and max x: x = 4
+    prog = ConicProgram()
+    v = prog.var(1)
+    prog.minimise(Affine.of(v, -1.0))
+    prog.hyperbolic(Affine.of(v), Affine.constant(2.0, 1), Affine.constant(8.0, 1))
+    assert prog.solve().x[0] == pytest.approx(4.0, abs=1e-7)
