@@ -27,6 +27,9 @@ class TrajectoryOptions:
     iterations.
     ``backend``: ``"conic"`` states each block directly as a Clarabel program (:mod:`.conic`); ``"cvxpy"``
     builds the same blocks with cvxpy (the reference the conic one is tested against).
+    ``coarse_factor`` / ``coarse_min_slots``: a leg of at least ``coarse_min_slots`` slots is first solved on
+    slots ``coarse_factor`` times longer, then refined (``sca._coarse_to_fine``); a factor of 1 solves on the
+    fine slots only.
     """
 
     max_gbs: int | None = None
@@ -43,6 +46,8 @@ class TrajectoryOptions:
     shortcut_zero_data: bool = True
     dpp_max_slots: int = 64
     backend: str = "conic"
+    coarse_factor: int = 4
+    coarse_min_slots: int = 16
 
     def __post_init__(self) -> None:
         if self.max_gbs is not None and self.max_gbs < 1:
@@ -56,6 +61,9 @@ class TrajectoryOptions:
                                 f"{self.min_slots!r}, {self.max_slots!r}")
         if self.backend not in ("conic", "cvxpy"):
             raise ScenarioError(f"TrajectoryOptions.backend: 'conic' or 'cvxpy', got {self.backend!r}")
+        if self.coarse_factor < 1 or self.coarse_min_slots < 1:
+            raise ScenarioError(f"TrajectoryOptions: coarse_factor and coarse_min_slots must be >= 1, got "
+                                f"{self.coarse_factor!r}, {self.coarse_min_slots!r}")
         if self.max_iterations < 1:
             raise ScenarioError(f"TrajectoryOptions.max_iterations: must be >= 1, got {self.max_iterations!r}")
         if not self.rel_tol > 0:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cvxpy as cp
@@ -54,7 +54,7 @@ from ..physics.computing import computing_energy, transmission_energy
 from ..physics.propulsion import hover_power, propulsion_power, reference_speed
 from .conic import Affine, ConicProgram
 from .bounds import induced_slack, rate_bound_slopes, rate_is_convex_in_squared_distance
-from .discretise import Discretisation, discretise
+from .discretise import Discretisation, discretise, polyline_path
 from .options import TrajectoryOptions
 from .result import SegmentTrajectory
 
@@ -651,15 +651,20 @@ class _LegSolver:
         return SegmentInfeasibleError(f"leg {self.leg}: Q = {self.q_bits / 1e6:.3f} Mbit cannot be processed "
                                       f"under the limits: {bound}")
 
-    def solve(self) -> tuple[_Iterate, dict[str, Any]]:
+    def solve(self, prior_objective: float | None = None) -> tuple[_Iterate, dict[str, Any]]:
+        """BCD from the discretisation's path and durations.  ``prior_objective``: the true objective of the
+        iterate this start was made from (the coarse solution, :func:`refined_discretisation`); the first
+        iteration is then judged against it by the stopping rule, and the slack is first linearised at the
+        start's own durations."""
         n, g = self.n, self.g
         it = _Iterate(q=self.disc.waypoints.copy(), d=self.disc.durations.copy(), phi=np.zeros((n, g)),
                       L=np.zeros((n, g)), O=np.zeros((n, g)), I=np.zeros(n))
-        history: list[float] = []        # true objective after each BCD iteration
+        seeded = prior_objective is not None
+        history: list[float] = [prior_objective] if seeded else []   # true objective after each BCD iteration
         after_block: list[float] = []    # true objective after each accepted block solve
         surrogate: list[float] = []
         statuses: list[str] = []
-        d_lin = self.initial_linearisation()
+        d_lin = np.maximum(it.d, _MIN_DURATION_UNITS * self.u.time_s) if seeded else self.initial_linearisation()
         converged = False
         tol = self.options.rel_tol
         noise = 1e-6 * self.u.energy_j      # solver tolerance in absolute terms (matters only on tiny legs)
@@ -697,6 +702,8 @@ class _LegSolver:
                 converged = True
                 break
         model_energy = surrogate[-1] - self.params.phi_time_weight * float(it.d.sum())
+        if seeded:
+            history = history[1:]
         stats = {"iterations": len(history), "objective_history_j": history, "surrogate_history_j": surrogate,
                  "block_solves": len(statuses),
                  "model_energy_j": model_energy, "statuses": statuses,
@@ -755,6 +762,50 @@ def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: Syst
     return _Iterate(q=it.q, d=d, phi=phi, L=L, O=O, I=I)
 
 
+def refined_discretisation(coarse: Discretisation, q: np.ndarray, d: np.ndarray, delta_max_m: float,
+                           slot_fill: float) -> Discretisation:
+    """The fine slots of a coarse solution: each coarse slot of length ``l`` cut into ``ceil(l / (slot_fill
+    Delta_max))`` equal slots (at least one) of the same speed, so the fine start flies exactly the coarse path
+    and schedule, and every slot may still lengthen by ``1/slot_fill``."""
+    lengths = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    cuts = np.maximum(1, np.ceil(lengths / (slot_fill * delta_max_m) - 1e-9)).astype(int)
+    path = polyline_path(q, cuts)
+    durations = np.repeat(d / cuts, cuts)
+    return Discretisation(start_xy=coarse.start_xy, end_xy=coarse.end_xy, n_slots=int(cuts.sum()),
+                          delta_max_m=delta_max_m, gbs_indices=coarse.gbs_indices, waypoints=path,
+                          durations=durations, speed_mps=coarse.speed_mps, detour=coarse.detour)
+
+
+def _coarse_to_fine(disc: Discretisation, q_bits: float, gbs_xy, params: SystemParams, options: TrajectoryOptions,
+                    leg: str, no_fly) -> tuple["_LegSolver", _Iterate, dict[str, Any]]:
+    """BCD on ``disc``, or — for a leg of at least ``options.coarse_min_slots`` slots — first on slots
+    ``options.coarse_factor`` times longer, then on the refined coarse solution (:func:`refined_discretisation`)
+    until an iteration improves it by less than ``rel_tol``.
+
+    The coarse problem is a restriction of the fine one (a coarse slot is a run of fine slots at one speed; its
+    rate bound, the worse end, is below every fine slot's), so its solution is a feasible fine start as good as
+    the coarse optimum, and the fine BCD only improves on it — with ``1/coarse_factor`` of the slots for most
+    iterations, and only as many fine slots as the path it found needs."""
+    factor = options.coarse_factor
+    if factor <= 1 or disc.n_slots < options.coarse_min_slots:
+        solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
+        return (solver, *solver.solve())
+    coarse_options = replace(options, delta_max_m=disc.delta_max_m * factor, quantise_slots=False)
+    coarse_disc = discretise(disc.start_xy, disc.end_xy, q_bits, gbs_xy, params, coarse_options, no_fly=no_fly)
+    coarse = _LegSolver(coarse_disc, q_bits, gbs_xy, params, coarse_options, leg, no_fly=no_fly)
+    it_c, stats_c = coarse.solve()
+    it_c = repair_schedule(it_c, coarse.rates(it_c.q), q_bits, params)
+    fine_disc = refined_discretisation(coarse_disc, it_c.q, it_c.d, disc.delta_max_m, options.slot_fill)
+    solver = _LegSolver(fine_disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
+    it, stats = solver.solve(prior_objective=coarse.objective(it_c))
+    for key in ("compile_time", "solver_time", "wall_solve_time"):
+        setattr(solver, key, getattr(solver, key) + getattr(coarse, key))
+    stats.update({"coarse_iterations": stats_c["iterations"], "coarse_slots": coarse_disc.n_slots,
+                  "block_solves": stats["block_solves"] + stats_c["block_solves"],
+                  "statuses": stats_c["statuses"] + stats["statuses"]})
+    return solver, it, stats
+
+
 def _straight_result(disc: Discretisation, q_bits: float, params: SystemParams, from_id: str, to_id: str,
                      g: int, elapsed: float) -> SegmentTrajectory:
     n = disc.n_slots
@@ -800,8 +851,7 @@ def optimise_segment(start_xy, end_xy, q_bits: float, gbs_xy, params: SystemPara
     nothing_to_do = q_bits == 0 and disc.length_m == 0.0         # no flight, no data: zero slots' worth of time
     if q_bits == 0 and (options.shortcut_zero_data or nothing_to_do) and budget_ok:
         return _straight_result(disc, q_bits, params, from_id, to_id, g_real, time.perf_counter() - t0)
-    solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
-    it, stats = solver.solve()
+    solver, it, stats = _coarse_to_fine(disc, q_bits, gbs_xy, params, options, leg, no_fly)
     it = repair_schedule(it, solver.rates(it.q), q_bits, params)
     cols = slice(0, g_real)
     e = leg_energy(it.q, it.d, it.phi[:, cols], it.I, params)

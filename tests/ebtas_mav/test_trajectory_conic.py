@@ -88,3 +88,19 @@ def test_the_builder_solves_a_small_program_with_a_known_answer():
     prog.minimise(Affine.of(v, -1.0))
     prog.hyperbolic(Affine.of(v), Affine.constant(2.0, 1), Affine.constant(8.0, 1))
     assert prog.solve().x[0] == pytest.approx(4.0, abs=1e-7)
+
+
+@pytest.mark.parametrize("leg", LEGS[:4], ids=["light", "heavy", "short", "zone"])
+def test_coarse_to_fine_is_no_worse_than_bcd_on_the_fine_slots_alone(leg):
+    """The coarse solution is a feasible fine start (sca._coarse_to_fine): the refined leg must not cost more
+    than BCD from the straight line on the fine slots (up to the stopping tolerance), and must pass the
+    evaluator with slots no longer than Delta_max."""
+    start, end, q, opts, zones = leg
+    fine_only = optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(coarse_factor=1), no_fly=zones)
+    refined = optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(coarse_factor=4, coarse_min_slots=8),
+                               no_fly=zones)
+    assert refined.stats.get("coarse_slots", 0) > 0
+    ev = evaluate_segment(refined, GBS, P, start_xy=start, end_xy=end, no_fly=zones)
+    assert ev.ok, ev.violations
+    assert np.linalg.norm(np.diff(refined.waypoints, axis=0), axis=1).max() <= P.delta_max_m * (1 + 1e-6)
+    assert refined.energy_j <= fine_only.energy_j * (1 + 2e-3)
