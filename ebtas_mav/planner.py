@@ -15,7 +15,9 @@ The paper says the two steps are iterated.  For the ``ebtas`` strategy the plann
   the leg's data, :func:`ebtas_mav.routing.straight_leg_estimate`), respecting ``c_max``;
 * the best candidates by estimated P0 (``candidates_planned``) are planned for real (every leg optimised) and
   scored by their planned P0 — with them the best-P1 assignment as it is, whenever its estimate is within
-  ``plain_slack`` of theirs, so that the loop does not end worse than EBTAS without it;
+  ``plain_slack`` of theirs, so that the loop does not end worse than EBTAS without it; they are planned best
+  estimate first, and a later one is skipped when the estimate calibrated on the legs already solved puts it
+  more than ``candidate_slack`` behind the best planned P0 (its legs would be solved for nothing);
 * from the best planned candidate, the ``moves_per_round`` best single-point moves are proposed again, now with
   the estimate calibrated by what the solved legs cost (legs already solved use their true cost); their legs are
   solved in one batch, and the move with the lowest fully planned P0 is kept if it improves P0; the loop stops
@@ -50,6 +52,10 @@ class PlannerOptions:
     #: (default: always — its solved legs also calibrate the estimate the refinement rounds use; on the 4-UAV
     #: paper scenario 0.03 skipped it and ended 0.9 % higher in P0)
     plain_slack: float = float("inf")
+    #: a candidate after the first is planned only if its estimated P0, calibrated on the legs solved so far, is
+    #: within this fraction of the best planned P0 (``inf``: plan every candidate; on fig10 the plain best-P1
+    #: assignment is estimated 20 % behind and planned 6 % behind)
+    candidate_slack: float = 0.05
     max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
     moves_per_round: int = 3         #: most promising single-point moves tried per round
     trajectory_options: object | None = None   #: passed to ``optimise_segment``
@@ -443,14 +449,25 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
     planned = [c for c in shortlist if c.routes != plain.routes]
     if not planned or plain.estimated_p0 <= (1 + options.plain_slack) * min(c.estimated_p0 for c in planned):
         planned.insert(0, plain)
+    # best estimate first; each later candidate is planned only if the estimate calibrated on the legs solved so
+    # far (solved legs at their true cost) puts it within candidate_slack of the best planned P0
+    planned.sort(key=lambda c: c.estimated_p0)
+    calibrated = est.with_solved_legs(legs)
+    done: list[_Candidate] = []
     for c in planned:
+        entry = {"stage": "candidate", "origin": c.origin, "estimated_p0": c.estimated_p0}
+        if done:
+            calibrated.calibrate()
+            entry["calibrated_p0"] = _p0_of_routes(scenario, calibrated, c.routes)
+            if entry["calibrated_p0"] > (1 + options.candidate_slack) * min(d.planned_p0 for d in done):
+                log.append({**entry, "planned_p0": None, "skipped": True})
+                continue
         c.plans = _plan_routes(scenario, c.routes, legs)
         c.planned_p0 = _planned_p0(scenario, c.plans)
-        log.append({"stage": "candidate", "origin": c.origin, "estimated_p0": c.estimated_p0,
-                    "planned_p0": c.planned_p0})
-    best = min(planned, key=lambda c: c.planned_p0)
+        log.append({**entry, "planned_p0": c.planned_p0})
+        done.append(c)
+    best = min(done, key=lambda c: c.planned_p0)
 
-    calibrated = est.with_solved_legs(legs)
     for rnd in range(options.max_rounds):
         calibrated.calibrate()
         proposals = []
