@@ -4,6 +4,7 @@
     python benchmarks/scale.py --sizes 20x2,200x10 --workers 2 --runs 3
     python benchmarks/scale.py --stages --sizes 40x4,100x6,200x10     # stage times of the planner, no legs
     python benchmarks/scale.py --profile 200x10                         # cProfile of one plan, top functions
+    python benchmarks/scale.py --sizes 20x2 --runs 1 --workers 2 --dask-local   # a pool row and a Dask row
 
 Each timed run is a fresh process (``--one``) planning a seeded random paper-like scenario (2 km map scaled
 so that the point density stays that of the paper, K = 40 on 2 km) with ``plan_fleet(strategy="ebtas")``, outer
@@ -11,6 +12,13 @@ loop on.  Printed per size and worker count (median of ``--runs``): wall time, t
 solving vs everything else), legs solved (each once: the planner's leg cache is keyed by ends, positions and Q)
 against the legs of the final plan (the difference is what the outer loop's candidates cost), and the peak
 resident memory of the planning process and of its largest pool worker.
+
+``--dask-local`` adds a row per size (workers ``dask:2``) planned the way ``ebtas plan --dask ADDRESS`` plans:
+legs through a Dask ``distributed`` executor (:func:`ebtas_mav.executors.open_executor`), here on a 2-worker
+``LocalCluster`` (one thread per worker process, 127.0.0.1) started in the fresh process.  Its wall time is the
+plan's alone (the cluster's start-up is printed under the table), its main-process memory includes the
+scheduler (which a LocalCluster runs in that process), and its worker memory is the largest worker process's
+own peak (``client.run``).  ``--workers ''`` leaves out the pool rows.
 
 ``--stages`` times the planner's stages before any leg is solved: EBTAS assignment with its restarts, the
 visit order of each group, and the estimated single-point local search the outer loop runs on each candidate
@@ -50,22 +58,59 @@ def scenario(k: int, n: int, seed: int = 0):
 
 
 
-def run_one(k: int, n: int, workers: int, seed: int) -> dict:
-    """Plan in this process and return the figures (called in a fresh process by :func:`measure`)."""
+#: Worker processes of the ``--dask-local`` cluster (the machine's two cores).
+DASK_LOCAL_WORKERS = 2
+#: The workers field of a ``--dask-local`` row.
+DASK_LABEL = f"dask:{DASK_LOCAL_WORKERS}"
+
+
+def _peak_rss_kb() -> int:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def run_one(k: int, n: int, workers: int | str, seed: int) -> dict:
+    """Plan in this process and return the figures (called in a fresh process by :func:`measure`); ``workers``
+    :data:`DASK_LABEL` plans on a local Dask cluster (:func:`run_one_dask`)."""
+    from ebtas_mav.planner import plan_fleet
+
+    if workers == DASK_LABEL:
+        return run_one_dask(k, n, seed)
+    sc = scenario(k, n, seed)
+    started = time.perf_counter()
+    plan = plan_fleet(sc, "ebtas", seed=seed, workers=int(workers))
+    wall = time.perf_counter() - started
+    return _figures(plan, wall) | {"rss_main_mb": _peak_rss_kb() / 1024,
+                                   "rss_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
+
+
+def run_one_dask(k: int, n: int, seed: int) -> dict:
+    """Plan with the legs on a fresh 2-worker Dask ``LocalCluster`` (127.0.0.1, one thread per worker process),
+    through the executor ``ebtas plan --dask`` uses; worker memory is each worker process's own peak."""
+    from distributed import LocalCluster
+
+    from ebtas_mav.executors import dask_client
     from ebtas_mav.planner import plan_fleet
 
     sc = scenario(k, n, seed)
-    started = time.perf_counter()
-    plan = plan_fleet(sc, "ebtas", seed=seed, workers=workers)
-    wall = time.perf_counter() - started
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=DASK_LOCAL_WORKERS, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, dask_client(cluster.scheduler_address) as client:
+        start_s = time.perf_counter() - t0
+        started = time.perf_counter()
+        plan = plan_fleet(sc, "ebtas", seed=seed, executor=client.get_executor(pure=False))
+        wall = time.perf_counter() - started
+        workers_kb = client.run(_peak_rss_kb)
+    return _figures(plan, wall) | {"rss_main_mb": _peak_rss_kb() / 1024,
+                                   "rss_worker_mb": max(workers_kb.values()) / 1024, "cluster_start_s": start_s}
+
+
+def _figures(plan, wall: float) -> dict:
     legs = [(s.from_id, s.to_id, u.id) for u in plan.uavs for s in u.segments]
     return {"wall_s": wall, "plan_wall_s": plan.info["plan_wall_s"], "leg_wall_s": plan.info["leg_solve_wall_s"],
-            "legs_solved": plan.info["legs_solved"], "legs_in_plan": len(legs), "objective_j": plan.objective,
-            "rss_main_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-            "rss_worker_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}
+            "legs_solved": plan.info["legs_solved"], "legs_in_plan": len(legs), "objective_j": plan.objective}
 
 
-def measure(k: int, n: int, workers: int, seed: int,
+def measure(k: int, n: int, workers: int | str, seed: int,
             timeout_s: float) -> dict | None:
     """One fresh-process run; ``None`` if it did not finish within ``timeout_s``."""
     cmd = [sys.executable, __file__, "--one", f"{k}x{n}", "--workers", str(workers), "--seed", str(seed)]
@@ -136,7 +181,9 @@ def parse_sizes(text: str | None):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default=None, help="comma-separated KxN (default 20x2,40x4,100x6,200x10,500x20)")
-    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2; '' for none)")
+    ap.add_argument("--dask-local", action="store_true",
+                    help=f"also plan each size on a {DASK_LOCAL_WORKERS}-worker Dask LocalCluster (row {DASK_LABEL})")
     ap.add_argument("--runs", type=int, default=3, help="runs per size and worker count (median; default 3)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--stages", action="store_true", help="time the pre-solve stages of the planner instead")
@@ -148,7 +195,7 @@ def main() -> None:
 
     if args.one is not None:
         k, n = parse_sizes(args.one)[0]
-        print(json.dumps(run_one(k, n, int(args.workers), args.seed)))
+        print(json.dumps(run_one(k, n, args.workers, args.seed)))
         return
     if args.profile is not None:
         k, n = parse_sizes(args.profile)[0]
@@ -167,10 +214,12 @@ def main() -> None:
                          "route_estimates", "leg_matrices"], rows)
             print(flush=True)
         return
-    workers = [int(w) for w in args.workers.split(",")]
+    workers: list[int | str] = [int(w) for w in args.workers.split(",") if w.strip()]
+    if args.dask_local:
+        workers.append(DASK_LABEL)
     headers = ["K", "N", "map_m", "workers", "runs", "wall_s", "legs_s", "other_s", "legs_solved", "legs_in_plan",
                "rss_main_MB", "rss_worker_MB"]
-    rows = []
+    rows, notes = [], []
     for k, n in sizes:
         for w in workers:
             runs = [measure(k, n, w, args.seed, args.timeout) for _ in range(args.runs)]
@@ -184,7 +233,12 @@ def main() -> None:
             rows.append([k, n, round(map_side_m(k)), w, len(runs), med["wall_s"], med["leg_wall_s"],
                          med["plan_wall_s"] - med["leg_wall_s"], int(med["legs_solved"]), int(med["legs_in_plan"]),
                          max(r["rss_main_mb"] for r in runs), max(r["rss_worker_mb"] for r in runs)])
+            if w == DASK_LABEL:
+                notes.append(f"K={k} N={n} {DASK_LABEL}: LocalCluster start-up {med['cluster_start_s']:.1f} s "
+                             "(not in wall_s); rss_main_MB includes the scheduler")
             print_table(headers, rows)
+            for note in notes:
+                print(note)
             print(flush=True)
 
 

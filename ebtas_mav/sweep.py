@@ -50,13 +50,13 @@ import math
 import sys
 import time
 import tomllib
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from .errors import EbtasError, ScenarioError
+from .executors import open_executor
 
 #: Columns of the results table, in order.  ``TIMING_COLUMNS`` differ between runs; every other column is a
 #: deterministic function of the cell.
@@ -394,41 +394,9 @@ class _Journal:
 
 
 # --------------------------------------------------------------------------------------------- executors
-@contextmanager
-def sweep_executor(workers: int | None = None, dask_address: str | None = None,
-                   connect_timeout_s: float = 30.0) -> Iterator[Executor | None]:
-    """The executor the cells run on: a Dask cluster's (``dask_address``, e.g. ``tcp://127.0.0.1:8786``), a
-    local process pool of ``workers`` (default: the CPU count), or ``None`` (in this process) for 1 worker."""
-    if dask_address is not None:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ScenarioError("--dask needs the dask distributed package (pip install \"dask[distributed]\")") \
-                from None
-        try:
-            client = Client(dask_address, timeout=connect_timeout_s)
-        except (OSError, TimeoutError) as exc:
-            raise ScenarioError(f"--dask {dask_address}: cannot connect to the scheduler: {exc}") from None
-        try:
-            yield client.get_executor(pure=False)
-        finally:
-            client.close()
-        return
-    import os
-
-    n = workers if workers is not None else (os.cpu_count() or 1)
-    if n < 1:
-        raise ScenarioError(f"--workers must be >= 1, got {n}")
-    if n == 1:
-        yield None
-        return
-    from .planner import _init_worker
-
-    pool = ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
-    try:
-        yield pool
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+#: The executor the cells run on: a Dask cluster's (``dask_address``), a local process pool of ``workers`` (default:
+#: the CPU count), or ``None`` (in this process) for 1 worker (:func:`ebtas_mav.executors.open_executor`).
+sweep_executor = open_executor
 
 
 # --------------------------------------------------------------------------------------------- the sweep

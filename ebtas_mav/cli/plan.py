@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rebalance", action="store_true",
                    help="if a UAV needs more than its battery allows, move points to other UAVs until every UAV "
                         "fits (and say what it costs) instead of refusing the plan")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="solve the legs (and --rebalance's) on the Dask distributed scheduler at ADDRESS (e.g. "
+                        "tcp://127.0.0.1:8786) instead of local processes; excludes --workers")
     p.set_defaults(func=cmd_plan)
 
     c = sub.add_parser("compare", help="plan with region, shortest and ebtas and print the paper's table",
@@ -92,12 +95,12 @@ class _Progress:
             self.bar.close()
 
 
-def _plan(scenario, strategy: str, args):
+def _plan(scenario, strategy: str, args, executor=None):
     from ..planner import PlannerOptions, plan_fleet
 
     progress = _Progress(strategy)
     try:
-        plan = plan_fleet(scenario, strategy, seed=args.seed, workers=args.workers,
+        plan = plan_fleet(scenario, strategy, seed=args.seed, workers=args.workers, executor=executor,
                           options=PlannerOptions(outer_loop=not args.no_outer_loop,
                                                  data_margin=args.data_margin), progress=progress)
     finally:
@@ -177,10 +180,11 @@ def with_battery(scenario, args):
     return dataclasses.replace(scenario, vehicle=vehicle)
 
 
-def check_or_rebalance(plan, args, stream=None):
+def check_or_rebalance(plan, args, stream=None, executor=None):
     """Refuse a plan whose UAV needs more than its battery allows (BatteryError, exit 2), or with ``--rebalance``
     move points until every UAV fits and print what it cost; prints each UAV's share of its battery.  The figures
-    compared are those ``--figures`` names (flyable by default: as the vehicle flies the exported mission)."""
+    compared are those ``--figures`` names (flyable by default: as the vehicle flies the exported mission).
+    ``executor``: where the re-planned legs are solved (default: a pool of ``args.workers``)."""
     from ..battery import battery_summary, check_battery, over_budget, rebalance
 
     stream = stream or sys.stdout
@@ -190,7 +194,7 @@ def check_or_rebalance(plan, args, stream=None):
             check_battery(plan, kind=kind)
         progress = _Progress("rebalance")
         try:
-            result = rebalance(plan, workers=args.workers, progress=progress, kind=kind,
+            result = rebalance(plan, workers=args.workers, executor=executor, progress=progress, kind=kind,
                                refigure=lambda p: with_flyable(p, args))  # flyable figures of the new routes
         finally:
             progress.close()
@@ -202,11 +206,23 @@ def check_or_rebalance(plan, args, stream=None):
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from contextlib import nullcontext
+
+    from ..errors import ScenarioError
     from ..plan import save_plan
     from ..scenario import load_scenario
 
+    if args.dask is not None and args.workers is not None:
+        raise ScenarioError("--dask and --workers exclude each other (the cluster decides its workers)")
     scenario = with_battery(load_scenario(args.scenario), args)
-    plan = check_or_rebalance(_plan(scenario, args.strategy, args), args)
+    if args.dask is None:
+        cluster = nullcontext(None)  # plan_fleet and rebalance each use a pool of --workers
+    else:
+        from ..executors import open_executor
+
+        cluster = open_executor(dask_address=args.dask)
+    with cluster as executor:
+        plan = check_or_rebalance(_plan(scenario, args.strategy, args, executor), args, executor=executor)
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     write_summary(plan, args.out / "summary.txt")
