@@ -10,10 +10,17 @@ cvxpy compile (first solve of a new problem shape), cvxpy per-solve overhead and
 Each leg is solved ``--repeats`` times (warm cache after the first) and the median time is reported.
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/trajectory.py [--scenario FILE] [--repeats 3]
+
+Old against new in one session: run it once with an older checkout first on the path and ``--save``, then with
+this one and ``--compare`` (per-leg energy ratios, and the time ratio of the two medians):
+
+    PYTHONPATH=/path/to/old python benchmarks/trajectory.py --save /tmp/old.json
+    python benchmarks/trajectory.py --compare /tmp/old.json
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import time
@@ -56,7 +63,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--limit", type=int, default=0, help="only the first N legs (0: all)")
     ap.add_argument("--no-profile", action="store_true", help="skip the cProfile pass")
+    ap.add_argument("--save", help="write the per-leg results to this JSON file")
+    ap.add_argument("--compare", help="per-leg results of another run (--save) to compare energies and times with")
     args = ap.parse_args()
+    import ebtas_mav
+
+    print(f"ebtas_mav from {Path(ebtas_mav.__file__).parent.parent}")
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     sc = load_scenario(args.scenario)
     p, gbs = sc.params, sc.gbs_xy
@@ -82,7 +94,7 @@ def main() -> None:
         length = float(np.linalg.norm(e - s))
         ratio = seg.energy_j / (e_min * length) if length > 0 else float("nan")
         offl = 100 * seg.bits_gbs_processed.sum() / q if q else 0.0
-        rows.append(dict(time=statistics.median(times), cpu=statistics.median(cpu), iters=seg.stats["iterations"], ratio=ratio,
+        rows.append(dict(leg=f"{a}->{b}", energy=seg.energy_j, time=statistics.median(times), cpu=statistics.median(cpu), iters=seg.stats["iterations"], ratio=ratio,
                          compile=first.get("compile_time_s", 0.0), solver=seg.stats.get("solver_time_s", 0.0),
                          cvxpy=seg.stats.get("cvxpy_time_s", 0.0), first_time=times[0], ok=ev.ok,
                          shortcut=seg.stats.get("shortcut", False)))
@@ -115,8 +127,27 @@ def main() -> None:
           f"({100 * solver / tot:.0f} %) + cvxpy per-solve overhead {cvx:.2f} s ({100 * cvx / tot:.0f} %) + "
           f"numpy (bounds, evaluation) {tot - solver - cvx:.2f} s; one-off cvxpy compile in the first runs "
           f"{comp:.2f} s over {len(sca.compiled_blocks())} cached problems")
+    if args.save:
+        Path(args.save).write_text(json.dumps(rows))
+    if args.compare:
+        compare(rows, json.loads(Path(args.compare).read_text()))
     if not args.no_profile:
         profile_warm_pass(legs, gbs, p)
+
+
+def compare(rows: list[dict], other: list[dict]) -> None:
+    """Energy of every leg against the other run's, and the ratio of the median solve times."""
+    theirs = {r["leg"]: r for r in other}
+    pairs = [(r, theirs[r["leg"]]) for r in rows if r["leg"] in theirs and not r["shortcut"]]
+    ratios = [r["energy"] / o["energy"] for r, o in pairs]
+    worse = [(r["leg"], q) for (r, _), q in zip(pairs, ratios) if q > 1 + 1e-3]
+    total = sum(r["energy"] for r, _ in pairs) / sum(o["energy"] for _, o in pairs)
+    print(f"against {len(pairs)} solved legs of the other run: energy ratio median {statistics.median(ratios):.5f}, "
+          f"min {min(ratios):.5f}, max {max(ratios):.5f}, total {total:.5f}; legs more than 0.1 % higher: "
+          f"{len(worse)} {worse}")
+    t_new = statistics.median(r["time"] for r, _ in pairs)
+    t_old = statistics.median(o["time"] for _, o in pairs)
+    print(f"median solve time {t_new:.3f} s against {t_old:.3f} s: {t_old / t_new:.2f}x faster")
 
 
 def profile_warm_pass(legs, gbs, params) -> None:
@@ -138,6 +169,8 @@ def profile_warm_pass(legs, gbs, params) -> None:
         total += tottime
         if "DefaultSolver" in func and "solve" in func:
             groups["Clarabel interior-point solve"] += tottime
+        elif file.endswith("conic.py") and func == "solve":   # the DefaultSolver constructor runs in here
+            groups["Clarabel setup (new solver object)"] += tottime
         elif "clarabel" in func.lower() or "DefaultSolver" in func or "clarabel" in file.lower() and "new_solver" in func:
             groups["Clarabel setup (new solver object)"] += tottime
         elif "cvxpy" in file:

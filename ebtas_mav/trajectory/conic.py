@@ -42,10 +42,14 @@ class Affine:
     @classmethod
     def of(cls, idx: np.ndarray, coef: Any = 1.0) -> "Affine":
         """The variables ``idx`` (any shape, flattened to rows) times ``coef`` (scalar or broadcastable)."""
-        idx = np.asarray(idx).reshape(-1)
-        coef = np.broadcast_to(np.asarray(coef, dtype=float).reshape(-1) if np.ndim(coef) else coef,
-                               idx.shape).astype(float)
-        return cls([(idx[:, None], coef[:, None])], np.zeros(len(idx)))
+        idx = np.asarray(idx).reshape(-1, 1)
+        if np.ndim(coef):
+            coef = np.array(coef, dtype=float).reshape(-1, 1)
+            if len(coef) != len(idx):
+                raise ValueError(f"{len(coef)} coefficients for {len(idx)} variables")
+        else:
+            coef = np.full((len(idx), 1), float(coef))
+        return cls([(idx, coef)], np.zeros(len(idx)))
 
     @classmethod
     def constant(cls, values: Any, rows: int | None = None) -> "Affine":
@@ -156,7 +160,7 @@ class ConicProgram:
     def _triplets(self, expr: Affine, row_of: np.ndarray):
         rows, cols, vals = [], [], []
         for i, c in expr.terms:
-            rows.append(np.broadcast_to(row_of[:, None], i.shape).reshape(-1))
+            rows.append(np.repeat(row_of, i.shape[1]) if i.shape[1] > 1 else row_of)
             cols.append(i.reshape(-1))
             vals.append(-c.reshape(-1))
         return rows, cols, vals

@@ -29,7 +29,11 @@ class TrajectoryOptions:
     builds the same blocks with cvxpy (the reference the conic one is tested against).
     ``coarse_factor`` / ``coarse_min_slots``: a leg of at least ``coarse_min_slots`` slots is first solved on
     slots ``coarse_factor`` times longer, then refined (``sca._coarse_to_fine``); a factor of 1 solves on the
-    fine slots only.
+    fine slots only.  ``coarse_levels``: how many coarser levels (each ``coarse_factor`` times coarser, while a
+    level has at least ``coarse_min_slots`` slots); ``coarse_rel_tol`` (``None``: ``rel_tol``) stops them.
+    The defaults were chosen on the trajectory benchmark's 40 legs (``benchmarks/trajectory.py``): against BCD on
+    the fine slots alone, 6.8x faster in median and 7.7 % less energy in total (levels 1/2/3 with factor 4/4/3:
+    median 0.19 / 0.15 / 0.15 s, energy -2.4 / -5.8 / -7.1 %).
     """
 
     max_gbs: int | None = None
@@ -46,8 +50,10 @@ class TrajectoryOptions:
     shortcut_zero_data: bool = True
     dpp_max_slots: int = 64
     backend: str = "conic"
-    coarse_factor: int = 4
-    coarse_min_slots: int = 16
+    coarse_factor: int = 3
+    coarse_min_slots: int = 8
+    coarse_levels: int = 3
+    coarse_rel_tol: float | None = 3e-3
 
     def __post_init__(self) -> None:
         if self.max_gbs is not None and self.max_gbs < 1:
@@ -61,9 +67,10 @@ class TrajectoryOptions:
                                 f"{self.min_slots!r}, {self.max_slots!r}")
         if self.backend not in ("conic", "cvxpy"):
             raise ScenarioError(f"TrajectoryOptions.backend: 'conic' or 'cvxpy', got {self.backend!r}")
-        if self.coarse_factor < 1 or self.coarse_min_slots < 1:
-            raise ScenarioError(f"TrajectoryOptions: coarse_factor and coarse_min_slots must be >= 1, got "
-                                f"{self.coarse_factor!r}, {self.coarse_min_slots!r}")
+        if self.coarse_factor < 1 or self.coarse_min_slots < 1 or self.coarse_levels < 0:
+            raise ScenarioError(f"TrajectoryOptions: coarse_factor and coarse_min_slots must be >= 1 and "
+                                f"coarse_levels >= 0, got {self.coarse_factor!r}, {self.coarse_min_slots!r}, "
+                                f"{self.coarse_levels!r}")
         if self.max_iterations < 1:
             raise ScenarioError(f"TrajectoryOptions.max_iterations: must be >= 1, got {self.max_iterations!r}")
         if not self.rel_tol > 0:

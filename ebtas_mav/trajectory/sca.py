@@ -19,14 +19,23 @@ reason to approach a GBS — a better rate only pays once the time it saves can 
 move the path by < 1 m.  With ``phi`` fixed, ``L <= phi R(q)`` stays convex after SCA, so ``delta`` can be free.)
 Each block is convexified by SCA at the current iterate — the induced-power slack and the rate lower bound of
 :mod:`.bounds` — so every block solve is feasible at the current iterate and its optimum is no worse: the true
-objective never increases.  Each block is a cvxpy problem built once per shape (slots, GBSs, units) with
-``cp.Parameter``s and cached per thread; iterations only update values (DPP) — up to ``dpp_max_slots`` slots,
-beyond which re-canonicalising each solve is cheaper than DPP's one-off compile.  Only second-order cones are
+objective never increases.  Each block is stated directly as a Clarabel program (:func:`build_conic_block`,
+:mod:`.conic`; the default ``backend="conic"``), or as a cvxpy problem built once per shape (slots, GBSs, units)
+with ``cp.Parameter``s and cached per thread (:func:`build_block`, ``backend="cvxpy"``, the reference the conic
+one is tested against; iterations only update values (DPP) — up to ``dpp_max_slots`` slots, beyond which
+re-canonicalising each solve is cheaper than DPP's one-off compile).  Only second-order cones are
 used (the cubic terms ``l^3/delta^2`` and ``I^3/delta^2`` as two hyperbolic constraints each): Clarabel stalled
 on power-cone versions of the path block.  Variables are scaled (length unit ``Delta_max``, time unit
 ``Delta_max / V_ref``, rate unit ``f_g / C_U``, energy unit hover power times the time unit) so that Clarabel
 solves accurately.  The final iterate is cleaned of solver-tolerance violations (:func:`repair_schedule`) and
 its energies are recomputed from the physics.
+
+Coarse to fine (:func:`_coarse_to_fine`): a leg of at least ``coarse_min_slots`` slots is first solved on slots
+``coarse_factor`` times longer (recursively, ``coarse_levels`` deep), and its solution, cut into slots of at most
+``slot_fill * Delta_max``, starts the BCD on the fine slots.  A coarse slot is a run of fine slots flown at one
+speed, so the coarse problem is a restriction of the fine one and its solution a feasible fine start; BCD from
+the straight line on the fine slots alone was slower and ended in worse local optima (slots left bunched where
+the straight line had them).
 
 No-fly zones (``no_fly``, a :class:`~ebtas_mav.nofly.NoFlyMap`): a leg whose straight line touches a zone starts
 on the shortest path around the zones (:func:`~.discretise.discretise`), and in a scenario with zones the path
@@ -39,6 +48,7 @@ feasible and the objective still never increases.  Without zones the blocks are 
 from __future__ import annotations
 
 import threading
+from collections import OrderedDict
 import time
 import warnings
 from dataclasses import dataclass, replace
@@ -419,11 +429,16 @@ class _ConicBlock:
 _LOCAL = threading.local()
 
 
-def compiled_blocks() -> dict[tuple, _Block]:
+#: Most compiled cvxpy blocks a thread keeps (least recently used dropped first).  A compiled 128-slot path block
+#: holds tens of MB; uncapped, a K = 500 plan grew a worker to 880 MB.  (The default conic backend keeps none.)
+CACHE_MAX_BLOCKS = 24
+
+
+def compiled_blocks() -> "OrderedDict[tuple, _Block]":
     """This thread's cache of built blocks, keyed by (kind, slots, GBSs, units, pieces, budget, DPP)."""
     cache = getattr(_LOCAL, "blocks", None)
     if cache is None:
-        cache = _LOCAL.blocks = {}
+        cache = _LOCAL.blocks = OrderedDict()
     return cache
 
 
@@ -438,10 +453,13 @@ def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
     cache = compiled_blocks()
     block = cache.get(key)
     if block is not None:
+        cache.move_to_end(key)
         return block, False
     block = build_block(n, g, units, kind, pieces, with_budget, corridor)
     block.use_dpp = use_dpp
     cache[key] = block
+    while len(cache) > CACHE_MAX_BLOCKS:
+        cache.popitem(last=False)
     return block, True
 
 
@@ -766,7 +784,8 @@ def refined_discretisation(coarse: Discretisation, q: np.ndarray, d: np.ndarray,
                            slot_fill: float) -> Discretisation:
     """The fine slots of a coarse solution: each coarse slot of length ``l`` cut into ``ceil(l / (slot_fill
     Delta_max))`` equal slots (at least one) of the same speed, so the fine start flies exactly the coarse path
-    and schedule, and every slot may still lengthen by ``1/slot_fill``."""
+    and schedule, and every slot may still lengthen by ``1/slot_fill``.  (Giving slow slots more cuts, up to the
+    straight-line discretisation's count, was measured: no lower energy.)"""
     lengths = np.linalg.norm(np.diff(q, axis=0), axis=1)
     cuts = np.maximum(1, np.ceil(lengths / (slot_fill * delta_max_m) - 1e-9)).astype(int)
     path = polyline_path(q, cuts)
@@ -779,28 +798,37 @@ def refined_discretisation(coarse: Discretisation, q: np.ndarray, d: np.ndarray,
 def _coarse_to_fine(disc: Discretisation, q_bits: float, gbs_xy, params: SystemParams, options: TrajectoryOptions,
                     leg: str, no_fly) -> tuple["_LegSolver", _Iterate, dict[str, Any]]:
     """BCD on ``disc``, or — for a leg of at least ``options.coarse_min_slots`` slots — first on slots
-    ``options.coarse_factor`` times longer, then on the refined coarse solution (:func:`refined_discretisation`)
-    until an iteration improves it by less than ``rel_tol``.
+    ``options.coarse_factor`` times longer (itself solved coarse-to-fine, ``options.coarse_levels`` levels
+    down), then on the refined coarse solution (:func:`refined_discretisation`) until an iteration improves it
+    by less than ``rel_tol``.
 
     The coarse problem is a restriction of the fine one (a coarse slot is a run of fine slots at one speed; its
     rate bound, the worse end, is below every fine slot's), so its solution is a feasible fine start as good as
     the coarse optimum, and the fine BCD only improves on it — with ``1/coarse_factor`` of the slots for most
-    iterations, and only as many fine slots as the path it found needs."""
+    iterations, and only as many fine slots as the path it found needs.  ``stats["levels"]`` lists the slots and
+    iterations of every level, coarsest first."""
     factor = options.coarse_factor
-    if factor <= 1 or disc.n_slots < options.coarse_min_slots:
+    if factor <= 1 or options.coarse_levels < 1 or disc.n_slots < options.coarse_min_slots:
         solver = _LegSolver(disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
-        return (solver, *solver.solve())
-    coarse_options = replace(options, delta_max_m=disc.delta_max_m * factor, quantise_slots=False)
+        it, stats = solver.solve()
+        stats["levels"] = [{"slots": disc.n_slots, "iterations": stats["iterations"]}]
+        return solver, it, stats
+    t0 = time.perf_counter()
+    coarse_options = replace(options, delta_max_m=disc.delta_max_m * factor, quantise_slots=False,
+                             coarse_levels=options.coarse_levels - 1,
+                             rel_tol=options.coarse_rel_tol or options.rel_tol)
     coarse_disc = discretise(disc.start_xy, disc.end_xy, q_bits, gbs_xy, params, coarse_options, no_fly=no_fly)
-    coarse = _LegSolver(coarse_disc, q_bits, gbs_xy, params, coarse_options, leg, no_fly=no_fly)
-    it_c, stats_c = coarse.solve()
+    coarse, it_c, stats_c = _coarse_to_fine(coarse_disc, q_bits, gbs_xy, params, coarse_options, leg, no_fly)
     it_c = repair_schedule(it_c, coarse.rates(it_c.q), q_bits, params)
     fine_disc = refined_discretisation(coarse_disc, it_c.q, it_c.d, disc.delta_max_m, options.slot_fill)
+    coarse_time = time.perf_counter() - t0
     solver = _LegSolver(fine_disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
     it, stats = solver.solve(prior_objective=coarse.objective(it_c))
     for key in ("compile_time", "solver_time", "wall_solve_time"):
         setattr(solver, key, getattr(solver, key) + getattr(coarse, key))
-    stats.update({"coarse_iterations": stats_c["iterations"], "coarse_slots": coarse_disc.n_slots,
+    levels = stats_c["levels"] + [{"slots": fine_disc.n_slots, "iterations": stats["iterations"]}]
+    stats.update({"levels": levels, "coarse_iterations": sum(lv["iterations"] for lv in levels[:-1]),
+                  "coarse_slots": coarse_disc.n_slots, "coarse_time_s": coarse_time,
                   "block_solves": stats["block_solves"] + stats_c["block_solves"],
                   "statuses": stats_c["statuses"] + stats["statuses"]})
     return solver, it, stats

@@ -142,15 +142,16 @@ def small_plan():
 
 def test_rebalance_moves_points_until_every_uav_fits(small_plan, tmp_path):
     over = over_budget(small_plan)
-    assert [b.uav_id for b in over] == ["a"] and over[0].excess_j == pytest.approx(797, abs=30)
+    # only UAV a is over, by what plan.json alone says (a few hundred J over a 35 kJ budget)
+    before, budget = independent_needs(save_plan(small_plan, tmp_path / "before.json"))
+    assert [b.uav_id for b in over] == ["a"] and before["b"] <= budget
+    assert over[0].excess_j == pytest.approx(before["a"] - budget, rel=1e-6) and 0 < over[0].excess_j < 0.05 * budget
     result = rebalance(small_plan, workers=1)
     # every UAV within its battery, checked from plan.json alone
     path = save_plan(result.plan, tmp_path / "plan.json")
     needs, budget = independent_needs(path)
     assert budget == pytest.approx(BATTERY_WH * 3600 * 0.8)
     assert all(n <= budget for n in needs.values()), (needs, budget)
-    before, _ = independent_needs(save_plan(small_plan, tmp_path / "before.json"))
-    assert max(before.values()) > budget
     # every point still visited exactly once; the moves say what changed
     pts = sorted(p for u in result.plan.uavs for p in u.points)
     assert pts == sorted(small_plan.scenario.point_ids)

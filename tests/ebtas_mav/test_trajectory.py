@@ -215,13 +215,26 @@ def test_slot_count_grows_with_length_and_with_a_needed_detour():
 
 
 def test_compiled_problems_are_reused_for_legs_of_one_shape():
-    opts = TrajectoryOptions(min_slots=10, max_slots=10, quantise_slots=False, backend="cvxpy")
+    opts = TrajectoryOptions(min_slots=10, max_slots=10, quantise_slots=False, backend="cvxpy", coarse_factor=1)
     first = optimise_segment((0, 0), (150, 0), 60 * MBIT, GBS, P, options=opts)
     second = optimise_segment((500, 0), (650, 40), 90 * MBIT, GBS, P, options=opts)
     assert first.n_slots == second.n_slots == 10
     assert second.stats["compile_time_s"] == 0.0 and sca.compiled_blocks()
     for block in sca.compiled_blocks().values():
         assert block.problem.is_dcp(dpp=True)
+
+
+def test_the_compiled_problem_cache_keeps_only_the_most_recent_shapes(monkeypatch):
+    monkeypatch.setattr(sca, "CACHE_MAX_BLOCKS", 3)
+    sca.clear_cache()
+    for slots in (8, 10, 12):
+        opts = TrajectoryOptions(min_slots=slots, max_slots=slots, quantise_slots=False, backend="cvxpy",
+                                 coarse_factor=1)
+        optimise_segment((0, 0), (150, 0), 60 * MBIT, GBS, P, options=opts)
+        assert len(sca.compiled_blocks()) <= 3
+    shapes = {key[1] for key in sca.compiled_blocks()}
+    assert 12 in shapes and 8 not in shapes
+    sca.clear_cache()
 
 
 def test_time_budget_that_cannot_be_met_raises_a_project_error_naming_the_leg():

@@ -55,7 +55,7 @@ def test_every_conic_block_has_the_optimum_cvxpy_finds_for_the_same_values(monke
         block = sca.build_block(n, g, u, kind, pieces, budget, corridor)
         block.solve(values, "CLARABEL")
         assert block.problem.status == "optimal"
-        assert objective == pytest.approx(block.problem.value, rel=1e-6, abs=1e-7)
+        assert objective == pytest.approx(block.problem.value, rel=1e-5, abs=1e-7)   # Clarabel without refinement
         checked += 1
     assert checked >= 10
 

@@ -19,7 +19,8 @@ P = SystemParams()
 N = 8
 START, END = np.array([0.0, 0.0]), np.array([120.0, 0.0])
 GBS = np.array([[60.0, 90.0]])
-OPTIONS = TrajectoryOptions(min_slots=N, max_slots=N, quantise_slots=False, detour=False, max_gbs=1)
+OPTIONS = TrajectoryOptions(min_slots=N, max_slots=N, quantise_slots=False, detour=False, max_gbs=1,
+                            coarse_factor=1)   # exactly N slots, as the reference has
 
 # units for the reference's own scaling
 LU, TU = P.delta_max_m, P.delta_max_m / 18.0
