@@ -34,7 +34,7 @@ SCENARIOS = {
     "q100": ROOT / "examples" / "paper-2uav-q100.toml",
     "fig10": ROOT / "examples" / "paper-4uav-fig10.toml",
     "fig11": ROOT / "examples" / "paper-4uav-fig11.toml",
-    "20x2": (20, 2), "40x4": (40, 4), "100x6": (100, 6), "200x10": (200, 10),
+    "20x2": (20, 2), "40x4": (40, 4), "100x6": (100, 6), "200x10": (200, 10), "500x20": (500, 20),
 }
 
 

@@ -53,9 +53,12 @@ class PlannerOptions:
     #: paper scenario 0.03 skipped it and ended 0.9 % higher in P0)
     plain_slack: float = float("inf")
     #: a candidate after the first is planned only if its estimated P0, calibrated on the legs solved so far, is
-    #: within this fraction of the best planned P0 (``inf``: plan every candidate; on fig10 the plain best-P1
-    #: assignment is estimated 20 % behind and planned 6 % behind)
-    candidate_slack: float = 0.05
+    #: within this fraction of the best planned P0 (``inf``: plan every candidate).  Measured on the 8 scenarios
+    #: of ``benchmarks/planning.py`` with every candidate planned: the second restart beat the first twice (fig11,
+    #: K = 20), both times with a calibrated estimate below the best planned P0; where it lost it was calibrated
+    #: 0.1-1.8 % behind and planned 0.2-2.0 % behind; the plain best-P1 assignment was calibrated 6-24 % and
+    #: planned 3.7-23 % behind every time.
+    candidate_slack: float = 0.01
     max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
     moves_per_round: int = 3         #: most promising single-point moves tried per round
     trajectory_options: object | None = None   #: passed to ``optimise_segment``
@@ -203,6 +206,8 @@ class LegEstimator:
         self._straight_time: dict[tuple, np.ndarray] = {}
         self._index: dict[tuple, dict[str, int]] = {}
         self._current: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._orders: dict[tuple, tuple[str, ...]] = {}     # visit orders already solved (uncalibrated weights)
+        self._raw: dict[LegTask, tuple[float, float]] = {}  # straight-flight estimate of each solved leg
         self.energy_ratio = 1.0
         self.time_ratio = 1.0
 
@@ -210,6 +215,7 @@ class LegEstimator:
         """An estimator over the same base matrices (not recomputed) that calibrates to and uses ``legs``."""
         other = LegEstimator(self.scenario, legs)
         other._base, other._straight_time, other._index = self._base, self._straight_time, self._index
+        other._orders, other._raw = self._orders, self._raw
         return other
 
     @staticmethod
@@ -258,7 +264,11 @@ class LegEstimator:
         from .routing import order_points
 
         ids = list(point_ids)
-        return tuple(order_points(self.scenario, uav, ids, weights=self.route_weights(uav, ids)).nodes)
+        key = (self._key(uav), uav.id, tuple(ids))     # the weights depend on the points and ends only
+        if key not in self._orders:
+            route = order_points(self.scenario, uav, ids, weights=self.route_weights(uav, ids))
+            self._orders[key] = tuple(route.nodes)
+        return self._orders[key]
 
     def matrices(self, uav: Uav) -> tuple[np.ndarray, np.ndarray]:
         """``(E, T)``: the estimated (calibrated, solved where known) cost of every leg ``i -> j`` of ``uav``."""
@@ -291,11 +301,15 @@ class LegEstimator:
 
         s = self.scenario
         est_e = est_t = true_e = true_t = 0.0
+        new = [task for task in self.legs.cache if task not in self._raw]
+        if new:                     # the straight-flight estimate of every newly solved leg, in one vectorised call
+            raw = straight_leg_estimate(np.array([t.a_xy for t in new]), np.array([t.b_xy for t in new]),
+                                        np.array([t.q_bits for t in new]), s.gbs_xy, s.params, no_fly=s.no_fly_map)
+            for k, task in enumerate(new):
+                self._raw[task] = (float(raw.energy_j[k]), float(raw.time_s[k]))
         for task, seg in self.legs.cache.items():
-            raw = straight_leg_estimate(np.array(task.a_xy), np.array(task.b_xy), task.q_bits, s.gbs_xy, s.params,
-                                        no_fly=s.no_fly_map)
-            est_e += float(raw.energy_j)
-            est_t += float(raw.time_s)
+            est_e += self._raw[task][0]
+            est_t += self._raw[task][1]
             true_e += float(seg.energy_j)
             true_t += float(np.sum(seg.durations))
         if est_e > 0 and est_t > 0:
@@ -326,13 +340,16 @@ def _order(scenario: Scenario, groups: Mapping[str, Sequence[str]],
 
 
 def _single_point_moves(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple[str, ...]],
-                        limit: int | None = None) -> list[tuple[float, dict[str, tuple[str, ...]]]]:
+                        limit: int | None = None, deltas: dict | None = None
+                        ) -> list[tuple[float, dict[str, tuple[str, ...]]]]:
     """Every move of one cruise point from one UAV to another that lowers the estimated P0, best first.
 
     A move removes the point from its route and inserts it where it raises the destination's estimated
     ``E + lambda T`` least; ``c_max`` is respected and every UAV keeps at least one point.  Vectorised over all
     points of a source route and all insertion positions of a destination route, with P0 from per-route totals
-    (P0 = ``sum E + phi T + lambda |T - T_avg|``).
+    (P0 = ``sum E + phi T + lambda |T - T_avg|``).  ``deltas``: a dict kept by the caller across calls with the
+    same estimator; the removal and insertion costs of a (source, destination) pair depend on those two routes
+    only, so they are reused while both routes are unchanged (the local search changes two routes a step).
     """
     p = scenario.params
     uids = list(routes)
@@ -346,40 +363,68 @@ def _single_point_moves(scenario: Scenario, est: LegEstimator, routes: dict[str,
         balance = np.abs(tt - tt.mean(axis=1, keepdims=True))
         return (te + p.phi_time_weight * tt + p.lambda_balance * balance).sum(axis=1)
 
-    base = p0(tot_e[None], tot_t[None])[0]
-    moves = []
-    for si, src in enumerate(uids):
-        r_src = rows[src]
-        if len(r_src) <= 3:  # a UAV keeps at least one point
-            continue
+    def pair_deltas(src: str, dst: str) -> tuple[np.ndarray, ...]:
+        """Per point of ``src``: its removal's change of (E, T) there, and its cheapest insertion into ``dst``."""
+        r_src, r_dst = rows[src], rows[dst]
         e_src, t_src = mats[src]
         prev, pts, nxt = r_src[:-2], r_src[1:-1], r_src[2:]
+        e_dst, t_dst = mats[dst]
+        # the source's rows and the destination's differ only in start/end: map the moved points' rows
+        pts_dst = pts if mats[dst] is mats[src] else np.array(
+            [est.index(uavs[dst])[routes[src][j + 1]] for j in range(len(pts))])
+        x, y = r_dst[:-1], r_dst[1:]
+        ins_e = e_dst[x[:, None], pts_dst[None, :]] + e_dst[pts_dst[None, :], y[:, None]] - e_dst[x, y][:, None]
+        ins_t = t_dst[x[:, None], pts_dst[None, :]] + t_dst[pts_dst[None, :], y[:, None]] - t_dst[x, y][:, None]
+        best = np.argmin(ins_e + p.lambda_balance * ins_t, axis=0)     # cheapest position per point
+        cols = np.arange(len(pts))
+        return (e_src[prev, nxt] - e_src[prev, pts] - e_src[pts, nxt],
+                t_src[prev, nxt] - t_src[prev, pts] - t_src[pts, nxt], ins_e[best, cols], ins_t[best, cols], best)
+
+    base = p0(tot_e[None], tot_t[None])[0]
+    kept = {}
+    pairs = []
+    for si, src in enumerate(uids):
+        if len(rows[src]) <= 3:  # a UAV keeps at least one point
+            continue
         for di, dst in enumerate(uids):
-            r_dst = rows[dst]
-            if dst == src or len(r_dst) - 2 >= scenario.c_max:
+            if dst == src or len(rows[dst]) - 2 >= scenario.c_max:
                 continue
-            e_dst, t_dst = mats[dst]
-            # the source's rows and the destination's differ only in start/end: map the moved points' rows
-            pts_dst = pts if mats[dst] is mats[src] else np.array(
-                [est.index(uavs[dst])[routes[src][j + 1]] for j in range(len(pts))])
-            x, y = r_dst[:-1], r_dst[1:]
-            ins_e = e_dst[x[:, None], pts_dst[None, :]] + e_dst[pts_dst[None, :], y[:, None]] - e_dst[x, y][:, None]
-            ins_t = t_dst[x[:, None], pts_dst[None, :]] + t_dst[pts_dst[None, :], y[:, None]] - t_dst[x, y][:, None]
-            best = np.argmin(ins_e + p.lambda_balance * ins_t, axis=0)     # cheapest position per point
-            cols = np.arange(len(pts))
-            te = np.repeat(tot_e[None], len(pts), axis=0)
-            tt = np.repeat(tot_t[None], len(pts), axis=0)
-            te[:, si] += e_src[prev, nxt] - e_src[prev, pts] - e_src[pts, nxt]
-            tt[:, si] += t_src[prev, nxt] - t_src[prev, pts] - t_src[pts, nxt]
-            te[:, di] += ins_e[best, cols]
-            tt[:, di] += ins_t[best, cols]
-            values = p0(te, tt)
-            for j in np.flatnonzero(values < base - 1e-9):
-                point = routes[src][j + 1]
-                new = dict(routes)
-                new[src] = routes[src][:j + 1] + routes[src][j + 2:]
-                new[dst] = routes[dst][:best[j] + 1] + (point,) + routes[dst][best[j] + 1:]
-                moves.append((float(values[j]), new))
+            key = (src, dst, routes[src], routes[dst])
+            d = deltas.get(key) if deltas is not None else None
+            if d is None:
+                d = pair_deltas(src, dst)
+            kept[key] = d
+            pairs.append((si, di, d))
+    if deltas is not None:      # keep only the pairs of the current routes
+        deltas.clear()
+        deltas.update(kept)
+    if not pairs:
+        return []
+    # P0 of every candidate move at once: one row per (pair, moved point)
+    counts = [len(d[4]) for _, _, d in pairs]
+    src_col = np.repeat([si for si, _, _ in pairs], counts)
+    dst_col = np.repeat([di for _, di, _ in pairs], counts)
+    rem_e, rem_t, add_e, add_t = (np.concatenate([d[k] for _, _, d in pairs]) for k in range(4))
+    te = np.repeat(tot_e[None], len(src_col), axis=0)
+    tt = np.repeat(tot_t[None], len(src_col), axis=0)
+    rows_idx = np.arange(len(src_col))
+    te[rows_idx, src_col] += rem_e
+    tt[rows_idx, src_col] += rem_t
+    te[rows_idx, dst_col] += add_e
+    tt[rows_idx, dst_col] += add_t
+    values = p0(te, tt)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    moves = []
+    for k in np.flatnonzero(values < base - 1e-9):
+        pair = int(np.searchsorted(starts, k, side="right")) - 1
+        si, di, d = pairs[pair]
+        j = int(k - starts[pair])
+        src, dst, best = uids[si], uids[di], d[4]
+        point = routes[src][j + 1]
+        new = dict(routes)
+        new[src] = routes[src][:j + 1] + routes[src][j + 2:]
+        new[dst] = routes[dst][:best[j] + 1] + (point,) + routes[dst][best[j] + 1:]
+        moves.append((float(values[k]), new))
     moves.sort(key=lambda m: m[0])
     return moves[:limit] if limit else moves
 
@@ -389,8 +434,9 @@ def _local_search(scenario: Scenario, est: LegEstimator, routes: dict[str, tuple
     """Greedy descent on the estimated P0 by single-point moves, re-ordering the two changed routes."""
     current = dict(routes)
     current_p0 = _p0_of_routes(scenario, est, current)
+    deltas: dict = {}
     for _ in range(max_moves):
-        moves = _single_point_moves(scenario, est, current, limit=1)
+        moves = _single_point_moves(scenario, est, current, limit=1, deltas=deltas)
         if not moves:
             break
         _, new = moves[0]

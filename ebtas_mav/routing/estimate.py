@@ -48,8 +48,11 @@ from ..physics.channel import best_gbs_rate, rate_from_geometry
 from ..physics.computing import computing_energy, transmission_energy
 from ..physics.propulsion import propulsion_power, reference_speed
 
-#: Upper bound on midpoint samples per leg (a 20 km leg at 20 m spacing would need 1000).
-MAX_SAMPLES_PER_LEG = 1024
+#: Upper bound on midpoint samples per leg: legs longer than 64 spacings (1.28 km at 20 m) are sampled more
+#: sparsely.  Measured on 367 legs of 1.5-8.4 km of a K = 500 scenario: energy within 7e-7 and time identical to
+#: 1024 samples (long legs are flown at the reference speed, their data fits), while the K = 500 leg matrix
+#: (125 000 lines) took 20 s at 1024.
+MAX_SAMPLES_PER_LEG = 64
 #: Bound on the number of (sample x GBS) rate evaluations held in memory at once.
 _CHUNK_ELEMENTS = 2_000_000
 #: Line samples integrated at once (bounds the memory of the leg matrices: ~10 arrays of this many floats).

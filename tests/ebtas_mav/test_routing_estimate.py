@@ -11,8 +11,8 @@ from ebtas_mav.physics.channel import best_gbs_rate
 from ebtas_mav.physics.computing import computing_energy
 from ebtas_mav.physics.propulsion import (hover_power, min_energy_per_metre, propulsion_power, reference_speed,
                                           straight_flight_energy)
-from ebtas_mav.routing.estimate import (estimate_straight_legs, mean_processing_rate, samples_for_length,
-                                        straight_leg_estimate)
+from ebtas_mav.routing.estimate import (MAX_SAMPLES_PER_LEG, estimate_straight_legs, mean_processing_rate,
+                                        samples_for_length, straight_leg_estimate)
 from ebtas_mav.routing.weights import hybrid_weights, pairwise_lengths
 
 P = SystemParams()
@@ -38,9 +38,12 @@ def independent_qhat(a, b, speed, params=P):
 def test_sample_counts_cover_spacing():
     lengths = np.array([0.0, 5.0, 20.0, 21.0, 100.0, 333.0, 2828.4, 1e6])
     n = samples_for_length(lengths, 20.0)
-    assert n[0] == 1 and n[-1] == 1024
-    assert np.all(lengths[:-1] / n[:-1] <= 20.0 + 1e-9)          # spacing never exceeds delta_max
-    assert np.all(n[:-1] < 2 * np.maximum(1, np.ceil(lengths[:-1] / 20.0)))   # and never doubles it
+    cap = MAX_SAMPLES_PER_LEG
+    assert n[0] == 1 and n[-1] == cap and np.all(n <= cap)
+    short = lengths <= cap * 20.0
+    assert np.all(lengths[short] / n[short] <= 20.0 + 1e-9)          # spacing never exceeds delta_max below the cap
+    assert np.all(n[short] < 2 * np.maximum(1, np.ceil(lengths[short] / 20.0)))   # and never doubles it
+    assert np.all(n[~short] == cap)
 
 
 @pytest.mark.parametrize("params", [P, SystemParams(chi2=-0.05), SystemParams(f_gbs_max_hz=1e12)],
