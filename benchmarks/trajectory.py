@@ -124,7 +124,8 @@ def main() -> None:
     cvx = sum(r["cvxpy"] for r in solved)
     comp = sum(r["compile"] for r in solved)
     print(f"profile of a warm run (sum over solved legs): total {tot:.2f} s = solver {solver:.2f} s "
-          f"({100 * solver / tot:.0f} %) + cvxpy per-solve overhead {cvx:.2f} s ({100 * cvx / tot:.0f} %) + "
+          f"({100 * solver / tot:.0f} %) + per-solve overhead outside the solver (cvxpy, or the conic assembly and "
+          f"Clarabel setup) {cvx:.2f} s ({100 * cvx / tot:.0f} %) + "
           f"numpy (bounds, evaluation) {tot - solver - cvx:.2f} s; one-off cvxpy compile in the first runs "
           f"{comp:.2f} s over {len(sca.compiled_blocks())} cached problems")
     if args.save:
