@@ -38,6 +38,11 @@ DATA_TOLERANCE = 1e-3
 #: Rounds of the plan <-> model speed iteration, the largest speed-up of a leg's commanded speeds, and when a
 #: leg's flown flight time counts as matched.
 SPEED_ITERATIONS = 1
+#: A speed-up round keeps a leg's raised speeds only while the leg's flown track can still process
+#: ``(1 + FLOWN_DATA_SPARE) Q`` (or what it could unraised, if less): the vehicle's own offload scheduling and
+#: small differences of the flown track eat into it (the demo's mock processed 99.7 % of a leg's Q where the
+#: raised speeds had left exactly Q processable).
+FLOWN_DATA_SPARE = 0.02
 #: Slot length of the data LP on a flown leg [s].
 LP_SLOT_S = 0.5
 MAX_SPEED_SCALE = 2.0
@@ -79,9 +84,11 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
     for seg, t0, t1 in zip(uav_plan.segments, times[:-1], times[1:]):
         other = seg.energy_j - flight_part(seg.energy_j, seg.energy_breakdown_j)  # transmission + computing
         flown_energy = energy_at(t1) - energy_at(t0) + other
-        processable = achievable_bits(plan, predicted, t0, t1, seg.q_bits, slot_s=LP_SLOT_S) if seg.q_bits > 0 else 0.0
+        reach = (achievable_bits(plan, predicted, t0, t1, seg.q_bits * (1 + FLOWN_DATA_SPARE), slot_s=LP_SLOT_S)
+                 if seg.q_bits > 0 else 0.0)
+        processable = min(reach, seg.q_bits)
         legs.append({"from": seg.from_id, "to": seg.to_id, "duration_s": t1 - t0, "energy_j": flown_energy,
-                     "processable_bits": processable, "q_bits": seg.q_bits,
+                     "processable_bits": processable, "q_bits": seg.q_bits, "spare_bits": reach - processable,
                      "ok": processable >= seg.q_bits * (1 - DATA_TOLERANCE)})
     return {"id": mission.uav_id, "time_s": times[-1] - times[0], "energy_j": float(sum(l["energy_j"] for l in legs)),
             "legs": legs, "items": len(mission.items),
@@ -104,7 +111,9 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
 
     Plan <-> model iteration (``iterations`` rounds): each leg's commanded speeds are raised by the ratio of its
     flown to its planned flight time (at most ``MAX_SPEED_SCALE``, never above V_max), the missions exported and
-    flown again; the round with the lowest flown P0 whose every leg still processes its data is kept, and
+    flown again; a leg whose raised speeds cost it the data it had to spare (:data:`FLOWN_DATA_SPARE`) flies
+    at its commanded speeds again (the round is flown once more so); the round with the lowest flown P0 whose
+    every leg still processes its data is kept, and
     ``plan.flyable['speed_scales']`` says what the missions command: ``build_missions`` and ``ebtas export``
     write those missions for the plan.
     """
@@ -112,19 +121,45 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     plan = replace(plan, flyable=None)
     profile = plan_vehicle(plan) or VehicleProfile()
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
-    best = None
-    for round_ in range(iterations + 1):
+
+    def fly(round_: int) -> dict[str, Any]:
         missions = build_missions(commanded_plan(plan, scales), options)
-        uavs = [flyable_uav(plan, missions[u.id], profile) for u in plan.uavs]
-        flyable = _flyable_dict(plan, uavs, profile, options, round_)
+        flyable = _flyable_dict(plan, [flyable_uav(plan, missions[u.id], profile) for u in plan.uavs], profile,
+                                options, round_)
         flyable["speed_scales"] = {k: v.tolist() for k, v in scales.items()}
+        return flyable
+
+    def short_of_spare(flyable: dict[str, Any], unraised: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Per UAV, the legs whose flown track lost the spare data it had at the commanded speeds."""
+        out = {}
+        for u, u0 in zip(flyable["uavs"], unraised["uavs"]):
+            out[u["id"]] = np.array([l["spare_bits"] < min(l0["spare_bits"], FLOWN_DATA_SPARE * l["q_bits"])
+                                     - DATA_TOLERANCE * l["q_bits"] for l, l0 in zip(u["legs"], u0["legs"])])
+        return out
+
+    best = unraised = None
+    frozen = {u.id: np.zeros(len(u.segments), dtype=bool) for u in plan.uavs}   # legs kept at commanded speeds
+    for round_ in range(iterations + 1):
+        flyable = fly(round_)
+        if unraised is None:
+            unraised = flyable
+        else:
+            short = short_of_spare(flyable, unraised)
+            if any(v.any() for v in short.values()):     # those legs fly at the commanded speeds again
+                for uid, legs in short.items():
+                    scales[uid][legs] = 1.0
+                    frozen[uid] |= legs
+                flyable = fly(round_)
+                if any(v.any() for v in short_of_spare(flyable, unraised).values()):
+                    break
         if best is None or (flyable["legs_ok"] and (not best["legs_ok"] or flyable["objective"] < best["objective"])):
             best = flyable
         done = True
-        for u, fu in zip(plan.uavs, uavs):
+        for u, fu in zip(plan.uavs, flyable["uavs"]):
             flown = np.array([l["duration_s"] for l in fu["legs"]]) - np.array([s.hover_s for s in u.segments])
             planned = np.array([s.duration_s for s in u.segments])
             ratio = np.where(planned > 0, flown / np.where(planned > 0, planned, 1.0), 1.0)
+            ratio[frozen[u.id]] = 1.0
             done &= bool(np.all(np.abs(ratio - 1.0) <= SPEED_MATCH_TOLERANCE))
             scales[u.id] = np.clip(scales[u.id] * ratio, 1.0, MAX_SPEED_SCALE)
         if done or not flyable["legs_ok"]:

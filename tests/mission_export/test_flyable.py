@@ -113,3 +113,24 @@ def test_splines_fly_the_wavy_plan_faster_than_plain_waypoints(plan):
     assert plain.flyable["waypoints"] == "waypoint"
     with pytest.raises(Exception, match="waypoint_kind"):
         ExportOptions(waypoint_kind="bezier")
+
+
+@pytest.mark.slow
+def test_raised_speeds_never_cost_a_leg_the_data_it_had_to_spare():
+    """The speed-up round keeps a leg's raised speeds only while its flown track still processes
+    (1 + FLOWN_DATA_SPARE) Q, or what it could at the commanded speeds (the demo failed a leg without this)."""
+    from ebtas_mav.planner import PlannerOptions, plan_fleet
+    from ebtas_mav.scenario import load_scenario
+    from mission_export.flyable import DATA_TOLERANCE, FLOWN_DATA_SPARE
+    from pathlib import Path
+
+    scenario = load_scenario(Path(__file__).parents[2] / "examples" / "paper-2uav-fig7.toml")
+    plan = plan_fleet(scenario, "ebtas", workers=1, options=PlannerOptions(outer_loop=False))
+    raised, unraised = attach_flyable(plan), attach_flyable(plan, iterations=0)
+    assert any(s > 1.0 for v in raised.flyable["speed_scales"].values() for s in v)
+    for fu, f0 in zip(raised.flyable["uavs"], unraised.flyable["uavs"]):
+        for leg, leg0, scale in zip(fu["legs"], f0["legs"], raised.flyable["speed_scales"][fu["id"]]):
+            assert leg["ok"]
+            if scale > 1.0:
+                need = min(leg0["spare_bits"], FLOWN_DATA_SPARE * leg["q_bits"]) - DATA_TOLERANCE * leg["q_bits"]
+                assert leg["spare_bits"] >= need, (fu["id"], leg["from"], leg["spare_bits"], need)
