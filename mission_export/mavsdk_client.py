@@ -125,12 +125,7 @@ class StreamRelay(RecordingRelay):
                     if s is self._vehicle_sock and self.address.kind == "tcp":
                         self.vehicle_closed = True
                     continue
-                self._record(data)
-                if self._client_addr is not None:
-                    try:
-                        self._client_sock.sendto(data, self._client_addr)
-                    except OSError:
-                        pass
+                self._from_vehicle(data)
 
 
 def make_relay(address: str, on_message: list[Callable[[Any], None]], name: str) -> Any:

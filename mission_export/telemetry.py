@@ -154,6 +154,15 @@ class RecordingRelay:
         """Where the client should send (MAVSDK connection string)."""
         return f"udpout://127.0.0.1:{self.port}"
 
+    def _from_vehicle(self, data: bytes) -> None:
+        """A datagram from the vehicle: hand its messages to the listeners, then pass it on to the client."""
+        self._record(data)
+        if self._client_addr is not None:
+            try:
+                self._client_sock.sendto(data, self._client_addr)
+            except OSError:
+                pass
+
     def _record(self, data: bytes) -> None:
         try:
             messages = self._parser.parse_buffer(data) or []
@@ -217,17 +226,9 @@ class TlogRelay(RecordingRelay):
                     continue
                 if s is self._client_sock:
                     self._client_addr = addr
-                    try:
-                        self._vehicle_sock.sendto(data, self.vehicle)
-                    except OSError:
-                        pass
+                    self._to_vehicle(data)
                 else:
-                    self._record(data)
-                    if self._client_addr is not None:
-                        try:
-                            self._client_sock.sendto(data, self._client_addr)
-                        except OSError:
-                            pass
+                    self._from_vehicle(data)
 
 
 # ------------------------------------------------------------------------------------------- reading

@@ -67,6 +67,9 @@ class TrajectoryOptions:
                                 f"{self.min_slots!r}, {self.max_slots!r}")
         if self.backend not in ("conic", "cvxpy"):
             raise ScenarioError(f"TrajectoryOptions.backend: 'conic' or 'cvxpy', got {self.backend!r}")
+        if self.backend == "conic" and self.solver != "CLARABEL":
+            raise ScenarioError(f"TrajectoryOptions: the conic backend solves with Clarabel; solver "
+                                f"{self.solver!r} needs backend='cvxpy'")
         if self.coarse_factor < 1 or self.coarse_min_slots < 1 or self.coarse_levels < 0:
             raise ScenarioError(f"TrajectoryOptions: coarse_factor and coarse_min_slots must be >= 1 and "
                                 f"coarse_levels >= 0, got {self.coarse_factor!r}, {self.coarse_min_slots!r}, "

@@ -104,3 +104,14 @@ def test_coarse_to_fine_is_no_worse_than_bcd_on_the_fine_slots_alone(leg):
     assert ev.ok, ev.violations
     assert np.linalg.norm(np.diff(refined.waypoints, axis=0), axis=1).max() <= P.delta_max_m * (1 + 1e-6)
     assert refined.energy_j <= fine_only.energy_j * (1 + 2e-3)
+
+
+@pytest.mark.parametrize("kwargs, word", [({"backend": "osqp"}, "backend"), ({"solver": "ECOS"}, "Clarabel"),
+                                          ({"coarse_levels": -1}, "coarse_levels")])
+def test_options_that_the_backends_cannot_honour_are_refused_in_one_line(kwargs, word):
+    from ebtas_mav.errors import ScenarioError
+
+    with pytest.raises(ScenarioError) as err:
+        TrajectoryOptions(**kwargs)
+    assert word in str(err.value) and "\n" not in str(err.value)
+    TrajectoryOptions(backend="cvxpy", solver="ECOS")     # cvxpy takes any of its solvers
