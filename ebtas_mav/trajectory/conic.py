@@ -3,10 +3,11 @@
 The leg blocks of :mod:`.sca` are linear objectives over second-order cones.  cvxpy builds them generally
 (canonicalisation, then a parameter tensor per shape for DPP) and, per solve, maps the parameters, formats the
 cones and unpacks the solution — measured at about half of a leg's time, and a DPP compile that grows faster than
-the slot count (1.9 s at 128 slots).  Here each block states its rows directly with numpy index arrays, so a
-solve is: assemble the sparse matrix from the current values (vectorised, well under a millisecond), hand it to
-a fresh ``clarabel.DefaultSolver``, read the variables back by index.  Nothing depends on earlier solves, so a
-leg's answer is the same whatever a worker solved before.
+the slot count (1.9 s at 128 slots).  Here each block states its rows directly with numpy index arrays, so a solve is: collect the coefficients from
+the current values (vectorised), place them by the block's :class:`Layout` (its sparsity, computed once per
+structure), and hand them to Clarabel, read the variables back by index.  A :class:`ClarabelSession` solves one
+block's programs of a leg in turn and updates its Clarabel solver in place after the first (Clarabel then skips
+its setup); a leg starts with new sessions, so its answer is the same whatever a worker solved before.
 
 Conventions (Clarabel's standard form ``min c'x  s.t.  A x + s = b, s in K``): an affine expression
 ``e(x) = C x + e0`` constrained to a cone ``K`` becomes rows ``A = -C``, ``b = e0`` (then ``s = e(x)``).
@@ -157,85 +158,186 @@ class ConicProgram:
         self.soc(y + z, [2.0 * x, y - z])
 
     # ---- assembly
-    def _triplets(self, expr: Affine, row_of: np.ndarray):
-        rows, cols, vals = [], [], []
-        for i, c in expr.terms:
-            rows.append(np.repeat(row_of, i.shape[1]) if i.shape[1] > 1 else row_of)
-            cols.append(i.reshape(-1))
-            vals.append(-c.reshape(-1))
-        return rows, cols, vals
-
-    def assemble(self):
-        """``(c, c0, A, b, cones)`` for Clarabel."""
-        import clarabel
-
-        rows, cols, vals, b = [], [], [], []
-        cones: list = []
+    def _placed(self):
+        """Every constrained expression with its first row and row stride in Clarabel's ``A``, in cone order
+        (zero rows, non-negative rows, then each second-order cone block, its parts interleaved)."""
         offset = 0
-
-        def put(expr: Affine, row_of: np.ndarray) -> None:
-            r, c, v = self._triplets(expr, row_of)
-            rows.extend(r)
-            cols.extend(c)
-            vals.extend(v)
-
-        for group, cone in ((self._zero, clarabel.ZeroConeT), (self._nonneg, clarabel.NonnegativeConeT)):
-            count = 0
+        for group in (self._zero, self._nonneg):
             for expr in group:
-                row_of = offset + count + np.arange(expr.rows)
-                put(expr, row_of)
-                bb = np.empty(expr.rows)
-                bb[:] = expr.const
-                b.append(bb)
-                count += expr.rows
-            if count:
-                cones.append(cone(count))
-                offset += count
+                yield expr, offset, 1
+                offset += expr.rows
         for dim, parts in self._soc:
-            m = parts[0].rows
-            bb = np.empty(m * dim)
             for j, expr in enumerate(parts):
-                row_of = offset + j + dim * np.arange(m)
-                put(expr, row_of)
-                bb[j::dim] = expr.const
-            b.append(bb)
-            cones.extend(clarabel.SecondOrderConeT(dim) for _ in range(m))
-            offset += m * dim
-        A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(offset, self.n_vars))
-        A.sum_duplicates()
+                yield expr, offset + j, dim
+            offset += parts[0].rows * dim
+
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """The values of ``A``'s entries (before duplicates are summed) and of ``b``, in :meth:`_placed` order:
+        all a program of a known :class:`Layout` needs to be handed to Clarabel."""
+        vals, consts = [], []
+        for expr, _, _ in self._placed():
+            vals.extend(c.reshape(-1) for _, c in expr.terms)
+            consts.append(expr.const)
+        return -np.concatenate(vals), np.concatenate(consts)
+
+    def objective_vector(self) -> tuple[np.ndarray, float]:
+        """``(c, c0)`` of the objective ``c'x + c0``."""
         c = np.zeros(self.n_vars)
         c0 = self.objective_const
         for expr in self.objective_terms:
             for i, coef in expr.terms:
                 np.add.at(c, i.reshape(-1), coef.reshape(-1))
             c0 += float(expr.const.sum())
-        return c, c0, A, np.concatenate(b), cones
+        return c, c0
+
+    def layout(self) -> "Layout":
+        """Where this program's coefficients go in Clarabel's data (:class:`Layout`)."""
+        import clarabel
+
+        rows, cols, b_pos = [], [], []
+        for expr, first, stride in self._placed():
+            row_of = first + stride * np.arange(expr.rows)
+            for i, _ in expr.terms:
+                rows.append(np.repeat(row_of, i.shape[1]) if i.shape[1] > 1 else row_of)
+                cols.append(i.reshape(-1))
+            b_pos.append(row_of)
+        n_rows = sum(e.rows for e in self._zero + self._nonneg) + sum(p[0].rows * d for d, p in self._soc)
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        # CSC order: by column, then row; duplicate (row, column) pairs share one stored entry
+        keys, entry_slot = np.unique(cols.astype(np.int64) * n_rows + rows, return_inverse=True)
+        indptr = np.searchsorted(keys // n_rows, np.arange(self.n_vars + 1)).astype(np.int64)
+        cones: list = []
+        n_zero = sum(e.rows for e in self._zero)
+        n_nonneg = sum(e.rows for e in self._nonneg)
+        if n_zero:
+            cones.append(clarabel.ZeroConeT(n_zero))
+        if n_nonneg:
+            cones.append(clarabel.NonnegativeConeT(n_nonneg))
+        for dim, parts in self._soc:
+            cones.extend(clarabel.SecondOrderConeT(dim) for _ in range(parts[0].rows))
+        return Layout(n_vars=self.n_vars, n_rows=n_rows, entry_slot=entry_slot.reshape(-1),
+                      indices=(keys % n_rows).astype(np.int64), indptr=indptr, b_pos=np.concatenate(b_pos),
+                      cones=cones)
+
+    def assemble(self, layout: "Layout | None" = None):
+        """``(c, c0, A, b, cones)`` for Clarabel (``layout``: this program's, if already known)."""
+        layout = layout or self.layout()
+        vals, consts = self.coefficients()
+        c, c0 = self.objective_vector()
+        return c, c0, layout.matrix(vals), layout.rhs(consts), layout.cones
 
     def solve(self, settings: Iterable[dict[str, Any]] = ({},)) -> ConicSolution:
         """Solve with a fresh Clarabel solver, trying ``settings`` in turn until one reaches "Solved"."""
+        return ClarabelSession(settings, reuse=False).solve(self)
+
+
+@dataclass
+class Layout:
+    """The structure of a program's Clarabel data — the sparsity of ``A``, where each coefficient and constant
+    goes, the cones — which programs built by the same code for the same shape share.  Given it, a program is
+    handed to Clarabel from :meth:`ConicProgram.coefficients` alone."""
+
+    n_vars: int
+    n_rows: int
+    entry_slot: np.ndarray     #: stored entry of ``A`` (CSC order) each coefficient is added to
+    indices: np.ndarray        #: CSC row indices
+    indptr: np.ndarray         #: CSC column pointers
+    b_pos: np.ndarray          #: row of ``b`` each constant goes to
+    cones: list
+
+    def fits(self, prog: ConicProgram, vals: np.ndarray, consts: np.ndarray) -> bool:
+        return prog.n_vars == self.n_vars and len(vals) == len(self.entry_slot) and len(consts) == len(self.b_pos)
+
+    def data(self, vals: np.ndarray) -> np.ndarray:
+        """The stored entries of ``A`` (duplicates summed)."""
+        return np.bincount(self.entry_slot, weights=vals, minlength=len(self.indices))
+
+    def matrix(self, vals: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((self.data(vals), self.indices, self.indptr), shape=(self.n_rows, self.n_vars))
+
+    def rhs(self, consts: np.ndarray) -> np.ndarray:
+        b = np.empty(self.n_rows)
+        b[self.b_pos] = consts
+        return b
+
+
+def _settings(extra: dict[str, Any]):
+    import clarabel
+
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    s.presolve_enable = False       # presolve drops rows with infinite bounds (these programs have none); data
+    for key, value in extra.items():  # updates need the rows as given
+        setattr(s, key, value)
+    return s
+
+
+class ClarabelSession:
+    """Solves programs of one structure one after another (a BCD block's iterations on one leg).
+
+    The first program gets a fresh ``clarabel.DefaultSolver`` with ``settings[0]``; with ``reuse`` the later ones
+    update that solver's data in place (``solver.update``: same sparsity, so Clarabel keeps its symbolic
+    factorisation and equilibration and skips its setup, which took a quarter to a third of its time on the leg
+    blocks).  A program the update does not solve to "Solved", or that the first settings do not, is solved
+    again by fresh solvers with ``settings`` in turn.  The answers depend only on the programs this session has
+    solved, so a leg solved with its own sessions gives the same answer bit for bit on any worker.
+    """
+
+    def __init__(self, settings: Iterable[dict[str, Any]] = ({},), reuse: bool = True):
+        self.settings = tuple(settings)
+        self.reuse = reuse
+        self.layout: Layout | None = None
+        self._solver = None
+        self.updates = 0
+
+    def solve(self, prog: ConicProgram) -> ConicSolution:
         import clarabel
 
-        c, c0, A, b, cones = self.assemble()
-        P = sp.csc_matrix((self.n_vars, self.n_vars))
+        vals, consts = prog.coefficients()
+        if self.layout is None or not self.layout.fits(prog, vals, consts):
+            self.layout = prog.layout()
+            self._solver = None
+        layout = self.layout
+        c, c0 = prog.objective_vector()
+        b = layout.rhs(consts)
+        if self._solver is not None:
+            solver, self._solver = self._solver, None
+            try:
+                solver.update(q=c, A=layout.data(vals), b=b)
+                result = solver.solve()
+            except BaseException as exc:  # Clarabel raises PanicException (a BaseException) on some failures
+                if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                    raise
+                result = None
+            if result is not None:
+                solution = _solution(result, c, c0)
+                if solution.status == "optimal":
+                    self._solver = solver
+                    self.updates += 1
+                    return solution
+        A = layout.matrix(vals)
+        P = sp.csc_matrix((layout.n_vars, layout.n_vars))
         best = ConicSolution("not solved", None, np.nan, 0.0, 0)
-        for extra in settings:
-            s = clarabel.DefaultSettings()
-            s.verbose = False
-            for key, value in extra.items():
-                setattr(s, key, value)
+        for k, extra in enumerate(self.settings):
             t0 = time.perf_counter()
             try:
-                result = clarabel.DefaultSolver(P, c, A, b, cones, s).solve()
-            except BaseException as exc:  # Clarabel raises PanicException (a BaseException) on some failures
+                solver = clarabel.DefaultSolver(P, c, A, b, layout.cones, _settings(extra))
+                result = solver.solve()
+            except BaseException as exc:
                 if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                     raise
                 best = ConicSolution(f"solver_error: {exc}", None, np.nan, time.perf_counter() - t0, 0)
                 continue
-            status = str(result.status)
-            status = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}.get(status, status)
-            x = np.asarray(result.x, dtype=float)
-            best = ConicSolution(status, x, float(c @ x) + c0, float(result.solve_time), int(result.iterations))
-            if status == "optimal":
+            best = _solution(result, c, c0)
+            if best.status == "optimal":
+                if self.reuse and k == 0:
+                    self._solver = solver
                 break
         return best
+
+
+def _solution(result, c: np.ndarray, c0: float) -> ConicSolution:
+    status = str(result.status)
+    status = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}.get(status, status)
+    x = np.asarray(result.x, dtype=float)
+    return ConicSolution(status, x, float(c @ x) + c0, float(result.solve_time), int(result.iterations))

@@ -20,7 +20,8 @@ move the path by < 1 m.  With ``phi`` fixed, ``L <= phi R(q)`` stays convex afte
 Each block is convexified by SCA at the current iterate — the induced-power slack and the rate lower bound of
 :mod:`.bounds` — so every block solve is feasible at the current iterate and its optimum is no worse: the true
 objective never increases.  Each block is stated directly as a Clarabel program (:func:`build_conic_block`,
-:mod:`.conic`; the default ``backend="conic"``), or as a cvxpy problem built once per shape (slots, GBSs, units)
+:mod:`.conic`; the default ``backend="conic"``; a leg's iterations of one block update one Clarabel solver in
+place, :class:`~.conic.ClarabelSession`; on-board bits as one total, exactly, see the function), or as a cvxpy problem built once per shape (slots, GBSs, units)
 with ``cp.Parameter``s and cached per thread (:func:`build_block`, ``backend="cvxpy"``, the reference the conic
 one is tested against; iterations only update values (DPP) — up to ``dpp_max_slots`` slots, beyond which
 re-canonicalising each solve is cheaper than DPP's one-off compile).  Only second-order cones are
@@ -62,7 +63,7 @@ from ..params import SystemParams
 from ..physics.channel import rate_per_gbs
 from ..physics.computing import computing_energy, transmission_energy
 from ..physics.propulsion import hover_power, propulsion_power, reference_speed
-from .conic import Affine, ConicProgram
+from .conic import Affine, ClarabelSession, ConicProgram
 from .bounds import induced_slack, rate_bound_slopes, rate_is_convex_in_squared_distance
 from .discretise import Discretisation, discretise, polyline_path
 from .options import TrajectoryOptions
@@ -303,15 +304,23 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
     """The same block as :func:`build_block`, stated directly as a Clarabel program at ``values``.
 
     Row for row the constraints of :func:`build_block` (the parameters are numbers here), so both give the same
-    optimum; the one difference of form is ``l^3 / delta^2 <= t_drag`` of the schedule block, a
-    :func:`_cube_over_square` with the constant ``l`` (cvxpy writes it through ``power(delta, -2)``).  Returns the
-    program and the variables' index arrays (``L`` of the path block is ``phi * rho`` and is read from ``rho``).
+    optimum, with two differences of form.  ``l^3 / delta^2 <= t_drag`` of the schedule block is a
+    :func:`_cube_over_square` with the constant ``l`` (cvxpy writes it through ``power(delta, -2)``).  And the
+    on-board bits enter as one total ``I_tot`` over the leg's time ``T = sum delta``, with the computing energy
+    ``kappa C^3 I_tot^3 / T^2`` and the cap ``I_tot <= f_U/C_U T``: on board the bits are all there from the
+    start (no causality), only their sum enters the latency rules, and by Hoelder's inequality
+    ``sum I^3/delta^2 >= (sum I)^3 / (sum delta)^2`` with equality at ``I[n] = I_tot delta[n] / T`` — the one
+    optimum of the per-slot form, which meets every per-slot cap when the total meets its cap.  It saves two
+    cones and two variables per slot; ``I`` per slot is returned as that share.  Returns the program and the
+    variables' index arrays (``L`` of the path block is ``phi * rho`` and is read from ``rho``; ``I`` is
+    ``I_tot`` there, spread over the slots by :class:`_ConicBlock`).
     """
     prog = ConicProgram()
     var = prog.var
     A = Affine.of
     d = var(n)
-    w, z, t_blade, t_drag, t_cpu, I, r_cpu = (var(n, nonneg=True) for _ in range(7))
+    w, z, t_blade, t_drag = (var(n, nonneg=True) for _ in range(4))
+    I, t_cpu, r_cpu = (var(1, nonneg=True) for _ in range(3))        # on-board bits in total (docstring)
     O = var(n, g, nonneg=True)
     backlog = var(n, g, nonneg=True)
     idx: dict[str, np.ndarray] = {"d": d, "w": w, "O": O, "I": I}
@@ -370,8 +379,8 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
     else:  # pragma: no cover
         raise ValueError(kind)
     prog.minimise(A(d, u.blade_time + u.time_weight) + A(t_blade, u.blade_speed) + A(w, u.induced)
-                  + A(t_drag, u.parasite) + A(t_cpu, u.computing))
-    prog.minimise(phi_total * u.transmit)
+                  + A(t_drag, u.parasite))
+    prog.minimise(A(t_cpu, u.computing) + phi_total * u.transmit)
     d_aff = A(d)
     prog.leq(_MIN_DURATION_UNITS, d_aff)
     prog.hyperbolic(ell, d_aff, A(t_blade))                          # l^2 / delta <= t_blade
@@ -379,8 +388,9 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
     prog.hyperbolic(A(z), slack_rhs, Affine.constant(1.0, n))        # z^2 <= lin(w^2 + l^2/v0^2)
     prog.leq(phi_rows, d_aff)                                        # TDMA
     prog.leq(A(O), d_cols * u.gbs_rate)
-    prog.leq(A(I), d_aff * u.uav_rate)
-    prog.hyperbolic(A(I), A(r_cpu), d_aff)                           # I^3 / delta^2 <= t_cpu
+    total_time = d_aff.sum()
+    prog.leq(A(I), total_time * u.uav_rate)
+    prog.hyperbolic(A(I), A(r_cpu), total_time)                      # I_tot^3 / T^2 <= t_cpu
     prog.hyperbolic(A(r_cpu), A(t_cpu), A(I))
     # causality, eq. 4, as the non-negative backlog recursion
     prog.zero(A(backlog[0]) - L_expr.take(np.arange(g)) + A(O[0]))
@@ -388,15 +398,17 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
         rest = np.arange(g, n * g)
         prog.zero(A(backlog[1:]) - A(backlog[:-1]) - L_expr.take(rest) + A(O[1:]))
     handled_gbs = A(O).sum()
-    prog.leq(float(values["q"]), A(I).sum() + handled_gbs)              # latency rule
-    prog.leq(A(I).sum() + L_expr.sum(), float(values["q"]))            # no more than captured
+    prog.leq(float(values["q"]), A(I) + handled_gbs)                   # latency rule
+    prog.leq(A(I) + L_expr.sum(), float(values["q"]))                  # no more than captured
     if with_budget:
         prog.leq(d_aff.sum(), float(values["budget"]))
     return prog, idx
 
 
 class _ConicBlock:
-    """One block solve through :func:`build_conic_block` (same interface as :class:`_Block`)."""
+    """One leg's solves of one block shape through :func:`build_conic_block` (same interface as
+    :class:`_Block`).  A :class:`_LegSolver` keeps one per shape, so its iterations share one Clarabel solver,
+    updated in place (:class:`~.conic.ClarabelSession`); a new leg, or a new level, starts afresh."""
 
     use_dpp = False
 
@@ -405,17 +417,20 @@ class _ConicBlock:
         self.solves = 0
         self._values: dict[str, np.ndarray] = {}
         self.objective_value = np.nan
+        self.session = ClarabelSession(_CONIC_SETTINGS)
 
     def solve(self, values: dict[str, Any], solver: str) -> tuple[str, float, float]:
         n, g, u, kind, pieces, with_budget, corridor = self.shape
         t0 = time.perf_counter()
         prog, idx = build_conic_block(n, g, u, kind, values, pieces, with_budget, corridor)
-        result = prog.solve(_CONIC_SETTINGS)
+        result = self.session.solve(prog)
         self.solves += 1
         self._values = {}
         self.objective_value = result.objective
         if result.x is not None:
             self._values = {name: result.x[i] for name, i in idx.items()}
+            d = np.maximum(self._values["d"], 0.0)
+            self._values["I"] = self._values["I"][0] * d / d.sum()          # the optimal share per slot
             if kind == "path":
                 self._values["L"] = np.asarray(values["phi"], dtype=float) * self._values["rho"]
         return result.status, time.perf_counter() - t0, result.solve_time_s
@@ -522,13 +537,18 @@ class _LegSolver:
         self.solver_time = 0.0
         self.wall_solve_time = 0.0
         self.use_dpp = self.n <= options.dpp_max_slots
+        self._conic_blocks: dict[tuple[str, int], _ConicBlock] = {}
 
     def block(self, kind: str, g: int) -> _Block:
         """The cached block for this leg's shape with ``g`` GBS columns (construction counted as compile)."""
         t0 = time.perf_counter()
         corridor = self.corridor if kind == "path" else 0
         if self.options.backend == "conic":
-            return _ConicBlock(self.n, g, self.u, kind, self.pieces, self.with_budget, corridor)
+            block = self._conic_blocks.get((kind, g))
+            if block is None:
+                block = self._conic_blocks[(kind, g)] = _ConicBlock(self.n, g, self.u, kind, self.pieces,
+                                                                    self.with_budget, corridor)
+            return block
         block, new = cached_block(kind, self.n, g, self.u, self.pieces, self.with_budget, use_dpp=self.use_dpp,
                                   corridor=corridor)
         if new:

@@ -115,3 +115,113 @@ def test_options_that_the_backends_cannot_honour_are_refused_in_one_line(kwargs,
         TrajectoryOptions(**kwargs)
     assert word in str(err.value) and "\n" not in str(err.value)
     TrajectoryOptions(backend="cvxpy", solver="ECOS")     # cvxpy takes any of its solvers
+
+
+def _recorded_programs(monkeypatch, legs=LEGS[:2]) -> list:
+    """The conic programs one leg's BCD builds, in order, per block (kind, GBS columns) and level."""
+    programs = []
+    real = sca.build_conic_block
+
+    def recording(*args, **kwargs):
+        prog, idx = real(*args, **kwargs)
+        programs.append(((args[0], args[1], args[3]), prog))
+        return prog, idx
+
+    monkeypatch.setattr(sca, "build_conic_block", recording)
+    for start, end, q, opts, zones in legs:
+        optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(**opts), no_fly=zones)
+    monkeypatch.undo()
+    return programs
+
+
+def test_a_layout_hands_clarabel_the_same_matrix_as_a_plain_coordinate_assembly(monkeypatch):
+    import scipy.sparse as sp
+
+    for _, prog in _recorded_programs(monkeypatch, LEGS[3:4])[::5]:
+        rows, cols, vals = [], [], []
+        b = np.zeros(prog.layout().n_rows)
+        for expr, first, stride in prog._placed():
+            row_of = first + stride * np.arange(expr.rows)
+            b[row_of] = expr.const
+            for i, c in expr.terms:
+                rows.append(np.repeat(row_of, i.shape[1]))
+                cols.append(i.reshape(-1))
+                vals.append(-c.reshape(-1))
+        plain = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                              shape=(len(b), prog.n_vars)).tocsc()
+        c, c0, A, b_layout, cones = prog.assemble()
+        assert abs(A - plain).max() <= 1e-12 * max(1.0, abs(plain).max())
+        np.testing.assert_array_equal(b_layout, b)
+        assert sum(getattr(k, "dim", 0) or 0 for k in cones) >= 0 and len(cones) > 0
+
+
+def test_a_session_updating_its_solver_finds_the_optimum_a_fresh_solver_finds(monkeypatch):
+    """Consecutive programs of one block shape (one leg's iterations) solved by one ClarabelSession — its
+    Clarabel solver updated in place — have the optima of fresh solves, and the session did update."""
+    from ebtas_mav.trajectory.conic import ClarabelSession
+
+    sessions: dict = {}
+    updated = 0
+    for key, prog in _recorded_programs(monkeypatch):
+        session = sessions.setdefault(key, ClarabelSession(sca._CONIC_SETTINGS))
+        before = session.updates
+        kept = session.solve(prog)
+        fresh = prog.solve(sca._CONIC_SETTINGS)
+        assert kept.status == fresh.status == "optimal"
+        assert kept.objective == pytest.approx(fresh.objective, rel=1e-5, abs=1e-7)
+        updated += session.updates - before
+    assert updated >= 5
+
+
+def test_a_session_given_a_program_of_another_structure_starts_afresh():
+    from ebtas_mav.trajectory.conic import ClarabelSession
+
+    def program(n: int, centre: float) -> ConicProgram:     # min sum x  s.t.  |x_i - centre| <= 1
+        prog = ConicProgram()
+        x = prog.var(n)
+        prog.minimise(Affine.of(x))
+        prog.soc(Affine.constant(1.0, n), [Affine.of(x) - centre])
+        return prog
+
+    session = ClarabelSession()
+    assert session.solve(program(3, 2.0)).objective == pytest.approx(3.0, abs=1e-6)
+    assert session.solve(program(3, 5.0)).objective == pytest.approx(12.0, abs=1e-6)   # updated in place
+    assert session.updates == 1
+    assert session.solve(program(4, 5.0)).objective == pytest.approx(16.0, abs=1e-6)   # new structure
+    assert session.updates == 1
+
+
+def test_a_leg_is_solved_bit_for_bit_alike_whatever_was_solved_before():
+    """Each leg's blocks keep their own Clarabel solvers, so a leg's answer cannot depend on a worker's history."""
+    first = optimise_segment(*LEGS[1][:3], GBS, P)
+    optimise_segment(*LEGS[0][:3], GBS, P)
+    optimise_segment(*LEGS[2][:3], GBS, P)
+    again = optimise_segment(*LEGS[1][:3], GBS, P)
+    for name in ("waypoints", "durations", "airtime", "bits_onboard", "bits_offloaded"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(again, name))
+    assert first.energy_j == again.energy_j
+
+
+def test_on_board_bits_are_spread_over_the_slots_in_proportion_to_their_durations(monkeypatch):
+    """The conic blocks carry the on-board bits as one total (Hoelder); per slot the optimum is the share
+    I[n] = I_tot delta[n] / T, so every slot computes at the same CPU frequency — checked on blocks whose slot
+    durations differ, against cvxpy's per-slot optimum."""
+    calls = _record_conic_blocks(monkeypatch)
+    optimise_segment((0.0, 0.0), (600.0, 200.0), 350 * MBIT, GBS, P)
+    monkeypatch.undo()
+    checked = 0
+    for (n, g, u, kind, pieces, budget, corridor), values, status, _ in calls:
+        block = sca._ConicBlock(n, g, u, kind, pieces, budget, corridor)
+        block.solve(values, "CLARABEL")
+        d, onboard = block.value("d"), block.value("I")
+        if onboard.sum() < 1e-3 or np.ptp(d) < 0.2 * d.mean():
+            continue
+        np.testing.assert_allclose(onboard / d, onboard.sum() / d.sum(), rtol=1e-9)
+        if checked < 2 and n <= 40:
+            reference = sca.build_block(n, g, u, kind, pieces, budget, corridor)
+            reference.solve(values, "CLARABEL")
+            ref_onboard = reference.value("I")
+            assert onboard.sum() == pytest.approx(ref_onboard.sum(), rel=1e-3, abs=1e-4)
+            np.testing.assert_allclose(ref_onboard / d, onboard.sum() / d.sum(), rtol=1e-3, atol=1e-4)
+        checked += 1
+    assert checked >= 3
