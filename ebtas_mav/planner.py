@@ -54,11 +54,13 @@ class PlannerOptions:
     plain_slack: float = float("inf")
     #: a candidate after the first is planned only if its estimated P0, calibrated on the legs solved so far, is
     #: within this fraction of the best planned P0 (``inf``: plan every candidate).  Measured on the 8 scenarios
-    #: of ``benchmarks/planning.py`` with every candidate planned: the second restart beat the first twice (fig11,
-    #: K = 20), both times with a calibrated estimate below the best planned P0; where it lost it was calibrated
-    #: 0.1-1.8 % behind and planned 0.2-2.0 % behind; the plain best-P1 assignment was calibrated 6-24 % and
-    #: planned 3.7-23 % behind every time.
-    candidate_slack: float = 0.01
+    #: of ``benchmarks/planning.py`` with every candidate planned (issue 17, after the leg solver's update): the
+    #: second restart was calibrated -0.28 / -0.26 % against the first and won on fig11 and K = 20 (planned -0.83 /
+    #: -0.25 %); it was calibrated -0.06 to +1.83 % and lost everywhere else; planned minus calibrated ranged from
+    #: -0.55 to +0.59 %.  At 0.5 % the losers calibrated +0.68 to +1.83 % (fig7, q100, fig10, K = 200) are not
+    #: planned — at K = 200 that is 142 legs of 352, 8 s of 30 — and no winner is lost.  The plain best-P1
+    #: assignment was calibrated 6-24 % and planned 3.7-23 % behind every time.
+    candidate_slack: float = 0.005
     max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
     moves_per_round: int = 3         #: most promising single-point moves tried per round
     trajectory_options: object | None = None   #: passed to ``optimise_segment``

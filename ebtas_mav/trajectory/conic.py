@@ -29,12 +29,19 @@ class Affine:
     slots and elementwise products with parameter arrays stay vectorised.
     """
 
-    __slots__ = ("terms", "const")
+    __slots__ = ("terms", "const", "_flat")
     __array_ufunc__ = None      # ``array - Affine`` must come here, not become an object array
 
     def __init__(self, terms: list[tuple[np.ndarray, np.ndarray]], const: np.ndarray):
         self.terms = terms
         self.const = const
+        self._flat: np.ndarray | None = None
+
+    def flat_coefficients(self) -> np.ndarray:
+        """All terms' coefficients in one array (an expression is never changed once built, so it is kept)."""
+        if self._flat is None:
+            self._flat = np.concatenate([c.reshape(-1) for _, c in self.terms]) if self.terms else np.zeros(0)
+        return self._flat
 
     @property
     def rows(self) -> int:
@@ -176,9 +183,14 @@ class ConicProgram:
         all a program of a known :class:`Layout` needs to be handed to Clarabel."""
         vals, consts = [], []
         for expr, _, _ in self._placed():
-            vals.extend(c.reshape(-1) for _, c in expr.terms)
+            vals.append(expr.flat_coefficients())
             consts.append(expr.const)
         return -np.concatenate(vals), np.concatenate(consts)
+
+    def copy(self) -> "ConicProgram":
+        """A program with the same variables and rows, to which more rows can be added (the rows are shared)."""
+        return ConicProgram(self.n_vars, list(self.objective_terms), self.objective_const, list(self._zero),
+                            list(self._nonneg), list(self._soc))
 
     def objective_vector(self) -> tuple[np.ndarray, float]:
         """``(c, c0)`` of the objective ``c'x + c0``."""

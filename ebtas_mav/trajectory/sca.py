@@ -300,7 +300,9 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
 
 
 def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[str, Any], pieces: int = 1,
-                      with_budget: bool = False, corridor: int = 0) -> tuple[ConicProgram, dict[str, np.ndarray]]:
+                      with_budget: bool = False, corridor: int = 0,
+                      template: "tuple[ConicProgram, dict[str, np.ndarray]] | None" = None,
+                      ) -> tuple[ConicProgram, dict[str, np.ndarray]]:
     """The same block as :func:`build_block`, stated directly as a Clarabel program at ``values``.
 
     Row for row the constraints of :func:`build_block` (the parameters are numbers here), so both give the same
@@ -315,39 +317,31 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
     variables' index arrays (``L`` of the path block is ``phi * rho`` and is read from ``rho``; ``I`` is
     ``I_tot`` there, spread over the slots by :class:`_ConicBlock`).
     """
-    prog = ConicProgram()
-    var = prog.var
+    base, v = template or conic_block_template(n, g, u, kind, pieces, with_budget, corridor)
+    prog = base.copy()
     A = Affine.of
-    d = var(n)
-    w, z, t_blade, t_drag = (var(n, nonneg=True) for _ in range(4))
-    I, t_cpu, r_cpu = (var(1, nonneg=True) for _ in range(3))        # on-board bits in total (docstring)
-    O = var(n, g, nonneg=True)
-    backlog = var(n, g, nonneg=True)
+    d, w, z, t_blade, t_drag, I, O, backlog = (v[k] for k in ("d", "w", "z", "t_blade", "t_drag", "I", "O",
+                                                              "backlog"))
     idx: dict[str, np.ndarray] = {"d": d, "w": w, "O": O, "I": I}
-    d_cols = A(np.repeat(d[:, None], g, axis=1))                 # delta[k] for each (k, j), row-major
+    d_aff = A(d)
     if kind == "schedule":
-        L = idx["L"] = var(n, g, nonneg=True)
-        phi = idx["phi"] = var(n, g, nonneg=True)
+        L = idx["L"] = v["L"]
+        phi = idx["phi"] = v["phi"]
+        r_drag = v["r_drag"]
         ell = Affine.constant(values["ell"])
         L_expr = A(L)
-        phi_rows = Affine([(phi, np.ones((n, g)))], np.zeros(n))    # sum_j phi[k, j]
-        phi_total = A(phi).sum()
         slack_rhs = 2.0 * A(w, values["w_k"]) + values["rhs_const"]
-        prog.leq(ell * (1.0 / u.v_max), A(d))
+        prog.leq(ell * (1.0 / u.v_max), d_aff)
         prog.leq(L_expr, A(phi, values["rate"]))
-        r_drag = var(n, nonneg=True)                                 # l^3 / delta^2 <= t_drag with l fixed
-        prog.hyperbolic(ell, A(r_drag), A(d))
+        prog.hyperbolic(ell, A(r_drag), d_aff)                       # l^3 / delta^2 <= t_drag with l fixed
         prog.hyperbolic(A(r_drag), A(t_drag), ell)
+        prog.hyperbolic(ell, d_aff, A(t_blade))                      # l^2 / delta <= t_blade
     elif kind == "path":
-        q = idx["q"] = var(n + 1, 2)
-        ell_idx = var(n, nonneg=True)
-        r_drag = var(n, nonneg=True)
+        q = idx["q"] = v["q"]
+        rho = idx["rho"] = v["rho"]
+        S, rate_lb = v["S"], v["rate_lb"]
         phi_val = np.asarray(values["phi"], dtype=float)
-        rho = idx["rho"] = var(n, g, nonneg=True)
         L_expr = A(rho, phi_val)
-        phi_rows = Affine.constant(phi_val.sum(axis=1))
-        phi_total = Affine.constant([phi_val.sum()])
-        ell = A(ell_idx)
         dx = A(q[1:, 0]) - A(q[:-1, 0])
         dy = A(q[1:, 1]) - A(q[:-1, 1])
         D_k = np.asarray(values["D_k"], dtype=float)
@@ -355,54 +349,87 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
         slack_rhs = 2.0 * A(w, values["w_k"]) - values["w_k2"] + u.speed_ratio_sq * lin_l2
         prog.zero(A(q[0]) - np.asarray(values["start"], dtype=float))
         prog.zero(A(q[n]) - np.asarray(values["end"], dtype=float))
-        prog.soc(ell, [dx, dy])
-        prog.leq(ell, u.max_step)
-        prog.leq(ell, A(d, u.v_max))
-        prog.hyperbolic(ell, A(r_drag), A(d))                        # l^3 / delta^2 <= t_drag
-        prog.hyperbolic(A(r_drag), A(t_drag), ell)
-        S = var(n + 1, g, nonneg=True)
         gbs = np.asarray(values["gbs"], dtype=float)
         for j in range(g):                                           # ||q - w_j||^2 <= S_j
             s_j = A(S[:, j])
             prog.soc(s_j + 1.0, [2.0 * (A(q[:, 0]) - gbs[j, 0]), 2.0 * (A(q[:, 1]) - gbs[j, 1]), s_j - 1.0])
-        rate_lb = var(n + 1, g)
         for piece in range(pieces):                                  # rate_lb <= a - c S
             prog.leq(A(rate_lb), np.asarray(values[f"pa_{piece}"], float).reshape(-1) -
                      A(S, np.asarray(values[f"pc_{piece}"], float)))
-        prog.leq(A(rho), A(rate_lb[:-1]))
-        prog.leq(A(rho), A(rate_lb[1:]))
         for c in range(corridor):                                    # both slot ends in the half-plane
             normal = np.asarray(values[f"cA_{c}"], dtype=float)
             offset = np.asarray(values[f"cB_{c}"], dtype=float)
             for ends in (q[:-1], q[1:]):
                 prog.leq(Affine.constant(offset), A(ends[:, 0], normal[:, 0]) + A(ends[:, 1], normal[:, 1]))
+        prog.leq(Affine.constant(phi_val.sum(axis=1)), d_aff)        # TDMA
+        prog.minimise(Affine.constant([phi_val.sum() * u.transmit]))
     else:  # pragma: no cover
         raise ValueError(kind)
-    prog.minimise(A(d, u.blade_time + u.time_weight) + A(t_blade, u.blade_speed) + A(w, u.induced)
-                  + A(t_drag, u.parasite))
-    prog.minimise(A(t_cpu, u.computing) + phi_total * u.transmit)
-    d_aff = A(d)
-    prog.leq(_MIN_DURATION_UNITS, d_aff)
-    prog.hyperbolic(ell, d_aff, A(t_blade))                          # l^2 / delta <= t_blade
-    prog.hyperbolic(d_aff, A(w), A(z))                               # delta^2 / w <= z
     prog.hyperbolic(A(z), slack_rhs, Affine.constant(1.0, n))        # z^2 <= lin(w^2 + l^2/v0^2)
-    prog.leq(phi_rows, d_aff)                                        # TDMA
-    prog.leq(A(O), d_cols * u.gbs_rate)
-    total_time = d_aff.sum()
-    prog.leq(A(I), total_time * u.uav_rate)
-    prog.hyperbolic(A(I), A(r_cpu), total_time)                      # I_tot^3 / T^2 <= t_cpu
-    prog.hyperbolic(A(r_cpu), A(t_cpu), A(I))
     # causality, eq. 4, as the non-negative backlog recursion
     prog.zero(A(backlog[0]) - L_expr.take(np.arange(g)) + A(O[0]))
     if n > 1:
         rest = np.arange(g, n * g)
         prog.zero(A(backlog[1:]) - A(backlog[:-1]) - L_expr.take(rest) + A(O[1:]))
-    handled_gbs = A(O).sum()
-    prog.leq(float(values["q"]), A(I) + handled_gbs)                   # latency rule
-    prog.leq(A(I) + L_expr.sum(), float(values["q"]))                  # no more than captured
+    prog.leq(float(values["q"]), A(I) + A(O).sum())                  # latency rule
+    prog.leq(A(I) + L_expr.sum(), float(values["q"]))                # no more than captured
     if with_budget:
         prog.leq(d_aff.sum(), float(values["budget"]))
     return prog, idx
+
+
+def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with_budget: bool = False,
+                         corridor: int = 0) -> tuple[ConicProgram, dict[str, np.ndarray]]:
+    """The part of :func:`build_conic_block` that does not depend on the values: the variables (returned by
+    name) and the rows without parameters.  A block builds it once per leg and copies it for every solve."""
+    prog = ConicProgram()
+    var = prog.var
+    A = Affine.of
+    v: dict[str, np.ndarray] = {"d": var(n)}
+    for name in ("w", "z", "t_blade", "t_drag"):
+        v[name] = var(n, nonneg=True)
+    for name in ("I", "t_cpu", "r_cpu"):                            # on-board bits in total (build_conic_block)
+        v[name] = var(1, nonneg=True)
+    v["O"] = var(n, g, nonneg=True)
+    v["backlog"] = var(n, g, nonneg=True)
+    d, w, z, t_blade, t_drag, I, t_cpu, r_cpu, O = (v[k] for k in ("d", "w", "z", "t_blade", "t_drag", "I",
+                                                                   "t_cpu", "r_cpu", "O"))
+    d_aff = A(d)
+    if kind == "schedule":
+        v["L"] = var(n, g, nonneg=True)
+        phi = v["phi"] = var(n, g, nonneg=True)
+        v["r_drag"] = var(n, nonneg=True)
+        prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff)   # TDMA: sum_j phi[k, j] <= delta[k]
+        prog.minimise(A(phi).sum() * u.transmit)
+    elif kind == "path":
+        q = v["q"] = var(n + 1, 2)
+        ell_idx = var(n, nonneg=True)
+        r_drag = var(n, nonneg=True)
+        rho = v["rho"] = var(n, g, nonneg=True)
+        ell = A(ell_idx)
+        prog.soc(ell, [A(q[1:, 0]) - A(q[:-1, 0]), A(q[1:, 1]) - A(q[:-1, 1])])
+        prog.leq(ell, u.max_step)
+        prog.leq(ell, A(d, u.v_max))
+        prog.hyperbolic(ell, A(r_drag), d_aff)                       # l^3 / delta^2 <= t_drag
+        prog.hyperbolic(A(r_drag), A(t_drag), ell)
+        prog.hyperbolic(ell, d_aff, A(t_blade))                      # l^2 / delta <= t_blade
+        v["S"] = var(n + 1, g, nonneg=True)
+        rate_lb = v["rate_lb"] = var(n + 1, g)
+        prog.leq(A(rho), A(rate_lb[:-1]))                            # the slot's worse end
+        prog.leq(A(rho), A(rate_lb[1:]))
+    else:  # pragma: no cover
+        raise ValueError(kind)
+    prog.minimise(A(d, u.blade_time + u.time_weight) + A(t_blade, u.blade_speed) + A(w, u.induced)
+                  + A(t_drag, u.parasite))
+    prog.minimise(A(t_cpu, u.computing))
+    prog.leq(_MIN_DURATION_UNITS, d_aff)
+    prog.hyperbolic(d_aff, A(w), A(z))                               # delta^2 / w <= z
+    prog.leq(A(O), A(np.repeat(d[:, None], g, axis=1)) * u.gbs_rate)   # delta[k] for each (k, j), row-major
+    total_time = d_aff.sum()
+    prog.leq(A(I), total_time * u.uav_rate)
+    prog.hyperbolic(A(I), A(r_cpu), total_time)                      # I_tot^3 / T^2 <= t_cpu
+    prog.hyperbolic(A(r_cpu), A(t_cpu), A(I))
+    return prog, v
 
 
 class _ConicBlock:
@@ -418,11 +445,14 @@ class _ConicBlock:
         self._values: dict[str, np.ndarray] = {}
         self.objective_value = np.nan
         self.session = ClarabelSession(_CONIC_SETTINGS)
+        self._template = None
 
     def solve(self, values: dict[str, Any], solver: str) -> tuple[str, float, float]:
         n, g, u, kind, pieces, with_budget, corridor = self.shape
         t0 = time.perf_counter()
-        prog, idx = build_conic_block(n, g, u, kind, values, pieces, with_budget, corridor)
+        if self._template is None:
+            self._template = conic_block_template(n, g, u, kind, pieces, with_budget, corridor)
+        prog, idx = build_conic_block(n, g, u, kind, values, pieces, with_budget, corridor, self._template)
         result = self.session.solve(prog)
         self.solves += 1
         self._values = {}
