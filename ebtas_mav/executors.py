@@ -36,13 +36,26 @@ def open_executor(workers: int | None = None, dask_address: str | None = None,
     if n == 1:
         yield None
         return
-    from .planner import _init_worker
-
-    pool = ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
+    pool = process_pool(n)
     try:
         yield pool
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_pid() -> int:
+    return os.getpid()
+
+
+def process_pool(n: int) -> ProcessPoolExecutor:
+    """A pool of ``n`` worker processes, started at once: each runs :func:`ebtas_mav.planner._init_worker` (one
+    BLAS thread, the leg solver loaded) while the caller goes on, so the first legs do not wait for it."""
+    from .planner import _init_worker
+
+    pool = ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
+    for _ in range(n):      # one task per worker makes the pool start them all now
+        pool.submit(_worker_pid)
+    return pool
 
 
 @contextmanager

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -82,7 +82,9 @@ class LegTask:
 
 
 def _init_worker() -> None:
-    """Worker processes: one BLAS thread each, or two workers oversubscribe two cores (SOLVERS.md)."""
+    """Worker processes: one BLAS thread each, or two workers oversubscribe two cores (SOLVERS.md); and the leg
+    solver loaded now — a pool started early (:func:`ebtas_mav.executors.process_pool`) loads it while the
+    planner still assigns and orders, instead of on the first legs."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:
@@ -91,6 +93,7 @@ def _init_worker() -> None:
         threadpool_limits(1)
     except Exception:  # threadpoolctl is optional
         pass
+    from .trajectory import sca  # noqa: F401
 
 
 def _solve_leg(task: LegTask, gbs_xy: np.ndarray, params: SystemParams, trajectory_options,
@@ -546,10 +549,12 @@ def _outer_loop(scenario: Scenario, strategy_obj, legs: LegSolver, options: Plan
 
 def default_executor(workers: int | None) -> Executor | None:
     """A process pool of ``workers`` (default: the CPU count), or ``None`` for in-process solving (1 worker)."""
+    from .executors import process_pool
+
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n <= 1:
         return None
-    return ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
+    return process_pool(n)
 
 
 def plan_fleet(scenario: Scenario, strategy: "str | object" = "ebtas", seed: int = 0, workers: int | None = None,

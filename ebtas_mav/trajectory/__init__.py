@@ -1,8 +1,8 @@
 """Leg trajectory optimisation (problem P3): discretisation, SCA + BCD in cvxpy, and an independent evaluator.
 
 ``optimise_segment`` solves one leg; ``evaluate_segment`` checks it on a fine time grid from the physics alone.
-Only ``optimise_segment`` (module :mod:`.sca`) loads cvxpy, and only when first used: the result type, the
-options and the evaluator import without it.
+``optimise_segment`` (module :mod:`.sca`) is imported on first use; it solves with Clarabel directly and loads
+cvxpy only for the reference backend (``TrajectoryOptions(backend="cvxpy")``).
 """
 from __future__ import annotations
 

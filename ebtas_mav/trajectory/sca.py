@@ -55,7 +55,6 @@ import warnings
 from dataclasses import dataclass, replace
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
 from ..errors import SegmentInfeasibleError
@@ -85,6 +84,19 @@ _CONIC_SETTINGS = ({"iterative_refinement_enable": False},) + _RETRY_SETTINGS["C
 #: Statuses accepted from the solver.
 _OK = ("optimal",)
 _OK_INACCURATE = ("optimal_inaccurate",)
+
+
+class _Cvxpy:
+    """cvxpy, imported on first use: only the reference backend (``backend="cvxpy"``, :func:`build_block`) needs
+    it, and importing it took half a second of every planning worker's start."""
+
+    def __getattr__(self, name: str) -> Any:
+        import cvxpy
+
+        return getattr(cvxpy, name)
+
+
+cp = _Cvxpy()
 
 
 # ---------------------------------------------------------------------------------------------- units

@@ -351,12 +351,14 @@ def test_a_leg_is_bit_for_bit_reproducible_whatever_was_solved_before():
     assert fresh.energy_j == again.energy_j
 
 
-def test_result_types_and_evaluator_import_without_cvxpy():
+def test_only_the_cvxpy_reference_backend_imports_cvxpy():
     import subprocess
     import sys
 
     code = ("import sys; from ebtas_mav.trajectory import SegmentTrajectory, TrajectoryOptions, evaluate_segment; "
-            "assert 'cvxpy' not in sys.modules; from ebtas_mav.trajectory import optimise_segment; "
+            "from ebtas_mav.trajectory import optimise_segment, sca; assert 'cvxpy' not in sys.modules; "
+            "from ebtas_mav.params import SystemParams; "
+            "sca.build_block(4, 1, sca.ScaledUnits.of(SystemParams(), 10.0), 'schedule'); "
             "assert 'cvxpy' in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
 
