@@ -61,8 +61,12 @@ class PlannerOptions:
     #: planned — at K = 200 that is 142 legs of 352, 8 s of 30 — and no winner is lost.  The plain best-P1
     #: assignment was calibrated 6-24 % and planned 3.7-23 % behind every time.
     candidate_slack: float = 0.005
-    max_rounds: int = 3              #: outer-loop refinement rounds on the planned P0
-    moves_per_round: int = 3         #: most promising single-point moves tried per round
+    #: outer-loop refinement rounds on the planned P0 (the loop stops earlier at a round that improves nothing),
+    #: and the most promising single-point moves tried per round.  Measured on the 8 scenarios of
+    #: ``benchmarks/planning.py`` (issue 17): against 3 and 3, 10 rounds of 4 moves lower P0 by 0.57 % at K = 200
+    #: (15.3 -> 19.5 s, 6 rounds run) and by 0.31 % on fig11 (6.3 -> 6.5 s); the other six end where they did.
+    max_rounds: int = 10
+    moves_per_round: int = 4
     trajectory_options: object | None = None   #: passed to ``optimise_segment``
     #: each leg is planned to process ``(1 + data_margin) * Q``, so that a real flight — which cuts corners at
     #: waypoints, accelerates, and schedules its offload greedily without knowing the plan — still clears the
