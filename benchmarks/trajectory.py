@@ -162,7 +162,7 @@ def profile_warm_pass(legs, gbs, params) -> None:
         optimise_segment(s, e, q, gbs, params, from_id=a, to_id=b)
     prof.disable()
     stats = pstats.Stats(prof)
-    groups = {"Clarabel interior-point solve": 0.0, "Clarabel setup (new solver object)": 0.0,
+    groups = {"Clarabel interior-point solve": 0.0, "Clarabel setup or data update": 0.0,
               "cvxpy (parameter substitution, canonicalisation, unpacking)": 0.0,
               "ebtas_mav (bounds, iterates, repair)": 0.0, "numpy/scipy (mostly cvxpy's sparse matrices) and other": 0.0}
     total = 0.0
@@ -170,10 +170,10 @@ def profile_warm_pass(legs, gbs, params) -> None:
         total += tottime
         if "DefaultSolver" in func and "solve" in func:
             groups["Clarabel interior-point solve"] += tottime
-        elif file.endswith("conic.py") and func == "solve":   # the DefaultSolver constructor runs in here
-            groups["Clarabel setup (new solver object)"] += tottime
+        elif file.endswith("conic.py") and func == "solve":   # ClarabelSession.solve: the DefaultSolver constructor runs in here
+            groups["Clarabel setup or data update"] += tottime
         elif "clarabel" in func.lower() or "DefaultSolver" in func or "clarabel" in file.lower() and "new_solver" in func:
-            groups["Clarabel setup (new solver object)"] += tottime
+            groups["Clarabel setup or data update"] += tottime
         elif "cvxpy" in file:
             groups["cvxpy (parameter substitution, canonicalisation, unpacking)"] += tottime
         elif "ebtas_mav" in file:
