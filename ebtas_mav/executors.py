@@ -43,19 +43,12 @@ def open_executor(workers: int | None = None, dask_address: str | None = None,
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _worker_pid() -> int:
-    return os.getpid()
-
-
 def process_pool(n: int) -> ProcessPoolExecutor:
-    """A pool of ``n`` worker processes, started at once: each runs :func:`ebtas_mav.planner._init_worker` (one
-    BLAS thread, the leg solver loaded) while the caller goes on, so the first legs do not wait for it."""
+    """A pool of ``n`` worker processes, each set up by :func:`ebtas_mav.planner._init_worker` (one BLAS thread,
+    the leg solver loaded)."""
     from .planner import _init_worker
 
-    pool = ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
-    for _ in range(n):      # one task per worker makes the pool start them all now
-        pool.submit(_worker_pid)
-    return pool
+    return ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
 
 
 @contextmanager

@@ -27,6 +27,7 @@ Legs are cached by their full inputs (ends, data, hover): a leg is never solved 
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from concurrent.futures import Executor
@@ -87,8 +88,7 @@ class LegTask:
 
 def _init_worker() -> None:
     """Worker processes: one BLAS thread each, or two workers oversubscribe two cores (SOLVERS.md); and the leg
-    solver loaded now — a pool started early (:func:`ebtas_mav.executors.process_pool`) loads it while the
-    planner still assigns and orders, instead of on the first legs."""
+    solver loaded (Dask workers at connection, spawned workers at start; forked ones usually have it already)."""
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     try:
@@ -146,11 +146,15 @@ class LegSolver:
                 if self.progress:
                     self.progress("legs", n, len(items))
         else:
+            # longest first, so that no worker is left with a long leg at the end of the batch (legs without
+            # data are straight lines, solved at once); results are collected in the given order
+            longest_first = sorted(items, key=lambda kt: (kt[1].q_bits > 0, math.dist(kt[1].a_xy, kt[1].b_xy)),
+                                   reverse=True)
             futures = {key: self.executor.submit(_solve_leg, t, s.gbs_xy, s.params, self.trajectory_options,
                                                  self.data_margin, s.no_fly_map)
-                       for key, t in items}
-            for n, (key, fut) in enumerate(futures.items(), 1):
-                self.cache[key] = fut.result()
+                       for key, t in longest_first}
+            for n, (key, _) in enumerate(items, 1):
+                self.cache[key] = futures[key].result()
                 if self.progress:
                     self.progress("legs", n, len(items))
         self.solve_time_s += time.perf_counter() - start

@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 POOL = r"""
-import json, os, sys, time
+import json, os, sys
 from ebtas_mav.executors import process_pool
 
 def state():
@@ -18,14 +18,9 @@ def state():
 
 if __name__ == "__main__":
     pool = process_pool(2)
-    deadline = time.monotonic() + 60
-    while len(pool._processes) < 2 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    started = len(pool._processes)
-    states = [pool.submit(state).result(timeout=60) for _ in range(4)]
+    states = [f.result(timeout=60) for f in [pool.submit(state) for _ in range(4)]]
     pool.shutdown()
-    print(json.dumps({"started": started, "parent_sca": "ebtas_mav.trajectory.sca" in sys.modules,
-                      "workers": states}))
+    print(json.dumps({"parent_sca": "ebtas_mav.trajectory.sca" in sys.modules, "workers": states}))
 """
 
 LEG = r"""
@@ -44,9 +39,8 @@ def _run(code: str, tmp_path) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_the_pool_starts_every_worker_at_once_with_the_leg_solver_loaded(tmp_path):
+def test_the_pool_sets_every_worker_up_with_one_blas_thread_and_the_leg_solver_loaded(tmp_path):
     result = _run(POOL, tmp_path)
-    assert result["started"] == 2                      # before any leg was submitted
     assert not result["parent_sca"]                    # the workers loaded it themselves, in their initializer
     for worker in result["workers"]:
         assert worker["sca"] and worker["blas"] == "1"
