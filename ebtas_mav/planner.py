@@ -59,8 +59,8 @@ class PlannerOptions:
     #: second restart was calibrated -0.28 / -0.26 % against the first and won on fig11 and K = 20 (planned -0.83 /
     #: -0.25 %); it was calibrated -0.06 to +1.83 % and lost everywhere else; planned minus calibrated ranged from
     #: -0.55 to +0.59 %.  At 0.5 % the losers calibrated +0.68 to +1.83 % (fig7, q100, fig10, K = 200) are not
-    #: planned — at K = 200 that is 142 legs of 352, 8 s of 30 — and no winner is lost.  The plain best-P1
-    #: assignment was calibrated 6-24 % and planned 3.7-23 % behind every time.
+    #: planned — at K = 200 the 142 legs of the losing second restart, 8.5 s of 30 — and no winner is lost.
+    #: The plain best-P1 assignment was calibrated 6-24 % and planned 3.7-23 % behind every time.
     candidate_slack: float = 0.005
     #: outer-loop refinement rounds on the planned P0 (the loop stops earlier at a round that improves nothing),
     #: and the most promising single-point moves tried per round.  Measured on the 8 scenarios of
