@@ -258,6 +258,8 @@ class Layout:
     cones: list
 
     def fits(self, prog: ConicProgram, vals: np.ndarray, consts: np.ndarray) -> bool:
+        """Whether ``prog`` has this layout's sizes.  Only the sizes are compared: programs of one layout are
+        built by the same code for the same shape (the :class:`ClarabelSession` contract)."""
         return prog.n_vars == self.n_vars and len(vals) == len(self.entry_slot) and len(consts) == len(self.b_pos)
 
     def data(self, vals: np.ndarray) -> np.ndarray:
@@ -285,7 +287,8 @@ def _settings(extra: dict[str, Any]):
 
 
 class ClarabelSession:
-    """Solves programs of one structure one after another (a BCD block's iterations on one leg).
+    """Solves programs of one structure one after another (a BCD block's iterations on one leg): programs built
+    by the same code for the same shape, so that they differ in their coefficients only.
 
     The first program gets a fresh ``clarabel.DefaultSolver`` with ``settings[0]``; with ``reuse`` the later ones
     update that solver's data in place (``solver.update``: same sparsity, so Clarabel keeps its symbolic
