@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import os
 import queue
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -65,6 +66,8 @@ STARTUP_RETRY_INTERVAL_S = 0.5
 TRANSIENT_COUNT_RESULTS = frozenset({mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_DENIED,
                                      mavlink.MAV_MISSION_ERROR})
 GCS_SYSTEM_ID = 255
+#: receive buffer asked for a UDP link (bytes; see VehicleLink)
+UDP_RECEIVE_BUFFER = 1 << 20
 GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 #: Frames whose x/y are latitude/longitude (degrees * 1e7 in MISSION_ITEM_INT).
@@ -427,6 +430,10 @@ class VehicleLink:
         except OSError as exc:
             raise VehicleLinkError(f"vehicle {self.name}: cannot open {address}: "
                                    f"{exc.strerror or exc}") from None
+        if isinstance(self._conn, mavutil.mavudp):
+            # room for a second or two of telemetry while this process is busy (the default ~200 KB dropped
+            # 0.4 % of a fast mock's stream on a loaded machine); the kernel caps it at net.core.rmem_max
+            self._conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER)
         self._send_lock = threading.Lock()
         self._mailbox: "queue.Queue[Any]" = queue.Queue()
         self._stop = threading.Event()

@@ -206,3 +206,23 @@ def test_wire_encoding_round_trips_and_names_results():
     assert pymavlink_url("udp://127.0.0.1:14540") == "udpout:127.0.0.1:14540"
     assert pymavlink_url("127.0.0.1:14540") == "udpout:127.0.0.1:14540"
     assert pymavlink_url("udpin:0.0.0.0:14550") == "udpin:0.0.0.0:14550"
+
+
+def test_a_udp_link_asks_for_a_receive_buffer_that_holds_a_burst_of_telemetry():
+    """The default ~200 KB dropped 0.4 % of a fast mock's stream on a loaded machine (a tlog test saw it)."""
+    import socket
+
+    from mission_export.link import UDP_RECEIVE_BUFFER, VehicleLink
+
+    with open("/proc/sys/net/core/rmem_max") as f:
+        cap = int(f.read())
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", name="buffer")
+    try:
+        got = link._conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    finally:
+        link.close()
+    assert got >= min(UDP_RECEIVE_BUFFER, cap)      # Linux reports twice what it grants
