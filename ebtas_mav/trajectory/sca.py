@@ -457,13 +457,11 @@ class _ConicBlock:
         self._values: dict[str, np.ndarray] = {}
         self.objective_value = np.nan
         self.session = ClarabelSession(_CONIC_SETTINGS)
-        self._template = None
+        self._template = conic_block_template(n, g, u, kind, pieces, with_budget, corridor)
 
     def solve(self, values: dict[str, Any], solver: str) -> tuple[str, float, float]:
         n, g, u, kind, pieces, with_budget, corridor = self.shape
         t0 = time.perf_counter()
-        if self._template is None:
-            self._template = conic_block_template(n, g, u, kind, pieces, with_budget, corridor)
         prog, idx = build_conic_block(n, g, u, kind, values, pieces, with_budget, corridor, self._template)
         result = self.session.solve(prog)
         self.solves += 1

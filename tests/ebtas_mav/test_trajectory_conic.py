@@ -152,7 +152,7 @@ def test_a_layout_hands_clarabel_the_same_matrix_as_a_plain_coordinate_assembly(
         c, c0, A, b_layout, cones = prog.assemble()
         assert abs(A - plain).max() <= 1e-12 * max(1.0, abs(plain).max())
         np.testing.assert_array_equal(b_layout, b)
-        assert sum(getattr(k, "dim", 0) or 0 for k in cones) >= 0 and len(cones) > 0
+        assert sum(k.dim for k in cones) == len(b)          # the cones cover every row, once
 
 
 def test_a_session_updating_its_solver_finds_the_optimum_a_fresh_solver_finds(monkeypatch):
