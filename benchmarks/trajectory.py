@@ -94,7 +94,8 @@ def main() -> None:
         length = float(np.linalg.norm(e - s))
         ratio = seg.energy_j / (e_min * length) if length > 0 else float("nan")
         offl = 100 * seg.bits_gbs_processed.sum() / q if q else 0.0
-        rows.append(dict(leg=f"{a}->{b}", energy=seg.energy_j, time=statistics.median(times), cpu=statistics.median(cpu), iters=seg.stats["iterations"], ratio=ratio,
+        rows.append(dict(leg=f"{a}->{b}", energy=seg.energy_j, time=statistics.median(times), cpu=statistics.median(cpu), iters=seg.stats["iterations"],
+                         solves=seg.stats.get("block_solves", 0), ratio=ratio,
                          compile=first.get("compile_time_s", 0.0), solver=seg.stats.get("solver_time_s", 0.0),
                          cvxpy=seg.stats.get("cvxpy_time_s", 0.0), first_time=times[0], ok=ev.ok,
                          shortcut=seg.stats.get("shortcut", False)))
@@ -115,7 +116,9 @@ def main() -> None:
           f"{statistics.median([r['first_time'] for r in solved]):.3f} s, worst "
           f"{max(r['first_time'] for r in solved):.3f} s")
     it = [r["iters"] for r in solved]
-    print(f"BCD iterations: median {statistics.median(it):.0f}, min {min(it)}, max {max(it)}")
+    print(f"iterations on the finest level: median {statistics.median(it):.0f}, min {min(it)}, max {max(it)}")
+    solves = [r["solves"] for r in solved]
+    print(f"block solves per leg, all levels: median {statistics.median(solves):.0f}, total {sum(solves)}")
     ratios = [r["ratio"] for r in rows if np.isfinite(r["ratio"])]
     print(f"energy / physical minimum (8.74 J/m x length): median {statistics.median(ratios):.4f}, "
           f"min {min(ratios):.4f}, max {max(ratios):.4f}")

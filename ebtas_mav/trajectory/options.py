@@ -31,9 +31,18 @@ class TrajectoryOptions:
     slots ``coarse_factor`` times longer, then refined (``sca._coarse_to_fine``); a factor of 1 solves on the
     fine slots only.  ``coarse_levels``: how many coarser levels (each ``coarse_factor`` times coarser, while a
     level has at least ``coarse_min_slots`` slots); ``coarse_rel_tol`` (``None``: ``rel_tol``) stops them.
-    The defaults were chosen on the trajectory benchmark's 40 legs (``benchmarks/trajectory.py``): against BCD on
-    the fine slots alone, 6.8x faster in median and 7.7 % less energy in total (levels 1/2/3 with factor 4/4/3:
-    median 0.19 / 0.15 / 0.15 s, energy -2.4 / -5.8 / -7.1 %).
+    (With BCD, on the trajectory benchmark's 40 legs, ``benchmarks/trajectory.py``: against the fine slots alone,
+    6.8x faster in median and 7.7 % less energy in total.)  ``coarse_max_iterations`` (``None``:
+    ``max_iterations``) caps the iterations of every coarser level: a coarse solution only has to start the next.
+    ``blocks``: ``"joint"`` iterates one SCA block over path, durations and airtime together; ``"bcd"`` is the
+    paper's block coordinate descent, a schedule block then a path block per iteration (``sca`` module docstring).
+    ``level_schedule``: with joint blocks, which levels begin with a schedule block, the one step that can give
+    airtime to a GBS the iterate does not use yet — ``"final"`` (the finest level only), ``"all"`` or ``"none"``
+    (then only a level starting without airtime).  ``stop_rule``: ``"step"`` stops when an iteration improves by
+    less than the tolerance; ``"geometric"`` also when the last two steps shrink so fast that all the rest
+    would (``sca.changed_little``).
+    The defaults were chosen on the benchmark's legs and checked on whole plans (``benchmarks/planning.py``); see
+    the table in ``docs/DECISIONS.md`` ("Leg iterations").
     """
 
     max_gbs: int | None = None
@@ -50,10 +59,14 @@ class TrajectoryOptions:
     shortcut_zero_data: bool = True
     dpp_max_slots: int = 64
     backend: str = "conic"
-    coarse_factor: int = 3
+    coarse_factor: int = 4
     coarse_min_slots: int = 8
     coarse_levels: int = 3
-    coarse_rel_tol: float | None = 3e-3
+    coarse_rel_tol: float | None = 1e-2
+    blocks: str = "joint"
+    stop_rule: str = "geometric"
+    level_schedule: str = "final"
+    coarse_max_iterations: int | None = 2
 
     def __post_init__(self) -> None:
         if self.max_gbs is not None and self.max_gbs < 1:
@@ -74,6 +87,16 @@ class TrajectoryOptions:
             raise ScenarioError(f"TrajectoryOptions: coarse_factor and coarse_min_slots must be >= 1 and "
                                 f"coarse_levels >= 0, got {self.coarse_factor!r}, {self.coarse_min_slots!r}, "
                                 f"{self.coarse_levels!r}")
+        if self.blocks not in ("joint", "bcd"):
+            raise ScenarioError(f"TrajectoryOptions.blocks: 'joint' or 'bcd', got {self.blocks!r}")
+        if self.stop_rule not in ("geometric", "step"):
+            raise ScenarioError(f"TrajectoryOptions.stop_rule: 'geometric' or 'step', got {self.stop_rule!r}")
+        if self.level_schedule not in ("final", "all", "none"):
+            raise ScenarioError(f"TrajectoryOptions.level_schedule: 'final', 'all' or 'none', got "
+                                f"{self.level_schedule!r}")
+        if self.coarse_max_iterations is not None and self.coarse_max_iterations < 1:
+            raise ScenarioError(f"TrajectoryOptions.coarse_max_iterations: must be >= 1 or None, got "
+                                f"{self.coarse_max_iterations!r}")
         if self.max_iterations < 1:
             raise ScenarioError(f"TrajectoryOptions.max_iterations: must be >= 1, got {self.max_iterations!r}")
         if not self.rel_tol > 0:

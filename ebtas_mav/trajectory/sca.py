@@ -13,6 +13,17 @@ MODEL.md, "Trajectory per segment" (ref27 Section IV; Zeng 2019 for the propulsi
 * on-board computing: ``I[n] <= f_U/C_U delta[n]``, energy ``kappa_U C_U^3 I^3 / delta^2`` (convex in (I, delta));
 * latency: ``sum I + sum O >= Q``, and no more bits handled than captured: ``sum I + sum L <= Q``.
 
+Iterations (``TrajectoryOptions.blocks``).  ``"joint"`` (the default) solves one block over all variables per
+iteration, ``{q, delta, phi, L, O, I, slacks}``: the link row ``L <= phi * rho`` (airtime times the slot's rate
+bound, a product of two variables) is replaced by its SCA restriction :func:`joint_bound`, concave and tight at
+the iterate.  A level's first iteration from the straight line (no airtime yet), and the finest level's first
+(``level_schedule="final"``: the only point where a GBS without airtime can get some, since the joint block
+keeps the GBSs the iterate uses), start with block (a).  ``"bcd"`` is the paper's block coordinate descent (ref27):
+block (a) then block (b) in every iteration.  On the trajectory benchmark's 40 legs the joint iterations needed
+317 block solves against BCD's 1362, 2.6x less CPU time per leg in median, and 0.4 % less energy in total (BCD
+alternates in small steps where the airtime fills the slot: the path block may not shorten a slot below its
+fixed airtime, the schedule block may not move the path).
+
 Block (a) optimises ``{delta, phi, L, O, I, slacks}`` with the path fixed, block (b) ``{q, delta, L, O, I,
 slacks}`` with the airtime ``phi`` fixed.  (MODEL.md fixes ``delta`` in (b) too; then the path block has no
 reason to approach a GBS — a better rate only pays once the time it saves can be cut — and it was measured to
@@ -33,7 +44,8 @@ its energies are recomputed from the physics.
 
 Coarse to fine (:func:`_coarse_to_fine`): a leg of at least ``coarse_min_slots`` slots is first solved on slots
 ``coarse_factor`` times longer (recursively, ``coarse_levels`` deep), and its solution, cut into slots of at most
-``slot_fill * Delta_max``, starts the BCD on the fine slots.  A coarse slot is a run of fine slots flown at one
+``slot_fill * Delta_max`` (:func:`refined_iterate`: airtime and bits shared in proportion), starts the iterations
+on the fine slots.  A coarse slot is a run of fine slots flown at one
 speed, so the coarse problem is a restriction of the fine one and its solution a feasible fine start; BCD from
 the straight line on the fine slots alone was slower and ended in worse local optima (slots left bunched where
 the straight line had them).
@@ -196,6 +208,32 @@ class _Block:
         return self.problem.value
 
 
+#: The values :func:`joint_bound` gives the joint block, each (n, g).
+JOINT_BOUND_PARAMS = ("alpha", "inv_alpha", "s_alpha2", "s_inv_alpha2", "s2")
+#: Smallest rate (in rate units) at which the joint bound is expanded (a GBS out of range has rate 0).
+_JOINT_RATE_FLOOR = 1e-9
+
+
+def joint_bound(phi_k: np.ndarray, rho_k: np.ndarray, d_k: np.ndarray) -> dict[str, np.ndarray]:
+    """Coefficients of the joint block's concave lower bound of the offloaded bits ``phi rho`` (airtime times the
+    slot's rate), expanded at the iterate ``(phi_k, rho_k)`` (scaled units, (n, g); ``d_k`` (n,) durations).
+
+    ``phi rho = ((a phi + rho/a)^2 - (a phi - rho/a)^2) / 4`` for any ``a > 0``; replacing the convex square
+    ``(a phi + rho/a)^2`` by its tangent at the iterate, ``s (2 (a phi + rho/a) - s)`` with ``s = a phi_k +
+    rho_k / a``, gives a concave function ``<= phi rho`` everywhere and equal to it at the iterate, so
+    ``L <= (2 s a phi + 2 s/a rho - s^2 - (a phi - rho/a)^2) / 4`` is a convex restriction of ``L <= phi rho``
+    that the iterate meets (the SCA step of eq. 3's product).  ``a = sqrt(rho_k / phi_k)`` balances the two
+    factors (the bound is then exact along ``phi/phi_k = rho/rho_k``); where a GBS has no airtime yet, ``phi_k``
+    is taken as the slot's duration.  Returned: ``alpha``, ``inv_alpha``, ``s_alpha2 = 2 s a``,
+    ``s_inv_alpha2 = 2 s / a`` and ``s2 = s^2`` (:data:`JOINT_BOUND_PARAMS`)."""
+    rho = np.maximum(rho_k, _JOINT_RATE_FLOOR)
+    ref = np.where(phi_k > 0, phi_k, np.broadcast_to(d_k[:, None], phi_k.shape))
+    alpha = np.sqrt(rho / ref)
+    s = alpha * phi_k + rho / alpha
+    return {"alpha": alpha, "inv_alpha": 1.0 / alpha, "s_alpha2": 2.0 * s * alpha, "s_inv_alpha2": 2.0 * s / alpha,
+            "s2": s ** 2}
+
+
 def _hyperbolic(x: cp.Expression, y: cp.Expression, z: cp.Expression) -> cp.Constraint:
     """``x^2 <= y z`` with ``y, z >= 0``, elementwise, as a second-order cone ``||(2x, y - z)|| <= y + z``."""
     return cp.SOC(y + z, cp.vstack([2 * x, y - z]), axis=0)
@@ -252,10 +290,13 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         slack_rhs = 2 * cp.multiply(P["w_k"], w) + P["rhs_const"]
         cons += [d >= ell / u.v_max, L <= cp.multiply(P["rate"], phi),
                  cp.multiply(P["ell3"], cp.power(d, -2)) <= t_drag]              # l^3 / delta^2 <= t_drag
-    elif kind == "path":
+    elif kind in ("path", "joint"):
         q = V["q"] = cp.Variable((n + 1, 2), name="q")
         ell = cp.Variable(n, nonneg=True, name="ell")          # >= ||q[n+1] - q[n]||
-        phi = P["phi"] = cp.Parameter((n, g), nonneg=True, name="phi")
+        if kind == "path":
+            phi = P["phi"] = cp.Parameter((n, g), nonneg=True, name="phi")
+        else:
+            phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
         for name, shape in (("start", 2), ("end", 2), ("D_k", (n, 2))):
             P[name] = cp.Parameter(shape, name=name)
         P["w_k2"] = cp.Parameter(n, nonneg=True, name="w_k2")
@@ -280,7 +321,14 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
             cons.append(rate_lb <= P[f"pa_{piece}"] - cp.multiply(P[f"pc_{piece}"], S))
         rho = cp.Variable((n, g), nonneg=True, name="rho")
         cons += [rho <= rate_lb[:-1], rho <= rate_lb[1:]]     # the slot's worse end
-        L = V["L"] = cp.multiply(phi, rho)
+        if kind == "path":
+            L = V["L"] = cp.multiply(phi, rho)
+        else:                                                  # L <= phi rho by its SCA bound (joint_bound)
+            L = V["L"] = cp.Variable((n, g), nonneg=True, name="L")
+            for name in JOINT_BOUND_PARAMS:
+                P[name] = cp.Parameter((n, g), nonneg=True, name=name)
+            cons.append(4 * L + cp.square(cp.multiply(P["alpha"], phi) - cp.multiply(P["inv_alpha"], rho))
+                        <= cp.multiply(P["s_alpha2"], phi) + cp.multiply(P["s_inv_alpha2"], rho) - P["s2"])
         for c in range(corridor):                              # no-fly corridor: both slot ends in a half-plane
             P[f"cA_{c}"] = cp.Parameter((n, 2), name=f"cA_{c}")
             P[f"cB_{c}"] = cp.Parameter(n, name=f"cB_{c}")
@@ -348,12 +396,22 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
         prog.hyperbolic(ell, A(r_drag), d_aff)                       # l^3 / delta^2 <= t_drag with l fixed
         prog.hyperbolic(A(r_drag), A(t_drag), ell)
         prog.hyperbolic(ell, d_aff, A(t_blade))                      # l^2 / delta <= t_blade
-    elif kind == "path":
+    elif kind in ("path", "joint"):
         q = idx["q"] = v["q"]
         rho = idx["rho"] = v["rho"]
         S, rate_lb = v["S"], v["rate_lb"]
-        phi_val = np.asarray(values["phi"], dtype=float)
-        L_expr = A(rho, phi_val)
+        if kind == "path":
+            phi_val = np.asarray(values["phi"], dtype=float)
+            L_expr = A(rho, phi_val)
+        else:
+            L = idx["L"] = v["L"]
+            phi = idx["phi"] = v["phi"]
+            L_expr = A(L)
+            c = {name: np.asarray(values[name], dtype=float).reshape(-1) for name in JOINT_BOUND_PARAMS}
+            # (a phi - rho/a)^2 <= 2 s a phi + 2 s/a rho - s^2 - 4 L  (joint_bound)
+            prog.hyperbolic(A(phi, c["alpha"]) - A(rho, c["inv_alpha"]),
+                            A(phi, c["s_alpha2"]) + A(rho, c["s_inv_alpha2"]) - 4.0 * A(L) - c["s2"],
+                            Affine.constant(1.0, n * g))
         dx = A(q[1:, 0]) - A(q[:-1, 0])
         dy = A(q[1:, 1]) - A(q[:-1, 1])
         D_k = np.asarray(values["D_k"], dtype=float)
@@ -373,8 +431,9 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
             offset = np.asarray(values[f"cB_{c}"], dtype=float)
             for ends in (q[:-1], q[1:]):
                 prog.leq(Affine.constant(offset), A(ends[:, 0], normal[:, 0]) + A(ends[:, 1], normal[:, 1]))
-        prog.leq(Affine.constant(phi_val.sum(axis=1)), d_aff)        # TDMA
-        prog.minimise(Affine.constant([phi_val.sum() * u.transmit]))
+        if kind == "path":
+            prog.leq(Affine.constant(phi_val.sum(axis=1)), d_aff)    # TDMA
+            prog.minimise(Affine.constant([phi_val.sum() * u.transmit]))
     else:  # pragma: no cover
         raise ValueError(kind)
     prog.hyperbolic(A(z), slack_rhs, Affine.constant(1.0, n))        # z^2 <= lin(w^2 + l^2/v0^2)
@@ -397,11 +456,13 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
     prog = ConicProgram()
     var = prog.var
     A = Affine.of
+    # Variables that a hyperbolic or second-order cone below already keeps >= 0 (w, z, t_blade, t_drag, r_drag,
+    # the on-board triple, ell, S) get no rows of their own: 15 % fewer rows, the same feasible set.
     v: dict[str, np.ndarray] = {"d": var(n)}
     for name in ("w", "z", "t_blade", "t_drag"):
-        v[name] = var(n, nonneg=True)
+        v[name] = var(n)
     for name in ("I", "t_cpu", "r_cpu"):                            # on-board bits in total (build_conic_block)
-        v[name] = var(1, nonneg=True)
+        v[name] = var(1)
     v["O"] = var(n, g, nonneg=True)
     v["backlog"] = var(n, g, nonneg=True)
     d, w, z, t_blade, t_drag, I, t_cpu, r_cpu, O = (v[k] for k in ("d", "w", "z", "t_blade", "t_drag", "I",
@@ -410,13 +471,13 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
     if kind == "schedule":
         v["L"] = var(n, g, nonneg=True)
         phi = v["phi"] = var(n, g, nonneg=True)
-        v["r_drag"] = var(n, nonneg=True)
+        v["r_drag"] = var(n)
         prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff)   # TDMA: sum_j phi[k, j] <= delta[k]
         prog.minimise(A(phi).sum() * u.transmit)
-    elif kind == "path":
+    elif kind in ("path", "joint"):
         q = v["q"] = var(n + 1, 2)
-        ell_idx = var(n, nonneg=True)
-        r_drag = var(n, nonneg=True)
+        ell_idx = var(n)
+        r_drag = var(n)
         rho = v["rho"] = var(n, g, nonneg=True)
         ell = A(ell_idx)
         prog.soc(ell, [A(q[1:, 0]) - A(q[:-1, 0]), A(q[1:, 1]) - A(q[:-1, 1])])
@@ -425,10 +486,15 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
         prog.hyperbolic(ell, A(r_drag), d_aff)                       # l^3 / delta^2 <= t_drag
         prog.hyperbolic(A(r_drag), A(t_drag), ell)
         prog.hyperbolic(ell, d_aff, A(t_blade))                      # l^2 / delta <= t_blade
-        v["S"] = var(n + 1, g, nonneg=True)
+        v["S"] = var(n + 1, g)
         rate_lb = v["rate_lb"] = var(n + 1, g)
         prog.leq(A(rho), A(rate_lb[:-1]))                            # the slot's worse end
         prog.leq(A(rho), A(rate_lb[1:]))
+        if kind == "joint":
+            v["L"] = var(n, g, nonneg=True)
+            phi = v["phi"] = var(n, g, nonneg=True)
+            prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff)   # TDMA
+            prog.minimise(A(phi).sum() * u.transmit)
     else:  # pragma: no cover
         raise ValueError(kind)
     prog.minimise(A(d, u.blade_time + u.time_weight) + A(t_blade, u.blade_speed) + A(w, u.induced)
@@ -503,8 +569,9 @@ def cached_block(kind: str, n: int, g: int, units: ScaledUnits, pieces: int = 1,
 
     With ``use_dpp`` cvxpy compiles it once (on the first solve) and later solves only substitute parameter
     values; without, every solve re-canonicalises it (cheaper for large shapes, see ``dpp_max_slots``)."""
-    corridor = corridor if kind == "path" else 0
-    key = (kind, n, g, units, pieces if kind == "path" else 0, with_budget, use_dpp) + ((corridor,) if corridor else ())
+    geometric = kind in ("path", "joint")
+    corridor = corridor if geometric else 0
+    key = (kind, n, g, units, pieces if geometric else 0, with_budget, use_dpp) + ((corridor,) if corridor else ())
     cache = compiled_blocks()
     block = cache.get(key)
     if block is not None:
@@ -582,7 +649,7 @@ class _LegSolver:
     def block(self, kind: str, g: int) -> _Block:
         """The cached block for this leg's shape with ``g`` GBS columns (construction counted as compile)."""
         t0 = time.perf_counter()
-        corridor = self.corridor if kind == "path" else 0
+        corridor = self.corridor if kind in ("path", "joint") else 0
         if self.options.backend == "conic":
             block = self._conic_blocks.get((kind, g))
             if block is None:
@@ -635,11 +702,13 @@ class _LegSolver:
         surrogate = block.objective_value * u.energy_j
         return status, new, surrogate
 
-    def path_step(self, it: _Iterate) -> tuple[str, _Iterate | None, float]:
-        """Block (b) at durations and airtime of ``it``, convexified at its path.
+    def path_step(self, it: _Iterate, joint: bool = False) -> tuple[str, _Iterate | None, float]:
+        """Block (b) at durations and airtime of ``it``, convexified at its path; with ``joint``, the joint
+        block: the airtime free too, the offload bounded by :func:`joint_bound` at ``it``.
 
-        Only the GBSs that got airtime enter (the others carry no bits with the airtime fixed), so the block
-        is built for that many columns — usually one or two of the leg's three.
+        Only the GBSs that got airtime enter (the others carry no bits with the airtime fixed; the joint block
+        keeps them at none), so the block is built for that many columns — usually one or two of the leg's
+        three.  Without airtime anywhere the joint step is a path step.
         """
         u, n, p = self.u, self.n, self.params
         qs = (it.q - self.origin) / u.length_m
@@ -649,6 +718,7 @@ class _LegSolver:
         # solver noise in unused airtime (1e-9 of a slot) only makes the block badly scaled: drop it
         phis = np.where(it.phi / u.time_s > _AIRTIME_FLOOR_UNITS, it.phi / u.time_s, 0.0)
         active = np.flatnonzero(phis.sum(axis=0) > 0) if self.g_real else np.zeros(0, dtype=int)
+        joint = joint and len(active) > 0
         g = max(len(active), 1)
         values: dict[str, Any] = {
             "start": qs[0], "end": qs[-1], "w_k": w_k, "w_k2": w_k ** 2,
@@ -663,7 +733,8 @@ class _LegSolver:
                 values[f"cB_{c}"] = (offset[:, c] - normal[:, c] @ self.origin) / u.length_m
         if len(active):
             gbs = self.gbs[active]
-            values["phi"] = phis[:, active]
+            if not joint:
+                values["phi"] = phis[:, active]
             values["gbs"] = (gbs - self.origin) / u.length_m                           # (g, 2) scaled
             s_k = np.sum((it.q[:, None, :] - gbs[None, :, :]) ** 2, axis=-1)          # (n+1, g) [m^2]
             r_k, c_left, c_right = rate_bound_slopes(s_k, p)
@@ -671,13 +742,16 @@ class _LegSolver:
             for piece, c in enumerate(slopes):                                          # R_lb = a - c s
                 values[f"pa_{piece}"] = (r_k + c * s_k) / u.rate_bps
                 values[f"pc_{piece}"] = c * u.length_m ** 2 / u.rate_bps
+            if joint:
+                values.update(joint_bound(phis[:, active], np.minimum(r_k[:-1], r_k[1:]) / u.rate_bps,
+                                          np.maximum(it.d / u.time_s, _MIN_DURATION_UNITS)))
         else:                                   # no airtime anywhere: one dummy column that carries nothing
             values["phi"] = np.zeros((n, 1))
             values["gbs"] = np.zeros((1, 2))
             for piece in range(self.pieces):
                 values[f"pa_{piece}"] = np.zeros((n + 1, 1))
                 values[f"pc_{piece}"] = np.zeros((n + 1, 1))
-        block = self.block("path", g)
+        block = self.block("joint" if joint else "path", g)
         status = self._run(block, values)
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
@@ -689,7 +763,11 @@ class _LegSolver:
         if len(active):
             L[:, active] = np.maximum(v("L"), 0) * u.bits
             O[:, active] = np.maximum(v("O"), 0) * u.bits
-        new = _Iterate(q=q, d=np.maximum(v("d"), 0) * u.time_s, phi=it.phi, L=L, O=O,
+        phi = it.phi
+        if joint:
+            phi = np.zeros((n, self.g))
+            phi[:, active] = np.maximum(v("phi"), 0) * u.time_s
+        new = _Iterate(q=q, d=np.maximum(v("d"), 0) * u.time_s, phi=phi, L=L, O=O,
                        I=np.maximum(v("I"), 0) * u.bits)
         surrogate = block.objective_value * u.energy_j
         return status, new, surrogate
@@ -729,57 +807,59 @@ class _LegSolver:
         return SegmentInfeasibleError(f"leg {self.leg}: Q = {self.q_bits / 1e6:.3f} Mbit cannot be processed "
                                       f"under the limits: {bound}")
 
-    def solve(self, prior_objective: float | None = None) -> tuple[_Iterate, dict[str, Any]]:
+    def solve(self, prior_objective: float | None = None,
+              start: "_Iterate | None" = None) -> tuple[_Iterate, dict[str, Any]]:
         """BCD from the discretisation's path and durations.  ``prior_objective``: the true objective of the
         iterate this start was made from (the coarse solution, :func:`refined_discretisation`); the first
         iteration is then judged against it by the stopping rule, and the slack is first linearised at the
-        start's own durations."""
+        start's own durations.  ``start``: that iterate on this leg's slots (:func:`refined_iterate`), from
+        which the joint iterations start without a schedule solve."""
         n, g = self.n, self.g
-        it = _Iterate(q=self.disc.waypoints.copy(), d=self.disc.durations.copy(), phi=np.zeros((n, g)),
-                      L=np.zeros((n, g)), O=np.zeros((n, g)), I=np.zeros(n))
+        if start is not None:
+            it = start
+        else:
+            it = _Iterate(q=self.disc.waypoints.copy(), d=self.disc.durations.copy(), phi=np.zeros((n, g)),
+                          L=np.zeros((n, g)), O=np.zeros((n, g)), I=np.zeros(n))
         seeded = prior_objective is not None
-        history: list[float] = [prior_objective] if seeded else []   # true objective after each BCD iteration
-        after_block: list[float] = []    # true objective after each accepted block solve
+        history: list[float] = [prior_objective] if seeded else []   # true objective after each iteration
         surrogate: list[float] = []
         statuses: list[str] = []
         d_lin = np.maximum(it.d, _MIN_DURATION_UNITS * self.u.time_s) if seeded else self.initial_linearisation()
         converged = False
         tol = self.options.rel_tol
         noise = 1e-6 * self.u.energy_j      # solver tolerance in absolute terms (matters only on tiny legs)
+        current = self.objective(it) if start is not None else None   # true objective of the iterate
 
-        def iteration_changed_little() -> bool:
-            """The last BCD iteration (both blocks) changed the objective by less than ``rel_tol`` (relative).
+        def no_worse(value: float) -> bool:
+            return current is None or value <= current * (1 + 1e-6) + noise
 
-            (A criterion over any two consecutive block solves stops too early: a path block that barely moves
-            is often followed, one iteration later, by a large step once the slack is re-linearised.)"""
-            return len(history) >= 2 and history[-2] - history[-1] <= tol * abs(history[-1])
-
+        joint = self.options.blocks == "joint" and self.g_real > 0
+        geometric = self.options.stop_rule == "geometric"
         for k in range(self.options.max_iterations):
-            status, after_a, s_a = self.schedule_step(it, d_lin)
+            if not joint or not it.phi.any() or (k == 0 and self.options.level_schedule in ("all", "final")):
+                status, after_a, s_a = self.schedule_step(it, d_lin)
+                statuses.append(status)
+                if after_a is None:
+                    if k == 0 and current is None:
+                        raise self.infeasible(status)
+                    break
+                value = self.objective(after_a)
+                if not no_worse(value):
+                    break          # an inaccurate solve that made things worse: keep the previous iterate
+                it, current = after_a, value
+                surrogate.append(s_a)
+            status, after_b, s_b = self.path_step(it, joint=joint)
             statuses.append(status)
-            if after_a is None:
-                if k == 0:
-                    raise self.infeasible(status)
-                break
-            if k > 0 and self.objective(after_a) > after_block[-1] * (1 + 1e-6) + noise:
-                break          # an inaccurate solve that made things worse: keep the previous iterate
-            it = after_a
-            surrogate.append(s_a)
-            after_block.append(self.objective(it))
-            status, after_b, s_b = self.path_step(it)
-            statuses.append(status)
-            if after_b is not None and self.objective(after_b) <= after_block[-1] * (1 + 1e-6) + noise:
-                it = after_b
+            value = self.objective(after_b) if after_b is not None else np.inf
+            if after_b is not None and no_worse(value):
+                it, current = after_b, value
                 surrogate.append(s_b)
-                after_block.append(self.objective(it))
-            else:
-                after_block.append(after_block[-1])
-            history.append(after_block[-1])
+            history.append(current)
             d_lin = it.d
-            if iteration_changed_little():
+            if changed_little(history, tol, geometric):
                 converged = True
                 break
-        model_energy = surrogate[-1] - self.params.phi_time_weight * float(it.d.sum())
+        model_energy = (surrogate[-1] if surrogate else current) - self.params.phi_time_weight * float(it.d.sum())
         if seeded:
             history = history[1:]
         stats = {"iterations": len(history), "objective_history_j": history, "surrogate_history_j": surrogate,
@@ -788,6 +868,29 @@ class _LegSolver:
                  "status": "converged" if converged else "iteration_cap" if len(history) ==
                  self.options.max_iterations else "stopped", "n_slots": n}
         return it, stats
+
+
+def changed_little(history: "list[float]", tol: float, geometric: bool = False) -> bool:
+    """Whether iterations with true objectives ``history`` (one per iteration, the start's first if known) have
+    converged: the last one lowered the objective by at most ``tol`` of it (relative).  (A criterion over any two
+    consecutive block solves stops too early: a path block that barely moves is often followed, one iteration
+    later, by a large step once the slack is re-linearised.)
+
+    ``geometric`` also stops when the last two steps shrink so fast that, continuing at their ratio ``r < 1``,
+    all further steps together, ``step r / (1 - r)``, stay within ``tol`` — the joint iterations' typical
+    pattern, a large step and then a small one, where the step rule needs one more iteration to confirm."""
+    if len(history) < 2:
+        return False
+    step = history[-2] - history[-1]
+    limit = tol * abs(history[-1])
+    if step <= limit:
+        return True
+    if geometric and len(history) >= 3:
+        before = history[-3] - history[-2]
+        if 0 < step < before:
+            ratio = step / before
+            return step * ratio / (1.0 - ratio) <= limit
+    return False
 
 
 def repair_schedule(it: _Iterate, rates: np.ndarray, q_bits: float, params: SystemParams) -> _Iterate:
@@ -846,13 +949,31 @@ def refined_discretisation(coarse: Discretisation, q: np.ndarray, d: np.ndarray,
     Delta_max))`` equal slots (at least one) of the same speed, so the fine start flies exactly the coarse path
     and schedule, and every slot may still lengthen by ``1/slot_fill``.  (Giving slow slots more cuts, up to the
     straight-line discretisation's count, was measured: no lower energy.)"""
-    lengths = np.linalg.norm(np.diff(q, axis=0), axis=1)
-    cuts = np.maximum(1, np.ceil(lengths / (slot_fill * delta_max_m) - 1e-9)).astype(int)
+    cuts = slot_cuts(q, delta_max_m, slot_fill)
     path = polyline_path(q, cuts)
     durations = np.repeat(d / cuts, cuts)
     return Discretisation(start_xy=coarse.start_xy, end_xy=coarse.end_xy, n_slots=int(cuts.sum()),
                           delta_max_m=delta_max_m, gbs_indices=coarse.gbs_indices, waypoints=path,
                           durations=durations, speed_mps=coarse.speed_mps, detour=coarse.detour)
+
+
+def slot_cuts(q: np.ndarray, delta_max_m: float, slot_fill: float) -> np.ndarray:
+    """Fine slots per coarse slot in :func:`refined_discretisation`: ``ceil(l / (slot_fill Delta_max))``, >= 1."""
+    lengths = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    return np.maximum(1, np.ceil(lengths / (slot_fill * delta_max_m) - 1e-9)).astype(int)
+
+
+def refined_iterate(coarse: _Iterate, fine: Discretisation, cuts: np.ndarray) -> _Iterate:
+    """The coarse iterate on the fine slots of :func:`refined_discretisation`: each coarse slot's airtime and
+    bits shared among its fine slots in proportion to their durations (equal: one speed per coarse slot).
+
+    It is feasible for the fine problem and has the coarse iterate's objective: within a coarse slot the rates
+    are no worse than at its worse end, the backlog is linear between the coarse slot's two non-negative ends,
+    and the energies are sums over time at one speed and one rate."""
+    share = 1.0 / np.repeat(cuts, cuts)
+    spread = lambda x: np.repeat(x, cuts, axis=0) * (share[:, None] if x.ndim == 2 else share)   # noqa: E731
+    return _Iterate(q=fine.waypoints.copy(), d=fine.durations.copy(), phi=spread(coarse.phi),
+                    L=spread(coarse.L), O=spread(coarse.O), I=spread(coarse.I))
 
 
 def _coarse_to_fine(disc: Discretisation, q_bits: float, gbs_xy, params: SystemParams, options: TrajectoryOptions,
@@ -876,14 +997,19 @@ def _coarse_to_fine(disc: Discretisation, q_bits: float, gbs_xy, params: SystemP
     t0 = time.perf_counter()
     coarse_options = replace(options, delta_max_m=disc.delta_max_m * factor, quantise_slots=False,
                              coarse_levels=options.coarse_levels - 1,
-                             rel_tol=options.coarse_rel_tol or options.rel_tol)
+                             level_schedule="none" if options.level_schedule == "final" else options.level_schedule,
+                             rel_tol=options.coarse_rel_tol or options.rel_tol,
+                             max_iterations=options.coarse_max_iterations or options.max_iterations)
     coarse_disc = discretise(disc.start_xy, disc.end_xy, q_bits, gbs_xy, params, coarse_options, no_fly=no_fly)
     coarse, it_c, stats_c = _coarse_to_fine(coarse_disc, q_bits, gbs_xy, params, coarse_options, leg, no_fly)
     it_c = repair_schedule(it_c, coarse.rates(it_c.q), q_bits, params)
     fine_disc = refined_discretisation(coarse_disc, it_c.q, it_c.d, disc.delta_max_m, options.slot_fill)
     coarse_time = time.perf_counter() - t0
     solver = _LegSolver(fine_disc, q_bits, gbs_xy, params, options, leg, no_fly=no_fly)
-    it, stats = solver.solve(prior_objective=coarse.objective(it_c))
+    start = None
+    if options.blocks == "joint":
+        start = refined_iterate(it_c, fine_disc, slot_cuts(it_c.q, disc.delta_max_m, options.slot_fill))
+    it, stats = solver.solve(prior_objective=coarse.objective(it_c), start=start)
     for key in ("compile_time", "solver_time", "wall_solve_time"):
         setattr(solver, key, getattr(solver, key) + getattr(coarse, key))
     levels = stats_c["levels"] + [{"slots": fine_disc.n_slots, "iterations": stats["iterations"]}]
@@ -941,15 +1067,22 @@ def optimise_segment(start_xy, end_xy, q_bits: float, gbs_xy, params: SystemPara
         return _straight_result(disc, q_bits, params, from_id, to_id, g_real, time.perf_counter() - t0)
     solver, it, stats = _coarse_to_fine(disc, q_bits, gbs_xy, params, options, leg, no_fly)
     it = repair_schedule(it, solver.rates(it.q), q_bits, params)
-    cols = slice(0, g_real)
-    e = leg_energy(it.q, it.d, it.phi[:, cols], it.I, params)
     stats.update({"shortcut": False, "solve_time_s": time.perf_counter() - t0,
                   "compile_time_s": solver.compile_time, "solver_time_s": solver.solver_time,
                   "cvxpy_time_s": solver.wall_solve_time - solver.solver_time})
+    return segment_of(it, disc.gbs_indices, q_bits, params, from_id, to_id, stats)
+
+
+def segment_of(it: _Iterate, gbs_indices: np.ndarray, q_bits: float, params: SystemParams, from_id: str,
+               to_id: str, stats: dict[str, Any]) -> SegmentTrajectory:
+    """An iterate in SI as the leg's :class:`SegmentTrajectory`, its energies from the physics (:func:`leg_energy`);
+    the GBS columns beyond ``gbs_indices`` (a GBS-less leg's dummy one) are dropped."""
+    cols = slice(0, len(gbs_indices))
+    e = leg_energy(it.q, it.d, it.phi[:, cols], it.I, params)
     processed = float(it.I.sum() + it.O[:, cols].sum())
     return SegmentTrajectory(
-        from_id=from_id, to_id=to_id, q_bits=q_bits, waypoints=it.q, durations=it.d,
-        gbs_indices=disc.gbs_indices, airtime=it.phi[:, cols].copy(), bits_onboard=it.I,
+        from_id=from_id, to_id=to_id, q_bits=float(q_bits), waypoints=it.q, durations=it.d,
+        gbs_indices=gbs_indices, airtime=it.phi[:, cols].copy(), bits_onboard=it.I,
         bits_offloaded=it.L[:, cols].copy(), bits_gbs_processed=it.O[:, cols].copy(), processed_bits=processed,
         energy_flight_j=e["flight"], energy_transmission_j=e["transmission"], energy_computing_j=e["computing"],
         energy_j=e["energy"], time_s=e["time"], stats=stats)

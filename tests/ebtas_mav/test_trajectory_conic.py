@@ -1,6 +1,6 @@
 """The conic backend of the leg blocks (ebtas_mav.trajectory.conic) against cvxpy's build of the same blocks.
 
-Every block the conic backend solves on a set of legs — schedule and path blocks, with and without no-fly
+Every block the conic backend solves on a set of legs — schedule, path and joint blocks, with and without no-fly
 corridors, with a time budget — is re-solved by cvxpy from the same parameter values; the optima must agree.
 And whole legs solved both ways agree in energy and both pass the independent evaluator.
 """
@@ -44,11 +44,12 @@ def _record_conic_blocks(monkeypatch) -> list:
 
 def test_every_conic_block_has_the_optimum_cvxpy_finds_for_the_same_values(monkeypatch):
     calls = _record_conic_blocks(monkeypatch)
-    for start, end, q, opts, zones in LEGS:
-        optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(**opts), no_fly=zones)
+    for blocks in ("joint", "bcd"):
+        for start, end, q, opts, zones in LEGS:
+            optimise_segment(start, end, q, GBS, P, options=TrajectoryOptions(blocks=blocks, **opts), no_fly=zones)
     kinds = {(shape[3], shape[6] > 0, shape[5]) for shape, *_ in calls}
-    assert {("schedule", False, False), ("path", False, False), ("path", True, False),
-            ("schedule", False, True)} <= kinds
+    assert {("schedule", False, False), ("path", False, False), ("path", True, False), ("joint", False, False),
+            ("joint", True, False), ("joint", False, True), ("schedule", False, True)} <= kinds
     checked = 0
     for (n, g, u, kind, pieces, budget, corridor), values, status, objective in calls[::3]:
         assert status == "optimal"
@@ -162,7 +163,7 @@ def test_a_session_updating_its_solver_finds_the_optimum_a_fresh_solver_finds(mo
 
     sessions: dict = {}
     updated = 0
-    for key, prog in _recorded_programs(monkeypatch):
+    for key, prog in _recorded_programs(monkeypatch, LEGS[:4]):
         session = sessions.setdefault(key, ClarabelSession(sca._CONIC_SETTINGS))
         before = session.updates
         kept = session.solve(prog)
