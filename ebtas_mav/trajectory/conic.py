@@ -114,6 +114,7 @@ class ConicSolution:
     objective: float          #: ``c'x + constant``
     solve_time_s: float       #: Clarabel's own solve time
     iterations: int
+    z: np.ndarray | None = None   #: the dual, one entry per row (>= 0 on non-negative rows, :meth:`ConicProgram.rows`)
 
 
 @dataclass
@@ -126,6 +127,7 @@ class ConicProgram:
     _zero: list[Affine] = field(default_factory=list)
     _nonneg: list[Affine] = field(default_factory=list)
     _soc: list[tuple[int, list[Affine]]] = field(default_factory=list)
+    tags: dict[str, Affine] = field(default_factory=dict)   #: named rows (:meth:`leq`), to read their duals
 
     def var(self, *shape: int, nonneg: bool = False) -> np.ndarray:
         """Indices of a new variable of ``shape``; ``nonneg`` adds ``x >= 0``."""
@@ -148,13 +150,25 @@ class ConicProgram:
         """``expr >= 0`` row by row."""
         self._nonneg.append(expr)
 
-    def leq(self, lhs: Any, rhs: Any) -> None:
-        """``lhs <= rhs`` row by row (either side may be a constant)."""
+    def leq(self, lhs: Any, rhs: Any, tag: str | None = None) -> None:
+        """``lhs <= rhs`` row by row (either side may be a constant); ``tag`` names the rows for :meth:`rows`."""
         if not isinstance(lhs, Affine):
             lhs = rhs._lift(lhs)
         elif not isinstance(rhs, Affine):
             rhs = lhs._lift(rhs)
-        self.nonneg(rhs - lhs)
+        expr = rhs - lhs
+        self.nonneg(expr)
+        if tag is not None:
+            self.tags[tag] = expr
+
+    def rows(self, tag: str) -> np.ndarray:
+        """The rows of Clarabel's data (and of a solution's dual ``z``) that the rows tagged ``tag`` became; their
+        duals are the objective's decrease per unit of slack added to them."""
+        expr = self.tags[tag]
+        for placed, first, stride in self._placed():
+            if placed is expr:
+                return first + stride * np.arange(expr.rows)
+        raise KeyError(tag)   # pragma: no cover - tags are only made by leq
 
     def soc(self, head: Affine, tail: Sequence[Affine]) -> None:
         """``||(tail_1[i], ..., tail_k[i])|| <= head[i]`` for every row ``i`` (one cone of dimension k+1 each)."""
@@ -190,7 +204,7 @@ class ConicProgram:
     def copy(self) -> "ConicProgram":
         """A program with the same variables and rows, to which more rows can be added (the rows are shared)."""
         return ConicProgram(self.n_vars, list(self.objective_terms), self.objective_const, list(self._zero),
-                            list(self._nonneg), list(self._soc))
+                            list(self._nonneg), list(self._soc), dict(self.tags))
 
     def objective_vector(self) -> tuple[np.ndarray, float]:
         """``(c, c0)`` of the objective ``c'x + c0``."""
@@ -355,4 +369,5 @@ def _solution(result, c: np.ndarray, c0: float) -> ConicSolution:
     status = str(result.status)
     status = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}.get(status, status)
     x = np.asarray(result.x, dtype=float)
-    return ConicSolution(status, x, float(c @ x) + c0, float(result.solve_time), int(result.iterations))
+    return ConicSolution(status, x, float(c @ x) + c0, float(result.solve_time), int(result.iterations),
+                         np.asarray(result.z, dtype=float))

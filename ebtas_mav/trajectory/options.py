@@ -36,9 +36,11 @@ class TrajectoryOptions:
     ``max_iterations``) caps the iterations of every coarser level: a coarse solution only has to start the next.
     ``blocks``: ``"joint"`` iterates one SCA block over path, durations and airtime together; ``"bcd"`` is the
     paper's block coordinate descent, a schedule block then a path block per iteration (``sca`` module docstring).
-    ``level_schedule``: with joint blocks, which levels begin with a schedule block, the one step that can give
-    airtime to a GBS the iterate does not use yet — ``"final"`` (the finest level only), ``"all"`` or ``"none"``
-    (then only a level starting without airtime).  ``stop_rule``: ``"step"`` stops when an iteration improves by
+    ``level_schedule``: with joint blocks, where a schedule block runs, the one step that can give airtime to a
+    GBS the iterate does not use yet (besides a level starting without airtime): ``"priced"`` on the finest level
+    when, after its first joint block, that block's duals say airtime to an unused GBS would pay
+    (``sca._LegSolver.unused_gbs_would_pay``); ``"final"`` first on the finest level; ``"all"`` first on every
+    level; ``"none"``.  ``stop_rule``: ``"step"`` stops when an iteration improves by
     less than the tolerance; ``"geometric"`` also when the last two steps shrink so fast that all the rest
     would (``sca.changed_little``).
     The defaults were chosen on the benchmark's legs and checked on whole plans (``benchmarks/planning.py``); see
@@ -65,7 +67,7 @@ class TrajectoryOptions:
     coarse_rel_tol: float | None = 1e-2
     blocks: str = "joint"
     stop_rule: str = "geometric"
-    level_schedule: str = "final"
+    level_schedule: str = "priced"
     coarse_max_iterations: int | None = 2
 
     def __post_init__(self) -> None:
@@ -91,8 +93,8 @@ class TrajectoryOptions:
             raise ScenarioError(f"TrajectoryOptions.blocks: 'joint' or 'bcd', got {self.blocks!r}")
         if self.stop_rule not in ("geometric", "step"):
             raise ScenarioError(f"TrajectoryOptions.stop_rule: 'geometric' or 'step', got {self.stop_rule!r}")
-        if self.level_schedule not in ("final", "all", "none"):
-            raise ScenarioError(f"TrajectoryOptions.level_schedule: 'final', 'all' or 'none', got "
+        if self.level_schedule not in ("priced", "final", "all", "none"):
+            raise ScenarioError(f"TrajectoryOptions.level_schedule: 'priced', 'final', 'all' or 'none', got "
                                 f"{self.level_schedule!r}")
         if self.coarse_max_iterations is not None and self.coarse_max_iterations < 1:
             raise ScenarioError(f"TrajectoryOptions.coarse_max_iterations: must be >= 1 or None, got "

@@ -16,13 +16,15 @@ MODEL.md, "Trajectory per segment" (ref27 Section IV; Zeng 2019 for the propulsi
 Iterations (``TrajectoryOptions.blocks``).  ``"joint"`` (the default) solves one block over all variables per
 iteration, ``{q, delta, phi, L, O, I, slacks}``: the link row ``L <= phi * rho`` (airtime times the slot's rate
 bound, a product of two variables) is replaced by its SCA restriction :func:`joint_bound`, concave and tight at
-the iterate.  A level's first iteration from the straight line (no airtime yet), and the finest level's first
-(``level_schedule="final"``: the only point where a GBS without airtime can get some, since the joint block
-keeps the GBSs the iterate uses), start with block (a).  ``"bcd"`` is the paper's block coordinate descent (ref27):
-block (a) then block (b) in every iteration.  On the trajectory benchmark's 40 legs the joint iterations needed
-317 block solves against BCD's 1362, 2.6x less CPU time per leg in median, and 0.4 % less energy in total (BCD
-alternates in small steps where the airtime fills the slot: the path block may not shorten a slot below its
-fixed airtime, the schedule block may not move the path).
+the iterate.  The joint block keeps to the GBSs the iterate already uses (all three would cost 2.4x per solve),
+so block (a), which gives airtime to any GBS, runs where that can pay: first in a level that starts from the
+straight line (no airtime yet), and on the finest level when the duals of its first joint block price airtime to
+an unused GBS below its cost (``level_schedule="priced"``, :meth:`_LegSolver.unused_gbs_would_pay`; without it a
+plan's legs cost 0.2 % more).  ``"bcd"`` is the paper's block coordinate descent (ref27): block (a) then block
+(b) in every iteration.  On the trajectory benchmark's 40 legs the joint iterations needed 281 block solves
+against BCD's 1362, about 3x less CPU time per leg in median, and 0.4 % less energy in total: BCD advances in
+small steps where the airtime fills the slot, as the path block may not shorten a slot below its fixed airtime
+and the schedule block may not move the path (table in ``docs/DECISIONS.md``).
 
 Block (a) optimises ``{delta, phi, L, O, I, slacks}`` with the path fixed, block (b) ``{q, delta, L, O, I,
 slacks}`` with the airtime ``phi`` fixed.  (MODEL.md fixes ``delta`` in (b) too; then the path block has no
@@ -203,15 +205,33 @@ class _Block:
         """A variable's value after :meth:`solve` (scaled units)."""
         return self.vars[name].value
 
+    def dual(self, tag: str) -> np.ndarray:
+        """The duals (>= 0) of the rows :data:`PRICED_ROWS` names, after :meth:`solve` (scaled units)."""
+        return np.atleast_1d(np.asarray(self.tags[tag].dual_value, dtype=float))
+
     @property
     def objective_value(self) -> float:
         return self.problem.value
 
 
+#: Rows whose duals price airtime to a GBS a joint block leaves out (:meth:`_LegSolver.unused_gbs_would_pay`):
+#: TDMA per slot, the latency rule, the captured-bits rule.
+PRICED_ROWS = ("tdma", "latency", "captured")
 #: The values :func:`joint_bound` gives the joint block, each (n, g).
 JOINT_BOUND_PARAMS = ("alpha", "inv_alpha", "s_alpha2", "s_inv_alpha2", "s2")
 #: Smallest rate (in rate units) at which the joint bound is expanded (a GBS out of range has rate 0).
 _JOINT_RATE_FLOOR = 1e-9
+
+
+def airtime_reduced_cost(block: Any, rates_bps: np.ndarray, u: "ScaledUnits") -> tuple[np.ndarray, np.ndarray]:
+    """``(reduced cost, cost)`` per slot and GBS, (n, G), of airtime to GBSs with waypoint rates ``rates_bps``
+    ((n+1, G)) that ``block`` did not have, from the duals of its last solve (scaled units;
+    :meth:`_LegSolver.unused_gbs_would_pay`): cost ``P + mu[k]``, reduced cost ``cost - r[k] (lam - nu)``."""
+    mu = np.maximum(block.dual("tdma").reshape(-1), 0.0)
+    worth = float(block.dual("latency")[0] - block.dual("captured")[0])
+    slot_rate = np.minimum(rates_bps[:-1], rates_bps[1:]) / u.rate_bps
+    cost = u.transmit + mu[:, None]
+    return cost - slot_rate * worth, np.broadcast_to(cost, slot_rate.shape)
 
 
 def joint_bound(phi_k: np.ndarray, rho_k: np.ndarray, d_k: np.ndarray) -> dict[str, np.ndarray]:
@@ -344,19 +364,21 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
         _hyperbolic(ell, d, t_blade),                                      # l^2 / delta <= t_blade
         _hyperbolic(d, w, z),                                              # delta^2 / w <= z
         cp.square(z) <= slack_rhs,                                         # delta^4/w^2 <= lin(w^2 + l^2/v0^2)
-        cp.sum(phi, axis=1) <= d,                                          # TDMA
+        tdma := cp.sum(phi, axis=1) <= d,                                  # TDMA
         O <= u.gbs_rate * _column(d, n, g),
         I <= u.uav_rate * d,
         *_cube_over_square(I, d, t_cpu, cp.Variable(n, nonneg=True, name="r_cpu")),   # I^3/delta^2 <= t_cpu
         # causality, eq. 4 (cumsum O <= cumsum L) as a non-negative backlog with a sparse recursion
         backlog[0] == L[0] - O[0], backlog[1:] == backlog[:-1] + L[1:] - O[1:],
-        cp.sum(I) + cp.sum(O) >= P["q"],                                   # latency rule
-        cp.sum(I) + cp.sum(L) <= P["q"],                                   # no more than captured
+        latency := cp.sum(I) + cp.sum(O) >= P["q"],                        # latency rule
+        captured := cp.sum(I) + cp.sum(L) <= P["q"],                       # no more than captured
     ]
     if with_budget:
         P["budget"] = cp.Parameter(nonneg=True, name="budget")
         cons.append(cp.sum(d) <= P["budget"])
-    return _Block(cp.Problem(cp.Minimize(objective), cons), P, V)
+    block = _Block(cp.Problem(cp.Minimize(objective), cons), P, V)
+    block.tags = {"tdma": tdma, "latency": latency, "captured": captured}
+    return block
 
 
 def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[str, Any], pieces: int = 1,
@@ -432,7 +454,7 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
             for ends in (q[:-1], q[1:]):
                 prog.leq(Affine.constant(offset), A(ends[:, 0], normal[:, 0]) + A(ends[:, 1], normal[:, 1]))
         if kind == "path":
-            prog.leq(Affine.constant(phi_val.sum(axis=1)), d_aff)    # TDMA
+            prog.leq(Affine.constant(phi_val.sum(axis=1)), d_aff, tag="tdma")
             prog.minimise(Affine.constant([phi_val.sum() * u.transmit]))
     else:  # pragma: no cover
         raise ValueError(kind)
@@ -442,8 +464,8 @@ def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[st
     if n > 1:
         rest = np.arange(g, n * g)
         prog.zero(A(backlog[1:]) - A(backlog[:-1]) - L_expr.take(rest) + A(O[1:]))
-    prog.leq(float(values["q"]), A(I) + A(O).sum())                  # latency rule
-    prog.leq(A(I) + L_expr.sum(), float(values["q"]))                # no more than captured
+    prog.leq(float(values["q"]), A(I) + A(O).sum(), tag="latency")   # latency rule
+    prog.leq(A(I) + L_expr.sum(), float(values["q"]), tag="captured")   # no more than captured
     if with_budget:
         prog.leq(d_aff.sum(), float(values["budget"]))
     return prog, idx
@@ -472,7 +494,7 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
         v["L"] = var(n, g, nonneg=True)
         phi = v["phi"] = var(n, g, nonneg=True)
         v["r_drag"] = var(n)
-        prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff)   # TDMA: sum_j phi[k, j] <= delta[k]
+        prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff, tag="tdma")   # sum_j phi[k, j] <= delta[k]
         prog.minimise(A(phi).sum() * u.transmit)
     elif kind in ("path", "joint"):
         q = v["q"] = var(n + 1, 2)
@@ -493,7 +515,7 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
         if kind == "joint":
             v["L"] = var(n, g, nonneg=True)
             phi = v["phi"] = var(n, g, nonneg=True)
-            prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff)   # TDMA
+            prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff, tag="tdma")
             prog.minimise(A(phi).sum() * u.transmit)
     else:  # pragma: no cover
         raise ValueError(kind)
@@ -524,6 +546,8 @@ class _ConicBlock:
         self.objective_value = np.nan
         self.session = ClarabelSession(_CONIC_SETTINGS)
         self._template = conic_block_template(n, g, u, kind, pieces, with_budget, corridor)
+        self._rows: dict[str, np.ndarray] = {}
+        self._duals: dict[str, np.ndarray] = {}
 
     def solve(self, values: dict[str, Any], solver: str) -> tuple[str, float, float]:
         n, g, u, kind, pieces, with_budget, corridor = self.shape
@@ -539,10 +563,18 @@ class _ConicBlock:
             self._values["I"] = self._values["I"][0] * d / d.sum()          # the optimal share per slot
             if kind == "path":
                 self._values["L"] = np.asarray(values["phi"], dtype=float) * self._values["rho"]
+        self._duals = {}
+        if result.z is not None:
+            if not self._rows:                               # the rows of one shape are the same every solve
+                self._rows = {tag: prog.rows(tag) for tag in PRICED_ROWS}
+            self._duals = {tag: result.z[rows] for tag, rows in self._rows.items()}
         return result.status, time.perf_counter() - t0, result.solve_time_s
 
     def value(self, name: str) -> np.ndarray:
         return self._values[name]
+
+    def dual(self, tag: str) -> np.ndarray:
+        return self._duals[tag]
 
 
 #: Compiled blocks, per thread: a cvxpy problem (and the Clarabel solver object cvxpy keeps in it) must not be
@@ -645,6 +677,7 @@ class _LegSolver:
         self.wall_solve_time = 0.0
         self.use_dpp = self.n <= options.dpp_max_slots
         self._conic_blocks: dict[tuple[str, int], _ConicBlock] = {}
+        self.last_joint: tuple[Any, np.ndarray] | None = None     # (block, its GBS columns) of the last joint solve
 
     def block(self, kind: str, g: int) -> _Block:
         """The cached block for this leg's shape with ``g`` GBS columns (construction counted as compile)."""
@@ -753,6 +786,7 @@ class _LegSolver:
                 values[f"pc_{piece}"] = np.zeros((n + 1, 1))
         block = self.block("joint" if joint else "path", g)
         status = self._run(block, values)
+        self.last_joint = (block, active) if joint else None
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
         v = block.value
@@ -771,6 +805,27 @@ class _LegSolver:
                        I=np.maximum(v("I"), 0) * u.bits)
         surrogate = block.objective_value * u.energy_j
         return status, new, surrogate
+
+    def unused_gbs_would_pay(self, it: _Iterate) -> bool:
+        """Whether, by the duals of the last joint block, airtime to a GBS that block left out would lower the
+        objective at the path of ``it`` (the pricing step of column generation).
+
+        A second ``phi`` of airtime to GBS ``j`` in slot ``k`` costs ``P + mu[k]`` (transmit power and the TDMA
+        row's dual) and carries ``r_j[k] phi`` bits (the rate at the slot's worse end), each worth ``lam - nu``
+        (the latency rule's dual, less the captured-bits rule's): the GBS's CPU is idle, so it processes them
+        within the slot.  A negative reduced cost ``P + mu[k] - r_j[k] (lam - nu)`` anywhere (beyond 1e-3 of the
+        cost) says a schedule block, which gives airtime to any GBS, would improve."""
+        if self.last_joint is None:
+            return False
+        block, active = self.last_joint
+        unused = np.setdiff1d(np.arange(self.g_real), active)
+        if not len(unused):
+            return False
+        try:
+            reduced, cost = airtime_reduced_cost(block, self.rates(it.q)[:, unused], self.u)
+        except (KeyError, TypeError, ValueError, IndexError):   # no duals (a failed solve): price nothing
+            return False
+        return bool(np.any(reduced < -1e-3 * cost))
 
     def objective(self, it: _Iterate) -> float:
         return leg_energy(it.q, it.d, it.phi, it.I, self.params)["objective"]
@@ -835,8 +890,12 @@ class _LegSolver:
 
         joint = self.options.blocks == "joint" and self.g_real > 0
         geometric = self.options.stop_rule == "geometric"
+        schedule_first = self.options.level_schedule in ("all", "final")
+        price = joint and self.options.level_schedule == "priced"
+        schedule_next = False
         for k in range(self.options.max_iterations):
-            if not joint or not it.phi.any() or (k == 0 and self.options.level_schedule in ("all", "final")):
+            if not joint or not it.phi.any() or (k == 0 and schedule_first) or schedule_next:
+                schedule_next = False
                 status, after_a, s_a = self.schedule_step(it, d_lin)
                 statuses.append(status)
                 if after_a is None:
@@ -856,6 +915,11 @@ class _LegSolver:
                 surrogate.append(s_b)
             history.append(current)
             d_lin = it.d
+            if price:                       # after the level's first joint block, once: price the unused GBSs
+                price = False
+                if self.unused_gbs_would_pay(it):
+                    schedule_next = True    # a schedule block next, and at least one more iteration
+                    continue
             if changed_little(history, tol, geometric):
                 converged = True
                 break
@@ -997,7 +1061,8 @@ def _coarse_to_fine(disc: Discretisation, q_bits: float, gbs_xy, params: SystemP
     t0 = time.perf_counter()
     coarse_options = replace(options, delta_max_m=disc.delta_max_m * factor, quantise_slots=False,
                              coarse_levels=options.coarse_levels - 1,
-                             level_schedule="none" if options.level_schedule == "final" else options.level_schedule,
+                             level_schedule="none" if options.level_schedule in ("final", "priced") else
+                             options.level_schedule,
                              rel_tol=options.coarse_rel_tol or options.rel_tol,
                              max_iterations=options.coarse_max_iterations or options.max_iterations)
     coarse_disc = discretise(disc.start_xy, disc.end_xy, q_bits, gbs_xy, params, coarse_options, no_fly=no_fly)

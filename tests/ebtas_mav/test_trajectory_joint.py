@@ -139,3 +139,45 @@ def test_unknown_iteration_options_are_refused_in_one_line(kwargs, word):
     with pytest.raises(ScenarioError) as err:
         TrajectoryOptions(**kwargs)
     assert word in str(err.value) and "\n" not in str(err.value)
+
+
+def _schedule_solve(solver, it, dropped=None):
+    """The schedule block at ``it``'s path, optionally without GBS column ``dropped`` (its rates zeroed)."""
+    real = solver.rates
+    if dropped is not None:
+        def rates(q):
+            r = real(q).copy()
+            r[:, dropped] = 0.0
+            return r
+        solver.rates = rates
+    try:
+        status, new, _ = solver.schedule_step(it, solver.initial_linearisation())
+    finally:
+        solver.rates = real
+    assert status == "optimal"
+    return new, solver.block("schedule", solver.g)
+
+
+@pytest.mark.parametrize("backend", ["conic", "cvxpy"])
+def test_the_duals_price_airtime_to_a_left_out_gbs_as_the_schedule_block_values_it(backend):
+    """Column generation's pricing (sca.airtime_reduced_cost) checked on the schedule block, which can use every
+    GBS: with the GBS it used most left out, the duals must price that GBS's airtime below its cost, and putting
+    it back must lower the optimum; at the full optimum no GBS it leaves unused may be priced below cost."""
+    start, end, q = LEGS[1]
+    opts = TrajectoryOptions(backend=backend)
+    disc = discretise(np.array(start), np.array(end), q, GBS, P, opts)
+    solver = sca._LegSolver(disc, q, GBS, P, opts, "leg")
+    n, g = solver.n, solver.g
+    it = sca._Iterate(q=disc.waypoints.copy(), d=disc.durations.copy(), phi=np.zeros((n, g)), L=np.zeros((n, g)),
+                      O=np.zeros((n, g)), I=np.zeros(n))
+    full, block = _schedule_solve(solver, it)
+    full_objective = block.objective_value
+    reduced, cost = sca.airtime_reduced_cost(block, solver.rates(it.q), solver.u)
+    used = full.phi.sum(axis=0) > 1e-6 * full.d.sum()
+    assert used.any()
+    assert np.all(reduced[:, ~used] >= -1e-3 * cost[:, ~used])
+    best = int(np.argmax(full.phi.sum(axis=0)))
+    _, block = _schedule_solve(solver, it, dropped=best)
+    assert block.objective_value > full_objective * (1 + 1e-4)
+    reduced, cost = sca.airtime_reduced_cost(block, solver.rates(it.q)[:, [best]], solver.u)
+    assert np.any(reduced < -1e-3 * cost)
