@@ -1,4 +1,4 @@
-"""Leg trajectory optimisation (problem P3): discretisation, SCA + BCD in cvxpy, and an independent evaluator.
+"""Leg trajectory optimisation (problem P3): discretisation, SCA (joint blocks, or BCD), and an independent evaluator.
 
 ``optimise_segment`` solves one leg; ``evaluate_segment`` checks it on a fine time grid from the physics alone.
 ``optimise_segment`` (module :mod:`.sca`) is imported on first use; it solves with Clarabel directly and loads

@@ -301,7 +301,7 @@ def _settings(extra: dict[str, Any]):
 
 
 class ClarabelSession:
-    """Solves programs of one structure one after another (a BCD block's iterations on one leg): programs built
+    """Solves programs of one structure one after another (a block's iterations on one leg): programs built
     by the same code for the same shape, so that they differ in their coefficients only.
 
     The first program gets a fresh ``clarabel.DefaultSolver`` with ``settings[0]``; with ``reuse`` the later ones

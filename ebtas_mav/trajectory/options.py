@@ -16,7 +16,7 @@ class TrajectoryOptions:
     ``1/slot_fill`` without more slots; legs whose straight flight cannot process Q also get slots for a detour
     of twice their distance to the nearest considered GBS (``detour=True``).
     ``quantise_slots``: round the slot count up to a short ladder of sizes, so that legs share compiled problems.
-    ``rel_tol`` / ``max_iterations``: BCD stops when the true objective changes by less than ``rel_tol``
+    ``rel_tol`` / ``max_iterations``: the iterations stop when the true objective changes by less than ``rel_tol``
     (relative) between iterations, or after ``max_iterations``.
     ``time_budget_s``: optional upper bound on the leg's flight time (a leg that cannot process Q within it is
     infeasible and raises).

@@ -20,7 +20,7 @@ class SegmentTrajectory:
 
     Energies [J] are recomputed from the physics (eq. 7 flight, ``P * airtime`` transmission, DVFS computing) at
     the final iterate; hover time at the points is not included (the planner adds it).  ``stats`` holds the
-    solver's record: ``iterations``, ``objective_history_j`` (true objective after each BCD iteration),
+    solver's record: ``iterations``, ``objective_history_j`` (true objective after each iteration),
     ``surrogate_history_j`` (convex model's objective of each block solve), ``model_energy_j`` (the convex
     model's energy at the end), ``solve_time_s``, ``compile_time_s``, ``solver_time_s``, ``status``,
     ``n_slots``, ``shortcut``.

@@ -275,7 +275,7 @@ def _column(vec: cp.Expression, n: int, g: int) -> cp.Expression:
 
 def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with_budget: bool = False,
                 corridor: int = 0) -> _Block:
-    """One BCD block as a DPP problem over ``n`` slots and ``g`` GBSs.
+    """One block (schedule, path or joint) as a DPP problem over ``n`` slots and ``g`` GBSs.
 
     ``kind == "schedule"`` (block a): the path is fixed (slot lengths are parameters); variables are durations,
     airtime, bits and slacks, and the link bound uses the exact rates at the slot ends (parameters).
@@ -283,9 +283,12 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     bits and slacks.  The durations stay free in (b) because the path's gain — better rates near a GBS — is only
     worth anything if the time it saves can be cut in the same solve; with durations fixed the path block has no
     reason to leave the straight line (measured: it moved < 1 m).  The link bound is the concave surrogate of
-    :mod:`.bounds` with ``pieces`` affine pieces (1 where it is the tangent).  ``corridor`` > 0 (path block only)
-    adds that many half-planes per slot, ``a_c[k] . q[k] >= b_c[k]`` and ``a_c[k] . q[k+1] >= b_c[k]``
+    :mod:`.bounds` with ``pieces`` affine pieces (1 where it is the tangent).  ``corridor`` > 0 (path and joint
+    blocks) adds that many half-planes per slot, ``a_c[k] . q[k] >= b_c[k]`` and ``a_c[k] . q[k+1] >= b_c[k]``
     (parameters ``cA_c`` (n, 2), ``cB_c`` (n,)): the no-fly corridor.
+    ``kind == "joint"``: the path block with the airtime a variable too, and ``L`` bounded by :func:`joint_bound`
+    (parameters :data:`JOINT_BOUND_PARAMS`, (n, g)).  The TDMA, latency and captured-bits constraints are kept
+    in ``block.tags`` for their duals (:data:`PRICED_ROWS`).
     """
     d = cp.Variable(n, pos=True, name="delta")
     w = cp.Variable(n, nonneg=True, name="w")             # induced-power slack, w = delta * y
@@ -638,7 +641,7 @@ def leg_energy(waypoints: np.ndarray, durations: np.ndarray, airtime: np.ndarray
             "objective": flight + transmission + computing + params.phi_time_weight * time_s}
 
 
-# ---------------------------------------------------------------------------------------------- BCD
+# ---------------------------------------------------------------------------------------------- iterations
 @dataclass
 class _Iterate:
     q: np.ndarray          # (n+1, 2) [m]
@@ -650,7 +653,7 @@ class _Iterate:
 
 
 class _LegSolver:
-    """One leg's BCD run (holds the leg's data and units; fetches the cached blocks)."""
+    """One leg's iterations on one level (holds the leg's data and units; fetches the blocks)."""
 
     def __init__(self, disc: Discretisation, q_bits: float, gbs_xy: np.ndarray, params: SystemParams,
                  options: TrajectoryOptions, leg: str, no_fly=None):
@@ -786,7 +789,7 @@ class _LegSolver:
                 values[f"pc_{piece}"] = np.zeros((n + 1, 1))
         block = self.block("joint" if joint else "path", g)
         status = self._run(block, values)
-        self.last_joint = (block, active) if joint else None
+        self.last_joint = (block, active) if joint and status in _OK else None
         if status not in _OK + _OK_INACCURATE:
             return status, None, np.nan
         v = block.value
@@ -810,8 +813,8 @@ class _LegSolver:
         """Whether, by the duals of the last joint block, airtime to a GBS that block left out would lower the
         objective at the path of ``it`` (the pricing step of column generation).
 
-        A second ``phi`` of airtime to GBS ``j`` in slot ``k`` costs ``P + mu[k]`` (transmit power and the TDMA
-        row's dual) and carries ``r_j[k] phi`` bits (the rate at the slot's worse end), each worth ``lam - nu``
+        Each unit of airtime to GBS ``j`` in slot ``k`` costs ``P + mu[k]`` (transmit power and the TDMA row's
+        dual) and carries ``r_j[k]`` bits (the rate at the slot's worse end), each worth ``lam - nu``
         (the latency rule's dual, less the captured-bits rule's): the GBS's CPU is idle, so it processes them
         within the slot.  A negative reduced cost ``P + mu[k] - r_j[k] (lam - nu)`` anywhere (beyond 1e-3 of the
         cost) says a schedule block, which gives airtime to any GBS, would improve."""
@@ -864,7 +867,7 @@ class _LegSolver:
 
     def solve(self, prior_objective: float | None = None,
               start: "_Iterate | None" = None) -> tuple[_Iterate, dict[str, Any]]:
-        """BCD from the discretisation's path and durations.  ``prior_objective``: the true objective of the
+        """Iterations (joint or BCD, ``options.blocks``) from the discretisation's path and durations.  ``prior_objective``: the true objective of the
         iterate this start was made from (the coarse solution, :func:`refined_discretisation`); the first
         iteration is then judged against it by the stopping rule, and the slack is first linearised at the
         start's own durations.  ``start``: that iterate on this leg's slots (:func:`refined_iterate`), from
@@ -1042,14 +1045,14 @@ def refined_iterate(coarse: _Iterate, fine: Discretisation, cuts: np.ndarray) ->
 
 def _coarse_to_fine(disc: Discretisation, q_bits: float, gbs_xy, params: SystemParams, options: TrajectoryOptions,
                     leg: str, no_fly) -> tuple["_LegSolver", _Iterate, dict[str, Any]]:
-    """BCD on ``disc``, or — for a leg of at least ``options.coarse_min_slots`` slots — first on slots
+    """The iterations on ``disc``, or — for a leg of at least ``options.coarse_min_slots`` slots — first on slots
     ``options.coarse_factor`` times longer (itself solved coarse-to-fine, ``options.coarse_levels`` levels
     down), then on the refined coarse solution (:func:`refined_discretisation`) until an iteration improves it
     by less than ``rel_tol``.
 
     The coarse problem is a restriction of the fine one (a coarse slot is a run of fine slots at one speed; its
     rate bound, the worse end, is below every fine slot's), so its solution is a feasible fine start as good as
-    the coarse optimum, and the fine BCD only improves on it — with ``1/coarse_factor`` of the slots for most
+    the coarse optimum, and the fine iterations only improve on it — with ``1/coarse_factor`` of the slots for most
     iterations, and only as many fine slots as the path it found needs.  ``stats["levels"]`` lists the slots and
     iterations of every level, coarsest first."""
     factor = options.coarse_factor
