@@ -40,9 +40,12 @@ DATA_TOLERANCE = 1e-3
 SPEED_ITERATIONS = 1
 #: A speed-up round keeps a leg's raised speeds only while the leg's flown track can still process
 #: ``(1 + FLOWN_DATA_SPARE) Q`` (or what it could unraised, if less): the vehicle's own offload scheduling and
-#: small differences of the flown track eat into it (the demo's mock processed 99.7 % of a leg's Q where the
-#: raised speeds had left exactly Q processable).
-FLOWN_DATA_SPARE = 0.02
+#: small differences of the flown track eat into it.  The check is the best schedule along the track (the LP);
+#: the mock's greedy policy (offload whatever waits) can fall further behind it where a GBS's CPU is the
+#: bottleneck: the demo's mock processed 99.7 % of a leg's Q where the raised speeds had left exactly Q
+#: processable, and — with the joint leg iterations' plans — finished a leg's data 0.2–0.5 s after arrival
+#: where the LP had left 2 % and 3 % to spare (2 of 5 demo runs failed at 2 %, 1 of 1 at 3 %; none of 4 at 4 %).
+FLOWN_DATA_SPARE = 0.04
 #: Slot length of the data LP on a flown leg [s].
 LP_SLOT_S = 0.5
 MAX_SPEED_SCALE = 2.0
