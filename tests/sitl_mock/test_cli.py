@@ -14,10 +14,16 @@ from gcs import Gcs, free_port_block
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _as_in_a_terminal() -> None:
+    """Ctrl-C's default action in the child, as in a foreground terminal.  A job a non-interactive shell starts in
+    the background (``.ci/run &``) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(args):
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     return subprocess.Popen([sys.executable, "-m", "ebtas_mav.cli", "mock", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT, preexec_fn=_as_in_a_terminal)
 
 
 def test_mock_command_runs_vehicles_with_scenario_homes_until_ctrl_c():
