@@ -1,4 +1,4 @@
-"""Leg trajectory optimisation, problem (P3): block coordinate descent with SCA, solved by cvxpy (DPP).
+"""Leg trajectory optimisation, problem (P3): SCA iterations (joint blocks, or the paper's BCD) for Clarabel.
 
 MODEL.md, "Trajectory per segment" (ref27 Section IV; Zeng 2019 for the propulsion).  Over the slots of
 :mod:`.discretise`, minimise flight + transmission + computing energy (+ ``phi * T``) subject to
