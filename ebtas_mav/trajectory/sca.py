@@ -867,11 +867,12 @@ class _LegSolver:
 
     def solve(self, prior_objective: float | None = None,
               start: "_Iterate | None" = None) -> tuple[_Iterate, dict[str, Any]]:
-        """Iterations (joint or BCD, ``options.blocks``) from the discretisation's path and durations.  ``prior_objective``: the true objective of the
-        iterate this start was made from (the coarse solution, :func:`refined_discretisation`); the first
-        iteration is then judged against it by the stopping rule, and the slack is first linearised at the
-        start's own durations.  ``start``: that iterate on this leg's slots (:func:`refined_iterate`), from
-        which the joint iterations start without a schedule solve."""
+        """Iterations (joint or BCD, ``options.blocks``) from the discretisation's path and durations.
+
+        ``prior_objective``: the true objective of the iterate this start was made from (the coarse solution,
+        :func:`refined_discretisation`); the first iteration is then judged against it by the stopping rule, and
+        the slack is first linearised at the start's own durations.  ``start``: that iterate on this leg's slots
+        (:func:`refined_iterate`), from which the joint iterations start without a schedule solve."""
         n, g = self.n, self.g
         if start is not None:
             it = start

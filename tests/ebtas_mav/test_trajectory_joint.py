@@ -28,7 +28,8 @@ LEGS = [  # (start, end, Q)
 
 def _bound(c: dict, phi: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """The right side of the joint block's link row, ``L <= bound(phi, rho)``, from joint_bound's coefficients."""
-    return (c["s_alpha2"] * phi + c["s_inv_alpha2"] * rho - c["s2"] - (c["alpha"] * phi - c["inv_alpha"] * rho) ** 2) / 4
+    square = (c["alpha"] * phi - c["inv_alpha"] * rho) ** 2
+    return (c["s_alpha2"] * phi + c["s_inv_alpha2"] * rho - c["s2"] - square) / 4
 
 
 def test_the_joint_bound_is_below_the_product_everywhere_and_touches_it_at_the_iterate():
