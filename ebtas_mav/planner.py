@@ -4,8 +4,8 @@
 
 1. **Assignment** with a registered strategy (:mod:`ebtas_mav.assignment`).
 2. **Visit order** per UAV, the hybrid time-energy open TSP (:mod:`ebtas_mav.routing`, P2).
-3. **Trajectory** of every leg by SCA (joint blocks; BCD as an option) (:mod:`ebtas_mav.trajectory`, P3), legs solved in parallel through a
-   :class:`concurrent.futures.Executor` (a process pool by default).
+3. **Trajectory** of every leg by SCA (joint blocks; BCD as an option; :mod:`ebtas_mav.trajectory`, P3), legs
+   solved in parallel through a :class:`concurrent.futures.Executor` (a process pool by default).
 
 The paper says the two steps are iterated.  For the ``ebtas`` strategy the planner runs an **outer loop**
 (:func:`_outer_loop`):

@@ -494,11 +494,8 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
                                                                    "t_cpu", "r_cpu", "O"))
     d_aff = A(d)
     if kind == "schedule":
-        v["L"] = var(n, g, nonneg=True)
-        phi = v["phi"] = var(n, g, nonneg=True)
+        _free_airtime(prog, v, n, g, d_aff, u)
         v["r_drag"] = var(n)
-        prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff, tag="tdma")   # sum_j phi[k, j] <= delta[k]
-        prog.minimise(A(phi).sum() * u.transmit)
     elif kind in ("path", "joint"):
         q = v["q"] = var(n + 1, 2)
         ell_idx = var(n)
@@ -516,10 +513,7 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
         prog.leq(A(rho), A(rate_lb[:-1]))                            # the slot's worse end
         prog.leq(A(rho), A(rate_lb[1:]))
         if kind == "joint":
-            v["L"] = var(n, g, nonneg=True)
-            phi = v["phi"] = var(n, g, nonneg=True)
-            prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff, tag="tdma")
-            prog.minimise(A(phi).sum() * u.transmit)
+            _free_airtime(prog, v, n, g, d_aff, u)
     else:  # pragma: no cover
         raise ValueError(kind)
     prog.minimise(A(d, u.blade_time + u.time_weight) + A(t_blade, u.blade_speed) + A(w, u.induced)
@@ -533,6 +527,16 @@ def conic_block_template(n: int, g: int, u: ScaledUnits, kind: str, pieces: int 
     prog.hyperbolic(A(I), A(r_cpu), total_time)                      # I_tot^3 / T^2 <= t_cpu
     prog.hyperbolic(A(r_cpu), A(t_cpu), A(I))
     return prog, v
+
+
+def _free_airtime(prog: ConicProgram, v: dict[str, np.ndarray], n: int, g: int, d_aff: Affine,
+                  u: ScaledUnits) -> None:
+    """The airtime ``phi`` and offloaded bits ``L`` as variables (schedule and joint blocks, into ``v``), with the
+    TDMA rows ``sum_j phi[k, j] <= delta[k]`` (tagged for their duals) and the transmission energy ``P phi``."""
+    v["L"] = prog.var(n, g, nonneg=True)
+    phi = v["phi"] = prog.var(n, g, nonneg=True)
+    prog.leq(Affine([(phi, np.ones((n, g)))], np.zeros(n)), d_aff, tag="tdma")
+    prog.minimise(Affine.of(phi).sum() * u.transmit)
 
 
 class _ConicBlock:
@@ -824,10 +828,8 @@ class _LegSolver:
         unused = np.setdiff1d(np.arange(self.g_real), active)
         if not len(unused):
             return False
-        try:
-            reduced, cost = airtime_reduced_cost(block, self.rates(it.q)[:, unused], self.u)
-        except (KeyError, TypeError, ValueError, IndexError):   # no duals (a failed solve): price nothing
-            return False
+        # last_joint holds only a block solved to optimality, so its duals are there
+        reduced, cost = airtime_reduced_cost(block, self.rates(it.q)[:, unused], self.u)
         return bool(np.any(reduced < -1e-3 * cost))
 
     def objective(self, it: _Iterate) -> float:
