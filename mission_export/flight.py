@@ -5,8 +5,10 @@ and download it again to compare (:mod:`mission_export.link`, or MAVSDK with ``c
 it, then watch the telemetry until the vehicle has landed and disarmed.  Every message of the vehicle goes to
 ``<out_dir>/uav-<id>.tlog`` as it arrives.  A vehicle that stops answering for ``link_timeout_s`` ends its own
 thread with status ``"lost"`` (the others fly on); a rejected mission ends it with ``"failed"`` and the error's
-message.  :func:`fly_fleet` returns one :class:`VehicleOutcome` per UAV and never hangs: each vehicle also has a
-wall-clock deadline derived from the plan's duration and the speedup.  Every address is checked for the chosen
+message.  :func:`fly_fleet` returns one :class:`VehicleOutcome` per UAV and never hangs: a mission that has not
+finished when the *vehicle's* clock (``time_boot_ms``) has run :meth:`FlightOptions.deadline_s` past its start
+times out — a mock that runs slower than its asked speed-up under load is not cut short — and a wall-clock
+backstop (:meth:`FlightOptions.wall_deadline_s`) ends the wait for a vehicle whose clock does not move.  Every address is checked for the chosen
 client before anything flies (:func:`mission_export.link.parse_address`: an address kind the client cannot use is
 an :class:`~mission_export.link.AddressError` at once, not a timeout).
 
@@ -50,15 +52,19 @@ def stream_intervals(speedup: float) -> dict[int, float]:
     return {mid: max(1.0 / MAX_STREAM_HZ, spacing / speedup) for mid, spacing in STREAM_SPACING_S.items()}
 
 
+#: The wall-clock backstop allows this many times the vehicle-clock deadline at the asked speed-up.
+WALL_BACKSTOP_FACTOR = 10.0
+
+
 @dataclass
 class FlightOptions:
-    """How to fly: which client, the mock's speedup (for wall-clock deadlines), and when to give up."""
+    """How to fly: which client, the mock's speedup (telemetry rates, the wall backstop), and when to give up."""
 
     client: str = "pymavlink"
     speedup: float = 1.0
     link_timeout_s: float = 5.0        #: wall seconds without any message before a vehicle counts as lost
     heartbeat_timeout_s: float = 15.0  #: wall seconds to wait for the first heartbeat
-    deadline_factor: float = 3.0       #: wall deadline = factor * expected mission seconds / speedup + margin
+    deadline_factor: float = 3.0       #: deadline = factor * expected mission seconds + margin, vehicle clock
     deadline_margin_s: float = 60.0
     tail_s: float = 1.0                #: wall seconds of telemetry still recorded after touch-down
     startup_retry_s: float = STARTUP_RETRY_S  #: wall seconds a transient reject of the item count is retried
@@ -72,7 +78,12 @@ class FlightOptions:
             raise EbtasError(f"--upload-retry: must be >= 0 s, got {self.startup_retry_s!r}")
 
     def deadline_s(self, expected_mission_s: float) -> float:
-        return self.deadline_factor * expected_mission_s / self.speedup + self.deadline_margin_s
+        """Vehicle seconds from the mission start after which an unfinished mission times out."""
+        return self.deadline_factor * expected_mission_s + self.deadline_margin_s
+
+    def wall_deadline_s(self, expected_mission_s: float) -> float:
+        """Wall seconds after which the wait ends whatever the vehicle's clock says (it may not move at all)."""
+        return WALL_BACKSTOP_FACTOR * self.deadline_factor * expected_mission_s / self.speedup + self.deadline_margin_s
 
 
 @dataclass
@@ -123,6 +134,7 @@ class MissionMonitor:
         self.was_armed = False
         self.in_air_seen = False
         self.landed_state = mavlink.MAV_LANDED_STATE_UNDEFINED
+        self.clock_s: float | None = None    #: the vehicle's clock: the latest time_boot_ms seen [s]
         self.finished = threading.Event()
 
     @property
@@ -141,6 +153,9 @@ class MissionMonitor:
     def __call__(self, msg: Any) -> None:
         mtype = msg.get_type()
         changed = False
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and mtype != "BATTERY_STATUS":
+            self.clock_s = boot_ms / 1000.0
         if mtype == "MISSION_ITEM_REACHED":
             changed = self._reach(int(msg.seq))
         elif mtype == "STATUSTEXT":
@@ -256,15 +271,14 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
             report("starting")
             session.start_mission()
             report("flying", 0)
-            deadline = started + options.deadline_s(expected_mission_s)
-            outcome.status = _watch(session, monitor, options, deadline)
+            outcome.status = _watch(session, monitor, options, expected_mission_s)
             if outcome.status == STATUS_LOST:
                 outcome.error = (f"vehicle {uav_id}: no message for {options.link_timeout_s:g} s after item "
                                  f"{monitor.last_reached} of {len(items) - 1}")
             elif outcome.status == STATUS_TIMEOUT:
                 outcome.error = (f"vehicle {uav_id}: mission not finished within "
-                                 f"{options.deadline_s(expected_mission_s):.0f} s (item {monitor.last_reached} "
-                                 f"of {len(items) - 1})")
+                                 f"{options.deadline_s(expected_mission_s):.0f} s of the vehicle's clock "
+                                 f"(item {monitor.last_reached} of {len(items) - 1})")
         outcome.messages = session.messages_received  # after close: the reader thread has stopped
     except EbtasError as exc:
         outcome.status = STATUS_FAILED
@@ -277,14 +291,20 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
     return outcome
 
 
-def _watch(session: Any, monitor: MissionMonitor, options: FlightOptions, deadline: float) -> str:
+def _watch(session: Any, monitor: MissionMonitor, options: FlightOptions, expected_mission_s: float) -> str:
+    """Wait for the mission's end; lost after ``link_timeout_s`` wall seconds of silence, timed out when the
+    vehicle's clock has run the deadline past the start (or the wall backstop passed)."""
+    wall_deadline = time.monotonic() + options.wall_deadline_s(expected_mission_s)
+    clock_deadline = None
     while True:
         if monitor.finished.wait(0.1):
             time.sleep(options.tail_s)  # a few samples on the ground: the final energy, the landed state
             return STATUS_COMPLETED
         if session.seconds_since_last_message() > options.link_timeout_s:
             return STATUS_LOST
-        if time.monotonic() > deadline:
+        if clock_deadline is None and monitor.clock_s is not None:
+            clock_deadline = monitor.clock_s + options.deadline_s(expected_mission_s)
+        if (clock_deadline is not None and monitor.clock_s > clock_deadline) or time.monotonic() > wall_deadline:
             return STATUS_TIMEOUT
 
 

@@ -6,11 +6,13 @@ protocol messages (``MISSION_*``, ``COMMAND_ACK``) in a mailbox that the protoco
 sends the GCS heartbeat at 1 Hz, which also tells a vehicle that answers "whoever last sent to it" where we are.
 
 The mission protocol follows the MAVLink guide (MAVLINK.md, "Mission protocol"): ``MISSION_COUNT`` ->
-``MISSION_REQUEST_INT(seq)`` -> ``MISSION_ITEM_INT(seq)`` ... -> ``MISSION_ACK``.  The GCS restarts a timeout
-after every message it sends (1500 ms for the first answer, 250 ms between items) and resends the last message
-when it expires, doubling the wait up to 1500 ms; it gives up after at least 5 resends *and* 5 x 1500 ms of silence, because some vehicles (MAVSDK's
-mission server) ignore a repeated item and only re-request on their own, slower timer.  A timeout is not an
-error until then, an error ``MISSION_ACK`` is final and raises
+``MISSION_REQUEST_INT(seq)`` -> ``MISSION_ITEM_INT(seq)`` ... -> ``MISSION_ACK``.  Every exchange (mission, fence,
+commands; parameters in :mod:`mission_export.vehicle_params`) waits and resends by the link's
+:class:`~mission_export.patience.Patience`: the last message is resent when its answer is late (1500 ms for the
+first answer, 250 ms between items, doubling up to 1500 ms), and the exchange fails only after 8 s without an
+answer and at least 5 resends — a vehicle the machine leaves unscheduled for a few seconds is waited for, and
+some vehicles (MAVSDK's mission server) ignore a repeated item and only re-request on their own, slower timer.
+A timeout is not an error until then, an error ``MISSION_ACK`` is final and raises
 :class:`MissionUploadError` naming the vehicle, the item and the ``MAV_MISSION_RESULT`` — except a
 *transient* reject of the item count (``NO_SPACE`` / ``DENIED`` / ``ERROR``: ArduCopter refuses uploads for some
 seconds after boot), which is retried every :data:`STARTUP_RETRY_INTERVAL_S` for ``startup_retry_s`` wall
@@ -50,13 +52,10 @@ from pymavlink import mavutil  # noqa: E402
 
 from ebtas_mav.errors import EbtasError  # noqa: E402
 
+from .patience import PATIENCE, Patience, Silence  # noqa: E402
+
 mavlink = mavutil.mavlink
 
-#: MAVLink guide defaults for the mission protocol.
-FIRST_ANSWER_TIMEOUT_S = 1.5
-ITEM_TIMEOUT_S = 0.25
-MAX_RETRIES = 5
-COMMAND_TIMEOUT_S = 1.0
 HEARTBEAT_WAIT_S = 10.0
 #: Wall seconds during which a transient reject of the item count is retried (ArduCopter: some seconds after boot).
 STARTUP_RETRY_S = 10.0
@@ -418,10 +417,11 @@ class VehicleLink:
 
     def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = (),
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
-                 startup_retry_s: float = STARTUP_RETRY_S):
+                 startup_retry_s: float = STARTUP_RETRY_S, patience: Patience = PATIENCE):
         self.address = address
         self.name = name or address
         self.startup_retry_s = startup_retry_s  #: wall seconds a transient reject of the count is retried
+        self.patience = patience  #: how every exchange on this link waits and resends
         self.listeners: list[Callable[[Any], None]] = list(on_message)
         url = pymavlink_url(address)  # AddressError at once for a kind pymavlink cannot use
         try:
@@ -548,15 +548,15 @@ class VehicleLink:
 
     # ------------------------------------------------------------------ mission protocol
     def upload_mission(self, items: Sequence[MissionItemLike], mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
-                       first_timeout_s: float = FIRST_ANSWER_TIMEOUT_S, item_timeout_s: float = ITEM_TIMEOUT_S,
-                       retries: int = MAX_RETRIES, startup_retry_s: float | None = None) -> bool:
-        """Upload ``items`` (seq 0..n-1 in order) by the MAVLink mission protocol.
+                       startup_retry_s: float | None = None) -> bool:
+        """Upload ``items`` (seq 0..n-1 in order) by the MAVLink mission protocol, waiting and resending by the
+        link's :attr:`patience`.
 
         Returns True when the vehicle ACCEPTED, False when every item went out but the final ``MISSION_ACK``
         never arrived (lost on a lossy link: :meth:`verify_mission` then decides).  Raises
-        :class:`MissionUploadError` on an error ACK (final), an out-of-range request, or when ``retries`` resends
-        of the last message got no answer before all items were requested.  A transient reject of the count
-        (:data:`TRANSIENT_COUNT_RESULTS`: a vehicle still starting up) is retried every
+        :class:`MissionUploadError` on an error ACK (final), an out-of-range request, or when the vehicle left
+        the transfer unanswered for longer than the patience before all items were requested.  A transient
+        reject of the count (:data:`TRANSIENT_COUNT_RESULTS`: a vehicle still starting up) is retried every
         :data:`STARTUP_RETRY_INTERVAL_S` for ``startup_retry_s`` wall seconds (default: the link's) first.
         """
         window = self.startup_retry_s if startup_retry_s is None else startup_retry_s
@@ -584,31 +584,25 @@ class VehicleLink:
 
         resend: Callable[[], None] = send_count
         resend()
-        timeout = first_timeout_s
-        patience = first_timeout_s * retries  # silence tolerated before giving up (resending meanwhile)
-        silent_since = time.monotonic()
-        tries = 0
+        silence = self.patience.silence()
         last_sent: int | None = None  # the seq of the last item we sent (None: only the count so far)
         sent_any = set()
         first_refusal: float | None = None  # when the count was first refused (transiently)
         refusals = 0
         while True:
-            msg = self._await(answer, timeout)
+            msg = self._await(answer, silence.wait_s)
             if msg is None:
-                tries += 1
-                if tries > retries and time.monotonic() - silent_since >= patience:
+                if silence.expired():
                     if len(sent_any) == len(wire):
                         return False
                     what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
                     raise MissionUploadError(
                         f"vehicle {self.name}: upload of {len(wire)} items timed out after {what} "
-                        f"({tries - 1} resends in {time.monotonic() - silent_since:.1f} s, no answer from "
+                        f"({silence.resends} resends in {silence.silent_s:.1f} s, no answer from "
                         f"{self.address})")
                 resend()
-                timeout = min(2.0 * timeout, first_timeout_s)  # back off: a vehicle may restart its timer on
-                continue                                       # every repeat and never re-request while flooded
-            silent_since = time.monotonic()
-            tries = 0
+                continue
+            silence.answered()
             if msg.get_type() == "MISSION_ACK":
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED and last_sent is None \
                         and msg.type in TRANSIENT_COUNT_RESULTS:
@@ -621,7 +615,7 @@ class VehicleLink:
                         self._drain_mailbox()  # a late answer to the refused count must not count now
                         resend = send_count
                         resend()
-                        timeout, silent_since, tries = first_timeout_s, time.monotonic(), 0
+                        silence = self.patience.silence()
                         continue
                     raise MissionUploadError(
                         f"vehicle {self.name}: mission rejected at the item count: "
@@ -649,13 +643,12 @@ class VehicleLink:
             send_item(seq)
             sent_any.add(seq)
             last_sent = seq
-            resend = (lambda s=seq: send_item(s))
-            timeout = item_timeout_s  # the next request, or the ACK after the last item (a repeat re-ACKs)
+            resend = (lambda s=seq: send_item(s))  # the next request, or the ACK after the last item (a repeat
+            #                                         re-ACKs), is then awaited for the patience's next_s
 
-    def download_mission(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
-                         first_timeout_s: float = FIRST_ANSWER_TIMEOUT_S, item_timeout_s: float = ITEM_TIMEOUT_S,
-                         retries: int = MAX_RETRIES) -> list[WireItem]:
-        """Download the vehicle's mission (``MISSION_REQUEST_LIST`` -> count -> each item -> ``MISSION_ACK``)."""
+    def download_mission(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> list[WireItem]:
+        """Download the vehicle's mission (``MISSION_REQUEST_LIST`` -> count -> each item -> ``MISSION_ACK``),
+        each request resent by the link's :attr:`patience`."""
         ts, tc = self._target()
         self._drain_mailbox()
 
@@ -664,7 +657,7 @@ class VehicleLink:
 
         count_msg = self._exchange(request_list, lambda m: m.get_type() == "MISSION_COUNT"
                                    and getattr(m, "mission_type", 0) == mission_type,
-                                   first_timeout_s, retries, "the mission count")
+                                   self.patience.silence(), "the mission count")
         count = int(count_msg.count)
         items: list[WireItem] = []
         for seq in range(count):
@@ -673,7 +666,7 @@ class VehicleLink:
 
             msg = self._exchange(request_item, lambda m, s=seq: m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
                                  and int(m.seq) == s and getattr(m, "mission_type", 0) == mission_type,
-                                 item_timeout_s, retries, f"item {seq}")
+                                 self.patience.silence(first=False), f"item {seq}")
             if msg.get_type() == "MISSION_ITEM":  # a vehicle that answers the float form: convert
                 frame = int(msg.frame)
                 msg = _FloatItem(msg, encode_xy(frame, msg.x), encode_xy(frame, msg.y))
@@ -681,12 +674,19 @@ class VehicleLink:
         self.send("mission_ack_send", ts, tc, mavlink.MAV_MISSION_ACCEPTED, mission_type)
         return items
 
-    def _exchange(self, send: Callable[[], None], accept: Callable[[Any], bool], timeout_s: float, retries: int,
+    def _exchange(self, send: Callable[[], None], accept: Callable[[Any], bool], silence: Silence,
                   what: str) -> Any:
-        for _ in range(retries + 1):
-            send()
-            msg = self._await(lambda m: accept(m) or m.get_type() == "MISSION_ACK", timeout_s)
+        """Send, and resend by ``silence`` until a message ``accept`` takes arrives; an error ``MISSION_ACK``
+        instead is final (:class:`MissionUploadError`), a late ``ACCEPTED`` of an earlier transaction is ignored."""
+        send()
+        while True:
+            msg = self._await(lambda m: accept(m) or m.get_type() == "MISSION_ACK", silence.wait_s)
             if msg is None:
+                if silence.expired():
+                    raise MissionUploadError(f"vehicle {self.name}: download timed out waiting for {what} "
+                                             f"({silence.resends} resends in {silence.silent_s:.1f} s, no answer "
+                                             f"from {self.address})")
+                send()
                 continue
             if msg.get_type() == "MISSION_ACK" and not accept(msg):
                 if msg.type == mavlink.MAV_MISSION_ACCEPTED:
@@ -694,8 +694,6 @@ class VehicleLink:
                 raise MissionUploadError(f"vehicle {self.name}: download refused at {what}: "
                                          f"{result_name('MAV_MISSION_RESULT', msg.type)}")
             return msg
-        raise MissionUploadError(f"vehicle {self.name}: download timed out waiting for {what} "
-                                 f"({retries} retries, no answer from {self.address})")
 
     def verify_mission(self, items: Sequence[MissionItemLike], skip_home: bool | None = None) -> list[WireItem]:
         """Download the mission and compare it item by item with ``items``; raise on any difference.
@@ -735,31 +733,37 @@ class VehicleLink:
         ts, tc = self._target()
         self._drain_mailbox()
         msg = self._exchange(lambda: self.send("mission_clear_all_send", ts, tc, mission_type),
-                             lambda m: m.get_type() == "MISSION_ACK", FIRST_ANSWER_TIMEOUT_S, MAX_RETRIES,
+                             lambda m: m.get_type() == "MISSION_ACK", self.patience.silence(),
                              "the clear-all acknowledgement")
         if msg.type != mavlink.MAV_MISSION_ACCEPTED:
             raise MissionUploadError(f"vehicle {self.name}: clear-all refused: "
                                      f"{result_name('MAV_MISSION_RESULT', msg.type)}")
 
     # ------------------------------------------------------------------ commands
-    def command(self, command: int, *params: float, timeout_s: float = COMMAND_TIMEOUT_S,
-                retries: int = MAX_RETRIES) -> int:
-        """``COMMAND_LONG`` with up to 7 params, resent with an increasing ``confirmation`` until a ``COMMAND_ACK``.
+    def command(self, command: int, *params: float) -> int:
+        """``COMMAND_LONG`` with up to 7 params, resent with an increasing ``confirmation`` by the link's
+        :attr:`patience` until a ``COMMAND_ACK`` arrives.
 
         Returns the ``MAV_RESULT`` (ACCEPTED or IN_PROGRESS); anything else raises :class:`VehicleCommandError`.
         """
         p = list(params) + [0.0] * (7 - len(params))
         ts, tc = self._target()
         name = result_name("MAV_CMD", command)
-        for confirmation in range(retries + 1):
-            self.send("command_long_send", ts, tc, command, confirmation, *p)
-            ack = self._await(lambda m: m.get_type() == "COMMAND_ACK" and int(m.command) == command, timeout_s)
-            if ack is None:
-                continue
-            if ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
-                return int(ack.result)
-            raise VehicleCommandError(f"vehicle {self.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}")
-        raise VehicleCommandError(f"vehicle {self.name}: {name} not acknowledged ({retries} retries)")
+        silence = self.patience.silence()
+        confirmation = 0
+        while True:
+            self.send("command_long_send", ts, tc, command, min(confirmation, 255), *p)
+            ack = self._await(lambda m: m.get_type() == "COMMAND_ACK" and int(m.command) == command,
+                              silence.wait_s)
+            if ack is not None:
+                break
+            if silence.expired():
+                raise VehicleCommandError(f"vehicle {self.name}: {name} not acknowledged ({silence.resends} resends "
+                                          f"in {silence.silent_s:.1f} s)")
+            confirmation += 1
+        if ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
+            return int(ack.result)
+        raise VehicleCommandError(f"vehicle {self.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}")
 
     def set_message_interval(self, message_id: int, interval_s: float) -> None:
         """``MAV_CMD_SET_MESSAGE_INTERVAL`` (511): stream ``message_id`` every ``interval_s`` wall seconds."""

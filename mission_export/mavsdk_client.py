@@ -7,6 +7,12 @@ download and start; our code only compares and records.
 :class:`~mission_export.telemetry.TlogRelay` that forwards to the vehicle and hands every vehicle frame to the
 listeners (tlog recorder, mission monitor) — the tlog is the same whichever client flew.
 
+MAVSDK waits by the same :class:`~mission_export.patience.Patience` as the pymavlink client as far as it can be
+told to: its timeout (every command and mission-transfer step, resent up to its own 5 times) is set to the
+patience's first wait, so that it too waits out a vehicle that is silent for some seconds (5 resends of 1.5 s),
+and a transfer it still reports as ``TIMEOUT`` is started again, up to :attr:`MavsdkVehicle.upload_attempts`
+times.  MAVSDK's own heartbeat time-out (3 s) cannot be changed; the mock keeps its heartbeat on the wall clock.
+
 MAVSDK reports failures as its own ``MissionRawResult``; the relay also sees the vehicle's ``MISSION_REQUEST``
 and ``MISSION_ACK`` frames, so a rejection is reported like the pymavlink client does it: the vehicle, the item
 (the last one requested) and the ``MAV_MISSION_RESULT`` name.  A transient reject of the item count (a vehicle
@@ -21,6 +27,7 @@ keeps the tlog.  Other kinds (serial, ``tcpin:``) are refused at once with :clas
 """
 from __future__ import annotations
 
+import ctypes
 import select
 import socket
 import threading
@@ -30,6 +37,7 @@ from typing import Any, Callable, Iterable, Sequence
 from .link import (STARTUP_RETRY_INTERVAL_S, AddressError, STARTUP_RETRY_S, TRANSIENT_COUNT_RESULTS, MissionItemLike,
                    MissionUploadError, VehicleAddress, VehicleCommandError, VehicleIdentity, VehicleLinkError,
                    WireItem, compare_downloaded, mavlink, parse_address, result_name)
+from .patience import PATIENCE, Patience
 from .telemetry import RecordingRelay, TlogRelay
 
 #: Wall seconds to wait for a vehicle's TCP server to accept the connection.
@@ -158,17 +166,28 @@ class _ProtocolSniffer:
         self.last_ack = None
 
 
+def set_mavsdk_timeout(sdk: Any, timeout_s: float) -> None:
+    """MAVSDK's ``Mavsdk::set_timeout_s`` (the wait of every command and mission-transfer step), which the
+    Python binding does not wrap: called on the bundled ``libcmavsdk`` directly."""
+    setter = sdk._lib.mavsdk_set_timeout_s
+    setter.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    setter.restype = None
+    setter(sdk._handle, float(timeout_s))
+
+
 class MavsdkVehicle:
     """One vehicle flown through MAVSDK (ground-station component), behind a recording relay."""
 
-    #: whole-upload attempts when MAVSDK reports a TIMEOUT (its own retries are few: 5 x 0.5 s per step)
+    #: whole-transfer attempts when MAVSDK reports a TIMEOUT (on a lossy link its 5 resends of a step can all be
+    #: lost; each attempt has waited out at least 5 x the patience's first wait of silence)
     upload_attempts = 3
 
     def __init__(self, address: str, name: str = "", on_message: Iterable[Callable[[Any], None]] = (),
-                 startup_retry_s: float = STARTUP_RETRY_S):
+                 startup_retry_s: float = STARTUP_RETRY_S, patience: Patience = PATIENCE):
         self.address = address
         self.name = name or address
         self.startup_retry_s = startup_retry_s  #: wall seconds a transient reject of the count is retried
+        self.patience = patience
         self._sniffer = _ProtocolSniffer()
         self._sdk = None
         self._relay = make_relay(address, [self._sniffer, *on_message], self.name)  # before MAVSDK loads
@@ -177,6 +196,7 @@ class MavsdkVehicle:
         from mavsdk.mavsdk import Configuration, Mavsdk
 
         self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        set_mavsdk_timeout(self._sdk, patience.first_s)
         self._sdk.add_any_connection(self._relay.client_url)
         self._system = None
         self._mission = None
@@ -299,14 +319,23 @@ class MavsdkVehicle:
                                  f"(MAVSDK: {getattr(failure.result, 'name', failure.result)}{tries})")
 
     def download_mission(self) -> list[WireItem]:
-        from mavsdk.plugins.mission_raw import MissionRawError
+        """Download through MAVSDK; a transfer it reports as ``TIMEOUT`` is started again as an upload is."""
+        from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult
 
         self._require()
-        try:
-            got = self._mission.download_mission()
-        except MissionRawError as exc:
-            raise MissionUploadError(f"vehicle {self.name}: mission download failed "
-                                     f"(MAVSDK: {getattr(exc.result, 'name', exc.result)})") from None
+        timeouts = 0
+        while True:
+            try:
+                got = self._mission.download_mission()
+                break
+            except MissionRawError as exc:
+                if exc.result == MissionRawResult.TIMEOUT:
+                    timeouts += 1
+                    if timeouts < self.upload_attempts:
+                        continue
+                tries = f", {timeouts} attempts" if timeouts > 1 else ""
+                raise MissionUploadError(f"vehicle {self.name}: mission download failed "
+                                         f"(MAVSDK: {getattr(exc.result, 'name', exc.result)}{tries})") from None
         return [WireItem.from_message(m) for m in got]
 
     def verify_mission(self, items: Sequence[MissionItemLike], skip_home: bool | None = None) -> list[WireItem]:

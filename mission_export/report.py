@@ -172,6 +172,7 @@ class UavReport:
     tlog: str = ""
     messages: int = 0
     link_loss: float | None = None
+    speedup: float | None = None            #: vehicle seconds per wall second over the tlog (a mock's, as run)
 
     @property
     def ok(self) -> bool:
@@ -195,7 +196,7 @@ class UavReport:
                 "window_s": None if self.window_s is None else list(self.window_s),
                 "points_reached": self.points_reached, "points_planned": self.points_planned,
                 "takeoff": self.takeoff, "landing": self.landing, "tlog": self.tlog, "messages": self.messages,
-                "link_loss": self.link_loss,
+                "link_loss": self.link_loss, "speedup": self.speedup,
                 "checks": [c.to_dict() for c in self.checks], "legs": [leg.to_dict() for leg in self.legs]}
 
 
@@ -790,6 +791,7 @@ def build_report(plan: FleetPlan, flight_dir: str | Path, outcomes: Sequence[Any
             status = infer_status(log)
         rep = uav_report(plan, up, log, tol, status=status, error=error)
         if log is not None:
+            rep.speedup = log.achieved_speedup
             counts = link_loss(path).get((log.system_id, 1))
             if counts is not None and sum(counts) > 0:
                 rep.link_loss = counts[1] / (counts[0] + counts[1])
@@ -833,6 +835,10 @@ def format_report(report: FlightReport) -> str:
                      _num(u.takeoff.get("time_s")), _num(u.landing.get("time_s")), "PASS" if u.ok else "FAIL"])
     print_table(["uav", "status", "points", "plan_s", "flown_s", "dt", "flown/plan", "plan_kJ", "flown_kJ", "dE",
                  "battery_kJ", "legs_ok", "takeoff_s", "landing_s", "result"], rows, out=out)
+    clocked = [u for u in report.uavs if u.speedup is not None]
+    if clocked:
+        print("\nvehicle clock: " + ", ".join(f"{u.id} {u.speedup:.1f}x" for u in clocked)
+              + " wall time (vehicle seconds per wall second over each tlog: a mock's speed-up as it ran)", file=out)
     reserves = [u for u in report.uavs if u.reserve_j is not None]
     if reserves:
         print("\nbattery at landing: " + ", ".join(

@@ -268,6 +268,7 @@ class FlightLog:
     message_count: int
     message_types: dict[str, int] = field(default_factory=dict)
     wall_span_s: float = 0.0         #: tlog timestamps last - first [s]
+    clock_span_s: float = 0.0        #: the vehicle's clock (time_boot_ms) last - first over the same messages [s]
     climb_mps: np.ndarray = field(default_factory=lambda: np.zeros(0))  #: vertical speed, up positive [m/s]
     battery_power: Series = field(default_factory=lambda: Series(np.zeros(0), np.zeros(0)))  #: V x I [W]
     commands_reached: list[tuple[float, int]] = field(default_factory=list)  #: (t_s, N) of "Reached command #N"
@@ -276,6 +277,14 @@ class FlightLog:
     @property
     def xy(self) -> np.ndarray:
         return np.column_stack([self.east_m, self.north_m])
+
+    @property
+    def achieved_speedup(self) -> float | None:
+        """Vehicle seconds per wall second over the log (a mock's speed-up as it ran, about 1 for a real vehicle);
+        None for a log too short to tell."""
+        if self.wall_span_s <= 1e-3 or self.clock_span_s <= 0:
+            return None
+        return self.clock_span_s / self.wall_span_s
 
     @property
     def last_time_s(self) -> float:
@@ -323,6 +332,7 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
     arm_t, arm_v, land_t, land_v = [], [], [], []
     types: dict[str, int] = {}
     clock = 0.0
+    clock_first: float | None = None
     count = 0
     wall_first = wall_last = None
     try:
@@ -349,6 +359,7 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
             boot_ms = getattr(msg, "time_boot_ms", None)
             if boot_ms is not None and mtype != "BATTERY_STATUS":
                 clock = boot_ms / 1000.0
+                clock_first = clock if clock_first is None else clock_first
             if mtype == "GLOBAL_POSITION_INT":
                 pos_t.append(clock)
                 lat.append(msg.lat / 1e7)
@@ -410,6 +421,7 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
                      armed=Series(arr(arm_t), arr(arm_v)), landed_state=Series(arr(land_t), arr(land_v)),
                      message_count=count, message_types=types,
                      wall_span_s=float(wall_last - wall_first) if wall_first is not None else 0.0,
+                     clock_span_s=clock - clock_first if clock_first is not None else 0.0,
                      climb_mps=arr(climb), battery_power=Series(arr(pw_t), arr(pw)),
                      commands_reached=sorted((t, n) for n, t in commands.items()), position_source=source)
 

@@ -2,9 +2,10 @@
 
 * :class:`ParamClient` rides on a :class:`~mission_export.link.VehicleLink` (it adds a listener for
   ``PARAM_VALUE`` and sends through the link): :meth:`~ParamClient.read` asks each name by ``PARAM_REQUEST_READ``
-  and re-asks the missing ones, ``retries`` times, each round waiting at most ``timeout_s`` (the whole read is
-  bounded by ``(retries + 1) * timeout_s``); :meth:`~ParamClient.set` sends ``PARAM_SET`` (REAL32) per name until
-  the vehicle answers with its ``PARAM_VALUE``, then reads every name back with a fresh ``PARAM_REQUEST_READ`` and
+  and re-asks the missing ones by the link's :class:`~mission_export.patience.Patience` (quickly while answers
+  come, backing off while none do, given up after its silence); :meth:`~ParamClient.set` sends ``PARAM_SET``
+  (REAL32) per name, resent by the same policy until the vehicle answers with its ``PARAM_VALUE``, then reads every
+  name back with a fresh ``PARAM_REQUEST_READ`` and
   compares (float32 precision, :data:`~ebtas_mav.vehicle.profile.PARAMETER_TOLERANCE`).  A failure is one
   :class:`VehicleParamError` line naming the vehicle, the parameter, the value wanted and the value read.
 * :func:`preflight_check` compares what a vehicle reports with the plan's vehicle profile, before arming:
@@ -42,11 +43,8 @@ from ebtas_mav.vehicle.profile import PARAMETER_TOLERANCE
 
 from .export import highest_commanded_speed
 from .link import VehicleLink, mavlink
+from .patience import Patience, Silence
 
-#: Wait per round of PARAM_REQUEST_READ / PARAM_SET [s] and rounds after the first (MAVLink guide: resend on
-#: timeout).  A vehicle without the parameter protocol costs (PARAM_RETRIES + 1) * PARAM_TIMEOUT_S.
-PARAM_TIMEOUT_S = 0.5
-PARAM_RETRIES = 4
 PREFLIGHT_HEARTBEAT_S = 15.0
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
@@ -82,10 +80,9 @@ def _name(raw: Any) -> str:
 class ParamClient:
     """The parameter protocol over one :class:`VehicleLink` (``PARAM_VALUE`` arrives through a listener)."""
 
-    def __init__(self, link: VehicleLink, timeout_s: float = PARAM_TIMEOUT_S, retries: int = PARAM_RETRIES):
+    def __init__(self, link: VehicleLink, patience: Patience | None = None):
         self.link = link
-        self.timeout_s = timeout_s
-        self.retries = retries
+        self.patience = patience or link.patience  #: how requests are resent and when they are given up
         self._inbox: "queue.Queue[tuple[str, float]]" = queue.Queue()
         self.last_values: dict[str, float] = {}  #: every PARAM_VALUE seen, name -> value
         link.listeners.append(self._listen)
@@ -107,19 +104,37 @@ class ParamClient:
             except queue.Empty:
                 return
 
-    def _collect(self, wanted: set[str], into: dict[str, float], timeout_s: float) -> None:
-        """Move answers for ``wanted`` names into ``into`` until all came or ``timeout_s`` passed."""
+    def _collect(self, wanted: set[str], into: dict[str, float], timeout_s: float) -> bool:
+        """Move answers for ``wanted`` names into ``into`` until all came or ``timeout_s`` passed; True if any came."""
         deadline = time.monotonic() + timeout_s
+        came = False
         while wanted - set(into):
             left = deadline - time.monotonic()
             if left <= 0:
-                return
+                break
             try:
                 name, value = self._inbox.get(timeout=left)
             except queue.Empty:
-                return
-            if name in wanted:
+                break
+            if name in wanted and name not in into:
                 into[name] = value
+                came = True
+        return came
+
+    def _ask(self, names: list[str], send: Any, got: dict[str, float]) -> Silence:
+        """Send ``send(name)`` for every name not in ``got`` and collect answers, resending the missing ones by the
+        patience, until all came or it gives up; returns the silence (``resends``, ``silent_s`` for the error)."""
+        silence = self.patience.silence()
+        while True:
+            missing = [n for n in names if n not in got]
+            if not missing:
+                return silence
+            for n in missing:
+                send(n)
+            if self._collect(set(missing), got, silence.wait_s):
+                silence.answered()  # some came: the others were probably lost, ask again soon
+            elif silence.expired():
+                return silence
 
     def read(self, names: Iterable[str], allow_missing: bool = False) -> dict[str, float]:
         """Read ``names`` by PARAM_REQUEST_READ; missing ones raise unless ``allow_missing`` (then left out)."""
@@ -127,18 +142,14 @@ class ParamClient:
         ts, tc = self.link._target()
         got: dict[str, float] = {}
         self._drain()
-        for _ in range(self.retries + 1):
-            missing = [n for n in names if n not in got]
-            if not missing:
-                break
-            for n in missing:
-                self.link.send("param_request_read_send", ts, tc, n.encode("ascii"), -1)
-            self._collect(set(missing), got, self.timeout_s)
+        silence = self._ask(names, lambda n: self.link.send("param_request_read_send", ts, tc, n.encode("ascii"), -1),
+                            got)
         missing = [n for n in names if n not in got]
         if missing and not allow_missing:
             raise VehicleParamError(
                 f"vehicle {self.name}: parameter{'s' if len(missing) > 1 else ''} {', '.join(missing)} not "
-                f"answered ({self.retries + 1} PARAM_REQUEST_READ of {self.timeout_s:g} s, from {self.link.address})")
+                f"answered ({silence.resends} resends of PARAM_REQUEST_READ in {silence.silent_s:.1f} s, from "
+                f"{self.link.address})")
         return {n: got[n] for n in names if n in got}
 
     def set(self, values: Mapping[str, float]) -> dict[str, float]:
@@ -154,14 +165,11 @@ class ParamClient:
         for name, value in values.items():
             self._drain()
             echo: dict[str, float] = {}
-            for _ in range(self.retries + 1):
-                self.link.send("param_set_send", ts, tc, name.encode("ascii"), value, REAL32)
-                self._collect({name}, echo, self.timeout_s)
-                if name in echo:
-                    break
+            silence = self._ask([name], lambda n, v=value: self.link.send("param_set_send", ts, tc, n.encode("ascii"),
+                                                                          v, REAL32), echo)
             if name not in echo:
                 raise VehicleParamError(f"vehicle {self.name}: parameter {name}: PARAM_SET to {value:g} not "
-                                        f"answered ({self.retries + 1} tries of {self.timeout_s:g} s)")
+                                        f"answered ({silence.resends} resends in {silence.silent_s:.1f} s)")
         back = self.read(values)
         wrong = [f"parameter {n}: wanted {values[n]:g}, read {back[n]:g}" for n in values
                  if not same_value(values[n], back[n])]
@@ -170,19 +178,18 @@ class ParamClient:
         return back
 
 
-def read_parameters(link: VehicleLink, names: Iterable[str], timeout_s: float = PARAM_TIMEOUT_S,
-                    retries: int = PARAM_RETRIES, allow_missing: bool = False) -> dict[str, float]:
-    """Read named parameters of the vehicle on ``link`` (see :meth:`ParamClient.read`)."""
-    return ParamClient(link, timeout_s, retries).read(names, allow_missing)
+def read_parameters(link: VehicleLink, names: Iterable[str], patience: Patience | None = None,
+                    allow_missing: bool = False) -> dict[str, float]:
+    """:meth:`ParamClient.read` on ``link`` (``patience``: default the link's)."""
+    return ParamClient(link, patience).read(names, allow_missing)
 
 
-def set_parameters(link: VehicleLink, values: Mapping[str, float], timeout_s: float = PARAM_TIMEOUT_S,
-                   retries: int = PARAM_RETRIES) -> dict[str, float]:
-    """Set parameters on the vehicle on ``link``, read them back and compare (see :meth:`ParamClient.set`)."""
-    return ParamClient(link, timeout_s, retries).set(values)
+def set_parameters(link: VehicleLink, values: Mapping[str, float], patience: Patience | None = None
+                   ) -> dict[str, float]:
+    """:meth:`ParamClient.set` on ``link`` (``patience``: default the link's)."""
+    return ParamClient(link, patience).set(values)
 
 
-# ------------------------------------------------------------------------------------------- the check
 def profile_for_autopilot(profile: VehicleProfile, is_px4: bool) -> VehicleProfile:
     """The plan's profile named for the vehicle's autopilot (PX4 vehicles report PX4 parameter names)."""
     autopilot = "px4" if is_px4 else "ardupilot"
@@ -274,12 +281,11 @@ def _fleet_parameters(plan_profile: VehicleProfile, plandir: Path | None, uav_id
 
 def prepare_vehicle(uav_id: str, address: str, plan_profile: VehicleProfile, items: Sequence[Any],
                     plandir: Path | None = None, set_params: bool = False,
-                    heartbeat_timeout_s: float = PREFLIGHT_HEARTBEAT_S, timeout_s: float = PARAM_TIMEOUT_S,
-                    retries: int = PARAM_RETRIES) -> PreflightResult:
+                    heartbeat_timeout_s: float = PREFLIGHT_HEARTBEAT_S) -> PreflightResult:
     """Connect to one vehicle, optionally set the plan's parameters (read back), read and check them."""
     with VehicleLink(address, name=uav_id) as link:
         ident = link.wait_heartbeat(heartbeat_timeout_s)
-        client = ParamClient(link, timeout_s, retries)
+        client = ParamClient(link)
         applied = None
         if set_params:
             applied = client.set(_fleet_parameters(plan_profile, plandir, uav_id, ident.is_px4))
@@ -292,8 +298,7 @@ def prepare_vehicle(uav_id: str, address: str, plan_profile: VehicleProfile, ite
 
 def prepare_fleet(plan_profile: VehicleProfile | Mapping[str, VehicleProfile], missions: Mapping[str, Sequence[Any]],
                   addresses: Mapping[str, str], plandir: Path | None = None, set_params: bool = False,
-                  heartbeat_timeout_s: float = PREFLIGHT_HEARTBEAT_S, timeout_s: float = PARAM_TIMEOUT_S,
-                  retries: int = PARAM_RETRIES) -> list[PreflightResult]:
+                  heartbeat_timeout_s: float = PREFLIGHT_HEARTBEAT_S) -> list[PreflightResult]:
     """:func:`prepare_vehicle` for every UAV at once (one thread each), in ``missions`` order.
 
     A vehicle that gives no heartbeat is left to the flight to report, unless ``set_params`` (then its parameters
@@ -310,7 +315,7 @@ def prepare_fleet(plan_profile: VehicleProfile | Mapping[str, VehicleProfile], m
         profile = plan_profile[uav] if isinstance(plan_profile, Mapping) else plan_profile
         try:
             results[uav] = prepare_vehicle(uav, addresses[uav], profile, missions[uav], plandir, set_params,
-                                           heartbeat_timeout_s, timeout_s, retries)
+                                           heartbeat_timeout_s)
         except VehicleLinkError as exc:
             if set_params:
                 failures[uav] = exc

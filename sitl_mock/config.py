@@ -66,10 +66,12 @@ class VehicleConfig:
     # battery
     battery_capacity_j: float = 360_000.0
     battery_voltage_v: float = 22.2
-    # mission protocol (spec defaults)
+    # mission protocol, vehicle side: re-request after the spec's timeouts; an upload is abandoned after
+    # mission_retries silent re-requests in a row (32 x 0.25 s = 8 s, ArduCopter's upload timeout, so that a
+    # ground station the machine keeps waiting for a while is still served)
     mission_first_timeout_s: float = 1.5
     mission_item_timeout_s: float = 0.25
-    mission_retries: int = 5
+    mission_retries: int = 32
     # real-autopilot behaviours of the ArduPilot flavour (ArduCopter 4.5.6, ../shared/ardupilot-sitl/README.md)
     #: MISSION_COUNT is answered MAV_MISSION_NO_SPACE until this many simulated seconds after boot (0: never)
     mission_refuse_until_s: float = 0.0

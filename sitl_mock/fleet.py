@@ -65,6 +65,12 @@ class MockFleet:
             raise
 
     @property
+    def achieved_speedups(self) -> list[float]:
+        """Each vehicle's simulated seconds per wall second so far (below the asked speed-up when the machine could
+        not keep up: the vehicles then run slower, :mod:`sitl_mock.clock`)."""
+        return [v.achieved_speedup for v in self.vehicles]
+
+    @property
     def addresses(self) -> list[str]:
         """``transport:host:port`` of each vehicle, in system-id order."""
         return [v.address for v in self.vehicles]

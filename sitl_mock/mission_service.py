@@ -3,7 +3,8 @@
 * Upload: ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT(0)`` -> ``MISSION_ITEM_INT(0)`` -> ... -> ``MISSION_ACK``.  An
   item that is not the expected one (duplicate, out of order) triggers an immediate re-request of the expected
   seq.  Silence re-requests after ``item_timeout_s`` (250 ms per item, 1500 ms for the first request, as the spec
-  says); after ``retries`` (5) consecutive silent timeouts the upload is abandoned with
+  says); after ``retries`` consecutive silent timeouts (the vehicle's default 32: 8 s, ArduCopter's upload timeout)
+  the upload is abandoned with
   ``MAV_MISSION_OPERATION_CANCELLED``.  The new mission replaces the old one only once every item has arrived
   (atomic replace): a failed, cancelled or abandoned upload leaves the previous mission in place.  A repeated last
   item after completion (the GCS missed our ACK) is answered with the ACK again.
@@ -212,11 +213,12 @@ class _Upload:
 
 @dataclass(frozen=True)
 class MissionTiming:
-    """Protocol timeouts (the spec's defaults) and the retry limit."""
+    """Protocol timeouts (the spec's defaults) and the retry limit (silent re-requests before an upload is
+    abandoned: 32 x 0.25 s is ArduCopter's 8 s upload timeout)."""
 
     first_timeout_s: float = 1.5
     item_timeout_s: float = 0.25
-    retries: int = 5
+    retries: int = 32
 
 
 class MissionService:

@@ -1,4 +1,10 @@
-"""Telemetry streams of the mock vehicle: what is sent, how often (wall-clock rates), SET_MESSAGE_INTERVAL.
+"""Telemetry streams of the mock vehicle: what is sent, how often, SET_MESSAGE_INTERVAL.
+
+Intervals are seconds of the *stream clock*: simulated time divided by the asked speed-up, which is the wall clock
+while the vehicle keeps up and runs slower with it when the vehicle's lockstep clock slips
+(:mod:`sitl_mock.clock`), so every sample the rates ask for is sent at its simulated spacing and a slowed vehicle
+sends proportionally fewer messages per wall second.  The HEARTBEAT is the exception: it keeps the real wall
+clock, so that a ground station's link-loss timer (MAVSDK's 3 s) never fires on a vehicle that is only slow.
 
 Default rates come from :class:`~sitl_mock.config.VehicleConfig`: ``telemetry_hz`` for GLOBAL_POSITION_INT,
 LOCAL_POSITION_NED, ATTITUDE and VFR_HUD; ``status_hz`` for SYS_STATUS, BATTERY_STATUS, GPS_RAW_INT,
@@ -22,6 +28,10 @@ M = mavlink
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY)
+
+
+#: Streams timed by the wall clock instead of the stream clock: the link's heartbeat.
+WALL_CLOCKED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT})
 
 
 class Telemetry:
@@ -81,20 +91,24 @@ class Telemetry:
             self.v.send(msg)
         return True
 
-    def send_due(self, wall_now: float) -> None:
+    def send_due(self, stream_now: float, wall_now: float | None = None) -> None:
+        """Send every stream that is due at ``stream_now`` (the stream clock) and, if ``wall_now`` is given, the
+        wall-clocked ones (:data:`WALL_CLOCKED`) due then; without it those wait for a call that gives it."""
         for msg_id, interval in self.interval.items():
             if interval is None:
                 continue
+            if msg_id in WALL_CLOCKED:
+                if wall_now is None:
+                    continue
+                now = wall_now
+            else:
+                now = stream_now
             due = self.next_due.get(msg_id)
-            if due is None or wall_now >= due:
+            if due is None or now >= due:
                 # next slot on the grid; skip missed ones instead of bursting
-                self.next_due[msg_id] = wall_now + interval if due is None or wall_now - due > interval \
-                    else due + interval
+                self.next_due[msg_id] = now + interval if due is None or now - due > interval else due + interval
                 for msg in self.builders[msg_id]():
                     self.v.send(msg)
-
-    def next_wakeup(self) -> float:
-        return min(self.next_due.values(), default=0.0)
 
     # --------------------------------------------------------------- builders
     def _boot_ms(self) -> int:

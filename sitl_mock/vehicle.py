@@ -1,10 +1,14 @@
 """The mock vehicle: one MAVLink link, the mission and command services, a point-mass autopilot, telemetry,
 energy and data accounting (DESIGN.md, "sitl_mock"; issue 8).
 
-One thread per vehicle runs :meth:`MockVehicle.run`: it advances the simulation in fixed steps of simulated time
-to ``(wall - start) * speedup``, answers what arrived, sends the telemetry that is due and fires protocol
-timeouts.  All state belongs to that thread; other threads only call :meth:`start`, :meth:`stop` and read
-properties.
+One thread per vehicle runs :meth:`MockVehicle.run`.  Each pass answers what arrived first (mission, parameter
+and command services never wait for the simulation), fires protocol timeouts and the wall-clocked heartbeat,
+then advances the simulation in fixed steps of simulated time towards the :class:`~sitl_mock.clock.LockstepClock`'s
+target for at most :data:`STEP_BUDGET_WALL_S` of wall time, sending the telemetry due on the way, and waits for
+input until the next step falls due.  A vehicle that cannot keep the asked speed-up runs slower, as a lockstep
+simulator does (:attr:`MockVehicle.achieved_speedup` says how fast it ran), instead of falling silent while it
+catches up.  All state belongs to that thread; other threads only call :meth:`start`, :meth:`stop`,
+:meth:`stall` and read properties.
 
 Mission execution (``AUTO``), flavour-independent except that the ArduPilot flavour treats item 0 as home and
 starts at item 1:
@@ -37,6 +41,7 @@ from .data_model import DataModel
 from .energy import LEG_EVENT_VALUES, EnergyMeter, profile_battery
 from .faults import FaultConfig
 from .kinematics import Limits, PointMass
+from .clock import LockstepClock
 from .link import Link
 from .mission_service import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionService, MissionTiming
 from .param_service import ParamService
@@ -48,10 +53,8 @@ from ebtas_mav.vehicle.navigation import Navigator, NavItem
 M = mavlink
 #: Longest wall-clock wait of the loop between two looks at the socket [s].
 MAX_WAIT_S = 0.02
-#: Shortest wait, so that a high speed-up batches simulation steps instead of spinning [s].
-MIN_WAIT_S = 0.004
-#: Most simulation steps done in one loop pass before the socket is looked at again.
-MAX_STEPS_PER_PASS = 2000
+#: Wall seconds of stepping in one loop pass before the vehicle looks at its socket again.
+STEP_BUDGET_WALL_S = 0.01
 #: Vertical tolerance of a pass-through waypoint [m] (at least this, or the acceptance radius).
 ALT_TOLERANCE_M = 1.0
 
@@ -126,7 +129,8 @@ class MockVehicle:
         # threading
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._wall0 = 0.0
+        self.clock = LockstepClock(config.speedup)
+        self._stall_s = 0.0  #: wall seconds the loop is to stand still at its next pass (:meth:`stall`)
         self.error: BaseException | None = None
         self.handler_errors: list[tuple[str, str]] = []  #: (message type, exception) a handler raised
 
@@ -184,7 +188,7 @@ class MockVehicle:
     def start(self) -> "MockVehicle":
         if self._thread is not None:
             raise RuntimeError(f"vehicle {self.config.system_id} already started")
-        self._wall0 = time.monotonic()
+        self.clock.start(time.monotonic())
         self._thread = threading.Thread(target=self._run_guarded, name=f"mock-vehicle-{self.config.system_id}",
                                         daemon=True)
         self._thread.start()
@@ -216,37 +220,60 @@ class MockVehicle:
         finally:
             self.link.close()
 
+    def stall(self, wall_s: float) -> None:
+        """Stand still for ``wall_s`` wall seconds from the loop's next pass: no answers, no simulation, no
+        telemetry — a simulator the machine does not schedule.  Input waits in the socket meanwhile; afterwards
+        the lockstep clock slips by the stall instead of catching it up."""
+        if not wall_s >= 0:
+            raise ValueError(f"stall: wall seconds >= 0, got {wall_s!r}")
+        self._stall_s = float(wall_s)
+
+    @property
+    def achieved_speedup(self) -> float:
+        """Simulated seconds per wall second since :meth:`start` (the asked speed-up while the machine keeps up)."""
+        return self.clock.achieved(time.monotonic(), self.sim_time)
+
     def run(self) -> None:
         """The vehicle loop (see the module docstring)."""
-        cfg = self.config
         dt = self.limits.dt_s
-        wait = min(MAX_WAIT_S, max(MIN_WAIT_S, dt / cfg.speedup))
+        clock = self.clock
         peer = None
         while not self._stop.is_set():
+            if self._stall_s > 0:
+                stall, self._stall_s = self._stall_s, 0.0
+                if self._stop.wait(stall):
+                    return
             now = time.monotonic()
             if self.link.peer != peer:  # a new GCS: introduce ourselves at once (MAVSDK reads the autopilot type)
                 peer = self.link.peer
                 self.send(self.heartbeat())
-            target = (now - self._wall0) * cfg.speedup
-            steps = 0
-            while self.sim_time + dt <= target and steps < MAX_STEPS_PER_PASS:
-                self.step()
-                steps += 1
-                # telemetry on the simulated clock: a vehicle that falls behind the wall clock under load still
-                # streams every sample its rates ask for (on the wall clock it would skip them and leave gaps)
-                self.telemetry.send_due(self._sim_wall())
-            self.telemetry.send_due(self._sim_wall())
-            self.link.flush_delayed(now)
+            self._serve(0.0)  # services first: what arrived is answered before the simulation moves on
+            now = time.monotonic()
             self.missions.tick(now)
-            for msg in self.link.receive(wait, now, self.sim_time):
-                try:
-                    self.handle(msg, time.monotonic())
-                except Exception as exc:  # noqa: BLE001 - one odd message must not take the vehicle down
-                    self.handler_errors.append((msg.get_type(), repr(exc)))
+            self.telemetry.send_due(self._stream_clock(), now)
+            target = clock.target(now, self.sim_time)
+            budget_end = now + STEP_BUDGET_WALL_S
+            while self.sim_time + dt <= target:
+                self.step()
+                # telemetry on the simulated clock: every sample the rates ask for, at its simulated spacing
+                self.telemetry.send_due(self._stream_clock())
+                if time.monotonic() >= budget_end:
+                    break
+            now = time.monotonic()
+            self.link.flush_delayed(now)
+            self._serve(min(MAX_WAIT_S, max(0.0, clock.wall_at(self.sim_time + dt) - now)))
 
-    def _sim_wall(self) -> float:
-        """The wall-clock time the simulation stands at (start + simulated time / speed-up)."""
-        return self._wall0 + self.sim_time / self.config.speedup
+    def _serve(self, wait_s: float) -> None:
+        """Answer every message that arrives within ``wait_s`` wall seconds (0: only what is there already)."""
+        for msg in self.link.receive(wait_s, time.monotonic(), self.sim_time):
+            try:
+                self.handle(msg, time.monotonic())
+            except Exception as exc:  # noqa: BLE001 - one odd message must not take the vehicle down
+                self.handler_errors.append((msg.get_type(), repr(exc)))
+
+    def _stream_clock(self) -> float:
+        """The clock telemetry is scheduled on: simulated time / asked speed-up (:mod:`sitl_mock.telemetry`)."""
+        return self.sim_time / self.config.speedup
 
     # ------------------------------------------------------------------ messages
     def send(self, msg) -> None:

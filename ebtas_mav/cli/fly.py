@@ -210,7 +210,11 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
                              fences={u: zones for u in missions} if zones else None)
     finally:
         if fleet is not None:
+            achieved = fleet.achieved_speedups
             fleet.stop()
+    if fleet is not None:
+        print(f"fly: the mock vehicles ran at {min(achieved):.1f}-{max(achieved):.1f}x of the {speedup:g}x asked "
+              "(slower when the machine cannot keep up: their clocks run in lockstep with the work done)", flush=True)
     (flight_dir / "outcomes.json").write_text(json.dumps([o.to_dict() for o in outcomes], indent=1) + "\n",
                                               encoding="utf-8")
     for o in outcomes:

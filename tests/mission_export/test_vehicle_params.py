@@ -22,6 +22,7 @@ from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile  # noqa: E402
 from mission_export.export import export_plan  # noqa: E402
 from mission_export.link import VehicleLink  # noqa: E402
 from mission_export.param_file import read_param_file, write_param_file  # noqa: E402
+from mission_export.patience import Patience  # noqa: E402
 from mission_export.vehicle_params import (PreflightError, VehicleParamError, ParamClient, preflight_check,  # noqa: E402
                                            prepare_fleet, prepare_vehicle, read_parameters, set_parameters)
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
@@ -32,6 +33,9 @@ from sitl_mock.param_service import ParamService  # noqa: E402
 from test_export_support import synthetic_plan  # noqa: E402
 
 NAMES = list(VehicleProfile().parameters())
+#: quick resends for a lossy link, and a short give-up for a vehicle that never answers
+FAST = Patience(first_s=0.2, next_s=0.2, max_wait_s=0.2)
+SHORT = Patience(first_s=0.2, next_s=0.2, max_wait_s=0.2, give_up_s=0.5, min_resends=2)
 AT_18 = [SimpleNamespace(command=22, param2=0.0), SimpleNamespace(command=178, param2=18.0),
          SimpleNamespace(command=16, param2=2.0)]
 
@@ -141,8 +145,8 @@ def _link(address, name="v"):
 def test_read_and_set_over_a_lossy_link(harness):
     v = harness(profile=STOCK_ARDUCOPTER, loss=0.3)
     with _link(v.address) as link:
-        assert read_parameters(link, NAMES, timeout_s=0.2, retries=12) == STOCK_ARDUCOPTER.parameters()
-        back = set_parameters(link, {"ANGLE_MAX": 4500, "WPNAV_ACCEL": 120.5}, timeout_s=0.2, retries=12)
+        assert read_parameters(link, NAMES, FAST) == STOCK_ARDUCOPTER.parameters()
+        back = set_parameters(link, {"ANGLE_MAX": 4500, "WPNAV_ACCEL": 120.5}, FAST)
     assert back == {"ANGLE_MAX": 4500.0, "WPNAV_ACCEL": 120.5}
     assert v.service.values["ANGLE_MAX"] == 4500 and v.service.values["WPNAV_ACCEL"] == 120.5
 
@@ -152,12 +156,12 @@ def test_a_vehicle_that_does_not_answer_times_out_in_bounded_time(harness):
     with _link(v.address, "a") as link:
         started = time.monotonic()
         with pytest.raises(VehicleParamError) as err:
-            read_parameters(link, ["ANGLE_MAX", "WPNAV_SPEED"], timeout_s=0.2, retries=2)
+            read_parameters(link, ["ANGLE_MAX", "WPNAV_SPEED"], SHORT)
         took = time.monotonic() - started
-        assert read_parameters(link, ["ANGLE_MAX"], timeout_s=0.1, retries=0, allow_missing=True) == {}
+        assert read_parameters(link, ["ANGLE_MAX"], Patience(first_s=0.1, give_up_s=0, min_resends=0), allow_missing=True) == {}
         with pytest.raises(VehicleParamError, match=r"vehicle a: parameter ANGLE_MAX: PARAM_SET to 6000 not answered"):
-            set_parameters(link, {"ANGLE_MAX": 6000}, timeout_s=0.1, retries=1)
-    assert 0.55 <= took < 1.5 and v.requests >= 6  # 3 rounds of 2 requests
+            set_parameters(link, {"ANGLE_MAX": 6000}, Patience(first_s=0.1, max_wait_s=0.1, give_up_s=0.1, min_resends=1))
+    assert 0.55 <= took < 1.5 and v.requests >= 6  # 3 rounds of 0.2 s, 2 requests each
     message = str(err.value)
     assert message.startswith("vehicle a: parameters ANGLE_MAX, WPNAV_SPEED not answered") and "\n" not in message
 

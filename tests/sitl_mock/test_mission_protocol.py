@@ -67,7 +67,7 @@ def test_300_items_with_20_percent_loss_both_ways(vehicle_and_gcs):
 
 
 def test_abandoned_upload_keeps_previous_mission(vehicle_and_gcs):
-    v, g = vehicle_and_gcs(mission_item_timeout_s=0.05, mission_first_timeout_s=0.05)
+    v, g = vehicle_and_gcs(mission_item_timeout_s=0.05, mission_first_timeout_s=0.05, mission_retries=5)
     old = many_items(10)
     assert g.upload(old) == M.MAV_MISSION_ACCEPTED
     new = many_items(30, alt=60.0)
