@@ -92,3 +92,111 @@ class MockFleet:
 
     def __len__(self) -> int:
         return len(self.vehicles)
+
+
+#: Wall seconds to wait for the fleet's process to start its vehicles (a fresh interpreter imports the model).
+PROCESS_START_TIMEOUT_S = 60.0
+#: Wall seconds to wait for it to stop them.
+PROCESS_STOP_TIMEOUT_S = 15.0
+
+
+class FleetProcessError(RuntimeError):
+    """The fleet's process could not start its vehicles, or died."""
+
+
+def _serve_fleet(conn: Any, n: int, scenario: Scenario | None, config: dict) -> None:
+    """The fleet process: start the vehicles, report their addresses, stop them when told (or when the owner's
+    end of the pipe closes), report each vehicle's achieved speed-up and errors."""
+    try:
+        fleet = MockFleet(n, base_port=0, scenario=scenario, **config)
+    except Exception as exc:  # noqa: BLE001 - reported to the owner as one line
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    fleet.start()
+    conn.send(("ready", fleet.addresses))
+    try:
+        conn.recv()
+    except (EOFError, OSError, KeyboardInterrupt):
+        pass
+    speedups = fleet.achieved_speedups
+    errors = [repr(v.error) if v.error is not None else None for v in fleet.vehicles]
+    fleet.stop()
+    try:
+        conn.send(("stopped", speedups, errors))
+    except (OSError, BrokenPipeError):
+        pass
+
+
+class MockFleetProcess:
+    """A :class:`MockFleet` in a process of its own, beside the ground station as a simulator runs: the vehicles
+    do not share the client's interpreter, so neither starves the other of its lock (with everything in one
+    process, eight vehicles and their clients answered a mission item in 150-200 ms on 2 cores).
+
+    Same arguments as :class:`MockFleet` (``base_port`` is always 0: free ports, read :attr:`addresses`); the
+    scenario and the configuration are sent to a fresh interpreter (``spawn``).  :attr:`achieved_speedups` is
+    known after :meth:`stop`.  Use as a context manager or call :meth:`start` / :meth:`stop`.
+    """
+
+    def __init__(self, n: int, scenario: Scenario | None = None, **config: Any):
+        if n < 1:
+            raise ValueError(f"fleet size n: at least 1, got {n!r}")
+        VehicleConfig(scenario=None, **{k: v for k, v in config.items() if k != "seed"})  # bad values fail here
+        self.n = n
+        self._args = (n, scenario, dict(config))
+        self._process = None
+        self._conn = None
+        self.addresses: list[str] = []
+        self.achieved_speedups: list[float] = []
+        self.errors: list[str | None] = []
+
+    def start(self) -> "MockFleetProcess":
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._process = ctx.Process(target=_serve_fleet, args=(child, *self._args), name="mock-fleet", daemon=True)
+        self._process.start()
+        child.close()
+        if not self._conn.poll(PROCESS_START_TIMEOUT_S):
+            self._kill()
+            raise FleetProcessError(f"mock fleet: the vehicles' process did not start in {PROCESS_START_TIMEOUT_S:g} s")
+        try:
+            reply = self._conn.recv()
+        except EOFError:
+            self._kill()
+            raise FleetProcessError(f"mock fleet: the vehicles' process ended at start "
+                                    f"(exit code {self._process.exitcode})") from None
+        if reply[0] != "ready":
+            self._kill()
+            raise FleetProcessError(f"mock fleet: {reply[1]}")
+        self.addresses = list(reply[1])
+        return self
+
+    def stop(self) -> None:
+        if self._process is None:
+            return
+        try:
+            self._conn.send("stop")
+            if self._conn.poll(PROCESS_STOP_TIMEOUT_S):
+                _, self.achieved_speedups, self.errors = self._conn.recv()
+        except (EOFError, OSError, BrokenPipeError):
+            pass
+        self._process.join(PROCESS_STOP_TIMEOUT_S)
+        self._kill()
+
+    def _kill(self) -> None:
+        if self._process is not None and self._process.is_alive():
+            self._process.kill()
+            self._process.join(5)
+        if self._conn is not None:
+            self._conn.close()
+        self._process = self._conn = None
+
+    def __enter__(self) -> "MockFleetProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def __len__(self) -> int:
+        return self.n

@@ -179,16 +179,17 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
     flight_dir = plandir / FLIGHT_DIR
     fleet = None
     if args.mock:
-        from sitl_mock.fleet import MockFleet
+        from sitl_mock.fleet import MockFleetProcess, refuse_uploads_s
 
         order = [u.id for u in plan.scenario.uavs]
-        from sitl_mock.fleet import refuse_uploads_s
-
-        fleet = MockFleet(len(order), base_port=0, scenario=plan.scenario, speedup=speedup, loss=args.loss,
-                          autopilot=args.autopilot, nav_model=getattr(args, "nav_model", "ardupilot"),
-                          mission_refuse_until_s=refuse_uploads_s(args.autopilot, speedup, args.refuse_uploads_s))
-        addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
+        # the vehicles run in a process of their own, as a simulator does: in this one they would compete with
+        # the clients for the interpreter's lock
+        fleet = MockFleetProcess(len(order), scenario=plan.scenario, speedup=speedup, loss=args.loss,
+                                 autopilot=args.autopilot, nav_model=getattr(args, "nav_model", "ardupilot"),
+                                 mission_refuse_until_s=refuse_uploads_s(args.autopilot, speedup,
+                                                                         args.refuse_uploads_s))
         fleet.start()
+        addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
     else:
         if len(args.connect) != len(uav_ids):
             raise EbtasError(f"--connect: {len(args.connect)} address(es) for {len(uav_ids)} UAVs "
@@ -210,9 +211,9 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
                              fences={u: zones for u in missions} if zones else None)
     finally:
         if fleet is not None:
-            achieved = fleet.achieved_speedups
             fleet.stop()
-    if fleet is not None:
+    if fleet is not None and fleet.achieved_speedups:
+        achieved = fleet.achieved_speedups
         print(f"fly: the mock vehicles ran at {min(achieved):.1f}-{max(achieved):.1f}x of the {speedup:g}x asked "
               "(slower when the machine cannot keep up: their clocks run in lockstep with the work done)", flush=True)
     (flight_dir / "outcomes.json").write_text(json.dumps([o.to_dict() for o in outcomes], indent=1) + "\n",
