@@ -25,7 +25,7 @@ unreachable and refused on reading) and answers the questions the planner asks:
 
 :func:`load_no_fly_geojson` reads GeoJSON Polygon (and MultiPolygon) features in WGS84 longitude/latitude into
 zones about a scenario origin, converting with :mod:`pymap3d` (the same tangent-plane convention as
-``mission_export.geodesy``), for ``ebtas scenario import --no-fly FILE``.
+``ebtas_mav.geodesy``), for ``ebtas scenario import --no-fly FILE``.
 
 Shapely is imported only when a scenario has zones.
 """
@@ -40,6 +40,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from .errors import ScenarioError
+from .geodesy import geodetic_to_horizontal
 
 #: Margin of a zone when the scenario does not give one [m].
 DEFAULT_MARGIN_M = 20.0
@@ -448,19 +449,6 @@ def no_fly_map(zones: Sequence[NoFlyZone] | NoFlyMap | None) -> NoFlyMap | None:
 
 
 # ---------------------------------------------------------------------- GeoJSON
-def _geodetic_to_en(lat: np.ndarray, lon: np.ndarray, origin) -> np.ndarray:
-    """(lat, lon) [deg] -> east/north [m] on the origin's tangent plane at ground level (pymap3d, WGS84; the
-    altitude refined as ``mission_export.geodesy.geodetic_to_horizontal`` does)."""
-    import pymap3d
-
-    ell = pymap3d.Ellipsoid.from_name("wgs84")
-    alt = np.full(lat.shape, float(origin.alt_m))
-    for _ in range(3):
-        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, origin.lat, origin.lon, origin.alt_m, ell=ell, deg=True)
-        alt = alt - np.asarray(u, float)
-    return np.column_stack([np.asarray(e, float).reshape(-1), np.asarray(n, float).reshape(-1)])
-
-
 def load_no_fly_geojson(path: str | Path, origin, margin_m: float = DEFAULT_MARGIN_M,
                         id_property: str = "id") -> list[NoFlyZone]:
     """No-fly zones from a GeoJSON file: every Polygon (or each polygon of a MultiPolygon) of a
@@ -528,7 +516,7 @@ def load_no_fly_geojson(path: str | Path, origin, margin_m: float = DEFAULT_MARG
                     raise ScenarioError(f"{w}[0][{j}]: [lon, lat] out of range: {pos!r}")
                 lonlat.append((float(pos[0]), float(pos[1])))
             arr = np.array(lonlat, dtype=float).reshape(-1, 2)
-            en = _geodetic_to_en(arr[:, 1], arr[:, 0], origin) if len(arr) else np.zeros((0, 2))
+            en = geodetic_to_horizontal(arr[:, 1], arr[:, 0], origin) if len(arr) else np.zeros((0, 2))
             verts = open_ring([tuple(v) for v in en.tolist()])
             problem = polygon_problem(verts)
             if problem:

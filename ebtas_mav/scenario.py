@@ -502,9 +502,9 @@ def _check_geodetic(c: _Checker, origin: Origin, points, stations, uavs) -> None
                 rows.append((f"uavs[{i}].{key}_geo", geo[0], geo[1], xy))
     if not rows:
         return
-    from .sites import enu_of
+    from .geodesy import geodetic_to_horizontal
 
-    enu = enu_of([r[1] for r in rows], [r[2] for r in rows], origin)
+    enu = geodetic_to_horizontal([r[1] for r in rows], [r[2] for r in rows], origin)
     for (where, lat, lon, xy), got in zip(rows, enu):
         off = float(np.hypot(got[0] - xy[0], got[1] - xy[1]))
         if off > GEODETIC_TOLERANCE_M:

@@ -24,7 +24,7 @@ Readers (pure: a file in, records out; every error is one line naming the file a
   with one edge server; our channel model has no sectors).
 
 Positions go to the local east/north frame of the scenario origin on the WGS84 ellipsoid with :mod:`pymap3d`, as
-:mod:`mission_export.geodesy` does: a point's east/north is where the origin's tangent plane at ground level
+:mod:`ebtas_mav.geodesy` does: a point's east/north is where the origin's tangent plane at ground level
 (``up = 0``) has that latitude and longitude, so an exported mission (``enu2geodetic`` at ``up = 0``) flies over
 exactly the imported latitude and longitude.  :func:`build_site_scenario` keeps both in the scenario.
 """
@@ -43,6 +43,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from .errors import ScenarioError
+from .geodesy import geodetic_to_horizontal
 
 #: OpenCelliD's CSV columns, in order (https://wiki.opencellid.org/wiki/Menu_map_view#Database).
 OPENCELLID_COLUMNS = ("radio", "mcc", "net", "area", "cell", "unit", "lon", "lat", "range", "samples",
@@ -87,37 +88,6 @@ class CellSite:
     lon: float
     radio: str = ""
     where: str = ""
-
-
-# ---------------------------------------------------------------------------------------------- geodesy
-def enu_of(lat_deg, lon_deg, origin) -> np.ndarray:
-    """(lat, lon) [deg] -> east/north (k, 2) [m] around ``origin``: the point of the origin's tangent plane at
-    ground level (``up = 0``) with that latitude and longitude (pymap3d, WGS84).  The altitude of that point
-    depends on where it is, so it is solved for: three refinements bring the round trip with :func:`geodetic_of`
-    below a micrometre at 10 km."""
-    import pymap3d
-
-    ell = pymap3d.Ellipsoid.from_name("wgs84")
-    lat = np.asarray(lat_deg, float).reshape(-1)
-    lon = np.asarray(lon_deg, float).reshape(-1)
-    alt = np.full(lat.shape, float(origin.alt_m))
-    e = n = np.zeros(lat.shape)
-    for _ in range(3):
-        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, origin.lat, origin.lon, origin.alt_m, ell=ell, deg=True)
-        alt = alt - np.asarray(u, float)
-    return np.column_stack([np.asarray(e, float).reshape(-1), np.asarray(n, float).reshape(-1)])
-
-
-def geodetic_of(xy_m, origin) -> tuple[np.ndarray, np.ndarray]:
-    """East/north (k, 2) [m] on the origin's ground tangent plane -> (lat, lon) [deg], the inverse of
-    :func:`enu_of` (what :func:`mission_export.geodesy.horizontal_to_geodetic` computes)."""
-    import pymap3d
-
-    ell = pymap3d.Ellipsoid.from_name("wgs84")
-    xy = np.asarray(xy_m, float).reshape(-1, 2)
-    lat, lon, _ = pymap3d.enu2geodetic(xy[:, 0], xy[:, 1], np.zeros(len(xy)), origin.lat, origin.lon,
-                                       origin.alt_m, ell=ell, deg=True)
-    return np.asarray(lat, float).reshape(-1), np.asarray(lon, float).reshape(-1)
 
 
 # ---------------------------------------------------------------------------------------------- helpers
@@ -452,7 +422,7 @@ def select_cell_sites(sites: Sequence[CellSite], point_xy: np.ndarray, origin, r
         have = sorted({s.radio for s in sites})
         raise SiteError(f"{source}: no cell site of radio type {', '.join(sorted(wanted or ()))} "
                         f"({len(sites)} sites, radio types {', '.join(have)}; choose with --gbs-radio)")
-    xy = enu_of([s.lat for s in of_radio], [s.lon for s in of_radio], origin)
+    xy = geodetic_to_horizontal([s.lat for s in of_radio], [s.lon for s in of_radio], origin)
     pts = np.asarray(point_xy, float).reshape(-1, 2)
     dist = np.min(np.linalg.norm(xy[:, None, :] - pts[None, :, :], axis=2), axis=1)
     kept: list[tuple[CellSite, np.ndarray]] = []
@@ -489,8 +459,8 @@ def build_site_scenario(points: Sequence[SitePoint], stations: Sequence[tuple[Ce
         raise SiteError(f"--uavs must be >= 1, got {n_uavs}")
     if n_uavs > len(points):
         raise SiteError(f"--uavs {n_uavs} is more than the {len(points)} points")
-    pxy = enu_of([p.lat for p in points], [p.lon for p in points], origin)
-    ends = enu_of([start[0], end[0]], [start[1], end[1]], origin)
+    pxy = geodetic_to_horizontal([p.lat for p in points], [p.lon for p in points], origin)
+    ends = geodetic_to_horizontal([start[0], end[0]], [start[1], end[1]], origin)
     cruise = tuple(CruisePoint(p.id, float(x), float(y), p.q_mbit, p.hover_s, lat=p.lat, lon=p.lon)
                    for p, (x, y) in zip(points, pxy))
     gbs = tuple(GroundStation(s.id, float(xy[0]), float(xy[1]), lat=s.lat, lon=s.lon) for s, xy in stations)

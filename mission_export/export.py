@@ -25,7 +25,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .errors import ExportError
-from .geodesy import horizontal_to_geodetic
+from ebtas_mav.geodesy import horizontal_to_geodetic
 from .items import ItemOptions, MissionItem, build_items
 from .timing import (SpeedOptions, TimedPath, command_speeds, mission_timing, simplify_path,
                      timed_path_from_plan)

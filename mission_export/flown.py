@@ -12,7 +12,7 @@ from ebtas_mav.scenario import Origin
 from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, FlownTrack, NavItem, fly_mission
 
-from .geodesy import geodetic_to_horizontal
+from ebtas_mav.geodesy import geodetic_to_horizontal
 
 #: Frames whose altitude is AMSL (the others used here are relative to home).
 _AMSL_FRAMES = (0, 5)

@@ -26,7 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .geodesy import horizontal_to_geodetic
+from ebtas_mav.geodesy import horizontal_to_geodetic
 from .timed_path import TimedPath
 
 # MAV_CMD ids (MAVLINK.md)

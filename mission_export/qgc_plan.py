@@ -236,7 +236,7 @@ def parse_plan_document(text: str, source: str = "<plan>") -> PlanDocument:
 def no_fly_fence_polygons(scenario) -> list[list[tuple[float, float]]]:
     """The scenario's no-fly zones as geofence exclusion polygons ``[(lat, lon), ...]`` (the polygons themselves,
     without the planning margin: what the vehicle must never enter), converted about the scenario's origin."""
-    from .geodesy import horizontal_to_geodetic
+    from ebtas_mav.geodesy import horizontal_to_geodetic
 
     out = []
     for zone in getattr(scenario, "no_fly", ()):

@@ -311,7 +311,7 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
     ``origin`` (lat, lon, alt_m) is the scenario origin; positions come back in its east/north frame.
     ``system_id`` picks one vehicle (default: the system of the first autopilot HEARTBEAT).
     """
-    from .geodesy import geodetic_to_horizontal
+    from ebtas_mav.geodesy import geodetic_to_horizontal
 
     path = Path(path)
     if not path.exists():
@@ -441,7 +441,7 @@ def _local_track(local, ekf_origin, home, origin) -> tuple[list, np.ndarray, np.
     local coordinates (``HOME_POSITION`` x/y/z), else the scenario origin (assumed).  Height is above home when
     ``HOME_POSITION`` gives home's local ``z``, else above the EKF origin.
     """
-    from .geodesy import enu_to_geodetic, geodetic_to_horizontal
+    from ebtas_mav.geodesy import enu_to_geodetic, geodetic_to_horizontal
 
     a = np.asarray(local, float)
     t, x, y, z, vx, vy, vz = (a[:, k] for k in range(7))

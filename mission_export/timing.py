@@ -338,7 +338,7 @@ def mission_timing(items: Sequence[MissionItem], default_speed_mps: float = 10.0
     of the planned time)."""
     from ebtas_mav.scenario import Origin
 
-    from .geodesy import geodetic_to_horizontal
+    from ebtas_mav.geodesy import geodetic_to_horizontal
 
     if not items:
         raise ExportError("an empty mission has no timing")

@@ -13,7 +13,7 @@ import io
 import json
 from pathlib import Path
 
-from .geodesy import horizontal_to_geodetic
+from ebtas_mav.geodesy import horizontal_to_geodetic
 from .qgc_wpl import atomic_write_text
 from .timing import TimedPath
 

@@ -32,7 +32,10 @@ import threading
 from dataclasses import replace
 import time
 
-import pymap3d
+import numpy as np
+
+from ebtas_mav.geodesy import enu_to_geodetic, geodetic_to_horizontal, horizontal_to_geodetic
+from ebtas_mav.scenario import Origin
 
 from ._mavlink import mavlink
 from .commands import CommandService, ModeEncoding
@@ -141,18 +144,17 @@ class MockVehicle:
             uav = scenario.uav(config.uav_id) if config.uav_id is not None else \
                 scenario.uavs[(config.system_id - 1) % len(scenario.uavs)]
             self.uav = uav
-            o = scenario.origin
-            self.origin = (o.lat, o.lon, o.alt_m)
+            self.origin = scenario.origin
             self.home_en = (float(uav.start[0]), float(uav.start[1]))
-            lat, lon, _ = pymap3d.enu2geodetic(self.home_en[0], self.home_en[1], 0.0, *self.origin)
-            self.home = (float(lat), float(lon), o.alt_m)
+            lat, lon = horizontal_to_geodetic(np.array([self.home_en]), self.origin)
+            self.home = (float(lat[0]), float(lon[0]), self.origin.alt_m)
             self.data: DataModel | None = DataModel(scenario.point_xy, scenario.q_bits, scenario.gbs_xy,
                                                     self.params, scenario.point_ids)
         else:
             self.uav = None
-            self.origin = tuple(config.home or DEFAULT_HOME)
+            self.origin = Origin(*(config.home or DEFAULT_HOME))
             self.home_en = (0.0, 0.0)
-            self.home = self.origin
+            self.home = (self.origin.lat, self.origin.lon, self.origin.alt_m)
             self.data = None
 
     @property
@@ -160,7 +162,7 @@ class MockVehicle:
         return self.home[2]
 
     def lat_lon(self) -> tuple[float, float]:
-        lat, lon, _ = pymap3d.enu2geodetic(self.body.east, self.body.north, 0.0, *self.origin)
+        lat, lon, _ = enu_to_geodetic(self.body.east, self.body.north, 0.0, self.origin)
         return float(lat), float(lon)
 
     @property
@@ -168,8 +170,8 @@ class MockVehicle:
         return self.home_amsl + self.body.up
 
     def item_en(self, item: MissionItem) -> tuple[float, float]:
-        """East/north [m] of a global-frame item in the vehicle's frame (pymap3d, WGS84)."""
-        e, n, _ = pymap3d.geodetic2enu(item.lat_deg, item.lon_deg, self.origin[2], *self.origin)
+        """East/north [m] of a global-frame item on the ground plane of the vehicle's frame (ebtas_mav.geodesy)."""
+        (e, n), = geodetic_to_horizontal(item.lat_deg, item.lon_deg, self.origin)
         return float(e), float(n)
 
     def item_up(self, item: MissionItem) -> float:

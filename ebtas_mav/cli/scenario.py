@@ -117,7 +117,8 @@ def cmd_new(args: argparse.Namespace) -> int:
 
 def cmd_import(args: argparse.Namespace) -> int:
     from ..scenario import Origin, save_scenario
-    from ..sites import (build_site_scenario, enu_of, parse_lat_lon, read_cell_sites, read_points,
+    from ..geodesy import geodetic_to_horizontal
+    from ..sites import (build_site_scenario, parse_lat_lon, read_cell_sites, read_points,
                          select_cell_sites, supports_no_fly)
 
     if args.output.suffix.lower() not in (".toml", ".json"):
@@ -136,7 +137,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     cells = read_cell_sites(args.gbs)
     radios = None if args.gbs_radio.strip().lower() == "all" else [r for r in args.gbs_radio.split(",") if r.strip()]
     stats: dict = {}
-    point_xy = enu_of([p.lat for p in points], [p.lon for p in points], origin)
+    point_xy = geodetic_to_horizontal([p.lat for p in points], [p.lon for p in points], origin)
     stations = select_cell_sites(cells, point_xy, origin, radios, args.gbs_max_m, args.gbs_merge_m,
                                  source=str(args.gbs), stats=stats)
     zones = None

@@ -6,7 +6,7 @@ import pytest
 
 from mission_export.errors import MissionFileError
 from mission_export.export import build_missions, export_plan
-from mission_export.geodesy import geodetic_to_horizontal
+from ebtas_mav.geodesy import geodetic_to_horizontal
 from mission_export.qgc_plan import parse_plan_document, read_plan_document, read_plan_file, write_plan_file
 
 from test_export_support import synthetic_plan

@@ -14,7 +14,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from mission_export.geodesy import horizontal_to_geodetic  # noqa: E402
+from ebtas_mav.geodesy import horizontal_to_geodetic  # noqa: E402
 from mission_export.telemetry import TlogRecorder, TlogRelay, link_loss, read_flight_log  # noqa: E402
 from test_report_plans import ORIGIN  # noqa: E402
 
@@ -168,7 +168,7 @@ def local_flight(path: Path, gps_origin=None, home=None, n: int = 20) -> dict:
 
 @pytest.mark.parametrize("frame", ["gps_origin", "home", "assumed"])
 def test_local_position_ned_is_used_when_there_is_no_global_position(tmp_path, frame):
-    from mission_export.geodesy import enu_to_geodetic
+    from ebtas_mav.geodesy import enu_to_geodetic
 
     off_e, off_n = 30.0, -20.0  # the EKF origin, in the scenario frame [m]
     lat0, lon0, _ = enu_to_geodetic(off_e, off_n, 0.0, ORIGIN)

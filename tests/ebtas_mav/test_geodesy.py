@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ebtas_mav.scenario import Origin
-from mission_export.geodesy import (enu_to_geodetic, geodetic_to_enu, geodetic_to_horizontal,
+from ebtas_mav.geodesy import (enu_to_geodetic, geodetic_to_enu, geodetic_to_horizontal,
                                     horizontal_to_geodetic)
 
 WGS84_A = 6378137.0
