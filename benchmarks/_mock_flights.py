@@ -11,7 +11,7 @@ import re
 
 from ebtas_mav.vehicle import VehicleProfile
 from sitl_mock.config import VehicleConfig
-from sitl_mock.mission_service import MissionItem
+from sitl_mock.mission_service import StoredItem
 from sitl_mock.vehicle import MockVehicle
 
 REACHED = re.compile(r"Reached command #(\d+)")
@@ -27,7 +27,7 @@ def mock_reach_times(flight, profile: VehicleProfile | None = None, nav_model: s
                                   nav_model=nav_model))
     try:
         v.missions.lists[0] = tuple(
-            MissionItem(it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
+            StoredItem(it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
                         int(round(it.x * 1e7)), int(round(it.y * 1e7)), it.z) for it in flight.items)
         log: list[tuple[float, str]] = []
         original = v.statustext

@@ -29,28 +29,11 @@ import numpy as np
 from ebtas_mav.geodesy import horizontal_to_geodetic
 from .timed_path import TimedPath
 
-# MAV_CMD ids (MAVLINK.md)
-NAV_WAYPOINT = 16
-NAV_LOITER_UNLIM = 17
-NAV_LOITER_TURNS = 18
-NAV_LOITER_TIME = 19
-NAV_RETURN_TO_LAUNCH = 20
-NAV_LAND = 21
-NAV_TAKEOFF = 22
-NAV_SPLINE_WAYPOINT = 82
-NAV_DELAY = 93
-CONDITION_DELAY = 112
-DO_JUMP = 177
-DO_CHANGE_SPEED = 178
-
-# MAV_FRAME ids
-FRAME_GLOBAL = 0
-FRAME_MISSION = 2
-FRAME_GLOBAL_RELATIVE_ALT = 3
-FRAME_GLOBAL_INT = 5
-FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-FRAME_GLOBAL_TERRAIN_ALT = 10
-FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+from ebtas_mav.vehicle.commands import (CONDITION_DELAY, DO_CHANGE_SPEED, DO_JUMP, FRAME_GLOBAL,  # noqa: F401
+                                       FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                       FRAME_GLOBAL_TERRAIN_ALT, FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_MISSION,
+                                       NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_TURNS, NAV_LOITER_UNLIM,
+                                       NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 
 #: Commands this package names in tables and understands when timing a mission.
 COMMAND_NAMES: dict[int, str] = {

@@ -53,18 +53,11 @@ class VehicleConfig:
     status_hz: float = 4.0            #: SYS_STATUS, BATTERY_STATUS, GPS_RAW_INT, EXTENDED_SYS_STATE, MISSION_CURRENT
     named_value_hz: float = 2.0       #: the NAMED_VALUE_FLOAT groups (energy and data)
     heartbeat_hz: float = 1.0
-    # flight
-    default_speed_mps: float = 10.0   #: cruise speed until a DO_CHANGE_SPEED (ArduCopter WPNAV_SPEED default)
-    max_speed_mps: float | None = None  #: cap of commanded speeds; default ``params.v_max_mps``
-    accel_mps2: float = 2.5
-    climb_mps: float = 2.5
-    descent_mps: float = 1.5
-    vertical_accel_mps2: float = 2.5
-    acceptance_radius_m: float = 2.0  #: when an item's P2 is 0 (ArduCopter WPNAV_RADIUS)
+    # flight: the limits are the vehicle profile's (``profile``); commanded speeds are capped at params.v_max_mps
     takeoff_alt_m: float = 10.0       #: PX4 TAKEOFF mode / NAV_TAKEOFF without an altitude
     dt_s: float = 0.05
     # battery
-    battery_capacity_j: float = 360_000.0
+    battery_capacity_j: float | None = None  #: usable capacity [J]; None: the profile's battery_wh
     battery_voltage_v: float = 22.2
     # mission protocol, vehicle side: re-request after the spec's timeouts; an upload is abandoned after
     # mission_retries silent re-requests in a row (32 x 0.25 s = 8 s, ArduCopter's upload timeout, so that a
@@ -78,7 +71,8 @@ class VehicleConfig:
     #: how the vehicle flies: "ardupilot" (the navigation model of ebtas_mav.vehicle, fitted to ArduCopter) or
     #: "point-mass" (the idealised kinematics of sitl_mock.kinematics, for comparison)
     nav_model: str = "ardupilot"
-    #: the vehicle profile flown by the "ardupilot" model (default: the scenario's, else the calibration vehicle)
+    #: the vehicle profile: its limits, parameters and battery (default: the scenario's, else the calibration
+    #: vehicle); the "point-mass" model takes its acceleration, climb and descent rates, radius and cruise speed
     profile: "VehicleProfile | None" = None
     params: SystemParams | None = None  #: default: the scenario's, else SystemParams()
 

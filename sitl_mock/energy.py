@@ -63,15 +63,11 @@ class Battery:
             raise ValueError(f"battery: capacity_j and nominal_voltage_v must be > 0, got {self!r}")
 
 
-#: VehicleConfig's default battery_capacity_j: a config left at it takes the vehicle profile's battery_wh.
-DEFAULT_CAPACITY_J = 360_000.0
-
-
-def profile_battery(profile, capacity_j: float = DEFAULT_CAPACITY_J, nominal_voltage_v: float = 22.2) -> Battery:
-    """The battery of a mock flying ``profile`` (issue 18): the profile's usable energy (``battery_wh`` x 3600 J),
-    unless the vehicle's config sets a capacity other than the default (``capacity_j``), which wins."""
-    if profile is not None and capacity_j == DEFAULT_CAPACITY_J:
-        capacity_j = float(profile.battery_j)
+def profile_battery(profile, capacity_j: float | None = None, nominal_voltage_v: float = 22.2) -> Battery:
+    """The battery of a mock flying ``profile``: ``capacity_j`` if given, else the profile's usable energy
+    (``battery_wh`` x 3600 J), else :class:`Battery`'s default."""
+    if capacity_j is None:
+        capacity_j = float(profile.battery_j) if profile is not None else Battery().capacity_j
     return Battery(capacity_j, nominal_voltage_v)
 
 

@@ -34,7 +34,7 @@ ArduPilot flavour (``flavour="ardupilot"``): the real-autopilot behaviours of Ar
   (truncated), the frame by its altitude reference (5 -> 0, 6 -> 3, 11 -> 10).  Params travel as float32.
   What the vehicle flies (positions, whole-second holds, speeds) is kept; the fields dropped are those the
   mock's flight never reads except the waypoint acceptance radius, which becomes the vehicle's own
-  (``VehicleConfig.acceptance_radius_m``, ArduCopter's WPNAV_RADIUS).  Fence and rally lists are kept as sent.
+  (the vehicle profile's WPNAV_RADIUS).  Fence and rally lists are kept as sent.
 """
 from __future__ import annotations
 
@@ -44,19 +44,21 @@ from typing import Callable
 
 import numpy as np
 
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT,
+                                       FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT,
+                                       FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_MISSION, GLOBAL_FRAMES, NAV_DELAY,
+                                       NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT,
+                                       NAV_TAKEOFF, NAV_WAYPOINT, RELATIVE_ALT_FRAMES)
+
 from ._mavlink import mavlink
 
-#: Commands the vehicle can fly (NAV_WAYPOINT, LOITER_TIME, RETURN_TO_LAUNCH, LAND, TAKEOFF, SPLINE_WAYPOINT, DELAY,
-#: CHANGE_SPEED).
-SUPPORTED_COMMANDS = frozenset({16, 19, 20, 21, 22, 82, 93, 178})
+#: Commands the vehicle can fly.
+SUPPORTED_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF,
+                                NAV_SPLINE_WAYPOINT, NAV_DELAY, DO_CHANGE_SPEED})
 #: Commands that need a position (x = lat, y = lon); LAND may leave it 0 (land where it is).
-POSITION_COMMANDS = frozenset({16, 19, 82})
-#: Global frames: 0 GLOBAL (AMSL), 3 GLOBAL_RELATIVE_ALT, 5/6 their _INT forms, 10/11 terrain (flat ground here).
-GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+POSITION_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_SPLINE_WAYPOINT})
 #: Frames accepted for items without a position (DO_CHANGE_SPEED, NAV_DELAY, RTL): MAV_FRAME_MISSION too.
-NON_POSITION_FRAMES = GLOBAL_FRAMES | {2}
-#: Frames whose altitude is above home (the others, 0 and 5, are AMSL).
-RELATIVE_ALT_FRAMES = frozenset({3, 6, 10, 11})
+NON_POSITION_FRAMES = GLOBAL_FRAMES | {FRAME_MISSION}
 MISSION_TYPES = (0, 1, 2)  # MISSION, FENCE, RALLY
 #: Fence-list commands: NAV_FENCE_RETURN_POINT, POLYGON_VERTEX_INCLUSION / _EXCLUSION, CIRCLE_INCLUSION / _EXCLUSION.
 FENCE_COMMANDS = frozenset({5000, 5001, 5002, 5003, 5004})
@@ -68,7 +70,7 @@ MAX_ITEMS = 10_000
 
 
 @dataclass(frozen=True)
-class MissionItem:
+class StoredItem:
     """One stored item, with the fields of ``MISSION_ITEM_INT`` (x, y are degrees * 1e7 for global frames)."""
 
     seq: int
@@ -94,7 +96,7 @@ class MissionItem:
         return self.y / 1e7
 
     @classmethod
-    def from_message(cls, msg) -> "MissionItem":
+    def from_message(cls, msg) -> "StoredItem":
         """From ``MISSION_ITEM_INT`` (exact) or legacy ``MISSION_ITEM`` (float degrees, scaled to 1e-7)."""
         if msg.get_type() == "MISSION_ITEM_INT":
             x, y = int(msg.x), int(msg.y)
@@ -120,7 +122,7 @@ class MissionItem:
             self.z, self.mission_type)
 
 
-def check_item(item: MissionItem) -> int:
+def check_item(item: StoredItem) -> int:
     """``MAV_MISSION_RESULT`` for one item: 0 if the vehicle can store and fly it, else the error code."""
     if item.mission_type == 1:           # the fence list: fence commands with a position (stored, not flown)
         if item.command not in FENCE_COMMANDS:
@@ -136,7 +138,7 @@ def check_item(item: MissionItem) -> int:
         return mavlink.MAV_MISSION_ACCEPTED  # rally items are stored, not interpreted
     if item.command not in SUPPORTED_COMMANDS:
         return mavlink.MAV_MISSION_UNSUPPORTED
-    frames = GLOBAL_FRAMES if item.command in POSITION_COMMANDS | {21, 22} else NON_POSITION_FRAMES
+    frames = GLOBAL_FRAMES if item.command in POSITION_COMMANDS | {NAV_LAND, NAV_TAKEOFF} else NON_POSITION_FRAMES
     if item.frame not in frames:
         return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
     if item.command in POSITION_COMMANDS:
@@ -144,22 +146,27 @@ def check_item(item: MissionItem) -> int:
             return mavlink.MAV_MISSION_INVALID_PARAM5_X
         if not -180e7 <= item.y <= 180e7:
             return mavlink.MAV_MISSION_INVALID_PARAM6_Y
-    if item.command == 178 and item.param2 < 0 and item.param2 != -1:
+    if item.command == DO_CHANGE_SPEED and item.param2 < 0 and item.param2 != -1:
         return mavlink.MAV_MISSION_INVALID_PARAM2
     return mavlink.MAV_MISSION_ACCEPTED
 
 
 #: ArduPilot: which params (1-based) each command keeps; the others come back 0 (NAV_LAND's param 4 comes back 1).
-ARDUPILOT_PARAMS_KEPT = {16: (1,), 19: (1,), 20: (), 21: (1,), 22: (1,), 82: (1,), 93: (1, 2, 3, 4),
-                         178: (1, 2, 3)}
+ARDUPILOT_PARAMS_KEPT = {NAV_WAYPOINT: (1,), NAV_LOITER_TIME: (1,), NAV_RETURN_TO_LAUNCH: (), NAV_LAND: (1,),
+                         NAV_TAKEOFF: (1,), NAV_SPLINE_WAYPOINT: (1,), NAV_DELAY: (1, 2, 3, 4),
+                         DO_CHANGE_SPEED: (1, 2, 3)}
 #: ArduPilot: params stored as 16-bit whole seconds (truncated).
-ARDUPILOT_WHOLE_SECONDS = {16: (1,), 19: (1,), 82: (1,)}
+ARDUPILOT_WHOLE_SECONDS = {NAV_WAYPOINT: (1,), NAV_LOITER_TIME: (1,), NAV_SPLINE_WAYPOINT: (1,)}
 #: ArduPilot: params stored as 8-bit integers (DO_CHANGE_SPEED speed type).
-ARDUPILOT_INTEGER_PARAMS = {178: (1,)}
+ARDUPILOT_INTEGER_PARAMS = {DO_CHANGE_SPEED: (1,)}
 #: ArduPilot: commands whose x/y/z are a location (the rest return 0, 0, 0 in frame 0).
-ARDUPILOT_LOCATION_COMMANDS = frozenset({16, 19, 21, 22, 82})
+ARDUPILOT_LOCATION_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF, NAV_SPLINE_WAYPOINT})
 #: The altitude reference of a frame as ArduPilot returns it (the _INT frames are the same references).
-ARDUPILOT_FRAME = {0: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}
+ARDUPILOT_FRAME = {FRAME_GLOBAL: FRAME_GLOBAL, FRAME_GLOBAL_INT: FRAME_GLOBAL,
+                   FRAME_GLOBAL_RELATIVE_ALT: FRAME_GLOBAL_RELATIVE_ALT,
+                   FRAME_GLOBAL_RELATIVE_ALT_INT: FRAME_GLOBAL_RELATIVE_ALT,
+                   FRAME_GLOBAL_TERRAIN_ALT: FRAME_GLOBAL_TERRAIN_ALT,
+                   FRAME_GLOBAL_TERRAIN_ALT_INT: FRAME_GLOBAL_TERRAIN_ALT}
 
 
 def _f32(value: float) -> float:
@@ -171,13 +178,13 @@ def _cm(z: float) -> float:
     return math.trunc(float(np.float32(z) * np.float32(100.0))) / 100.0
 
 
-def ardupilot_stored(item: MissionItem, home: tuple[float, float, float] | None) -> MissionItem:
+def ardupilot_stored(item: StoredItem, home: tuple[float, float, float] | None) -> StoredItem:
     """``item`` as ArduCopter 4.5.6 stores it and returns it on download (see the module docstring)."""
     if item.mission_type != 0:
         return item
     if item.seq == 0 and home is not None:
         lat, lon, alt = home
-        return MissionItem(0, 0, 16, item.current, 1, 0.0, 0.0, 0.0, 0.0, int(round(lat * 1e7)),
+        return StoredItem(0, FRAME_GLOBAL, NAV_WAYPOINT, item.current, 1, 0.0, 0.0, 0.0, 0.0, int(round(lat * 1e7)),
                            int(round(lon * 1e7)), _cm(alt))
     cmd = item.command
     kept = ARDUPILOT_PARAMS_KEPT.get(cmd)
@@ -190,7 +197,7 @@ def ardupilot_stored(item: MissionItem, home: tuple[float, float, float] | None)
     for i in ARDUPILOT_INTEGER_PARAMS.get(cmd, ()):
         params[i - 1] = float(min(max(math.trunc(params[i - 1]), 0), 255)) if params[i - 1] == params[i - 1] \
             else 0.0
-    if cmd == 21:
+    if cmd == NAV_LAND:
         params[3] = 1.0
     if cmd in ARDUPILOT_LOCATION_COMMANDS or kept is None:
         frame = ARDUPILOT_FRAME.get(item.frame, item.frame)
@@ -212,7 +219,7 @@ class _Upload:
 
 
 @dataclass(frozen=True)
-class MissionTiming:
+class ProtocolTimeouts:
     """Protocol timeouts (the spec's defaults) and the retry limit (silent re-requests before an upload is
     abandoned: 32 x 0.25 s is ArduCopter's 8 s upload timeout)."""
 
@@ -232,7 +239,7 @@ class MissionService:
                          "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_ACK",
                          "MISSION_SET_CURRENT"})
 
-    def __init__(self, send: Callable, timing: MissionTiming = MissionTiming(),
+    def __init__(self, send: Callable, timing: ProtocolTimeouts = ProtocolTimeouts(),
                  on_change: Callable[[int], None] | None = None,
                  on_set_current: Callable[[int], bool] | None = None,
                  flavour: str = "px4", refuse_until_s: float = 0.0,
@@ -249,14 +256,14 @@ class MissionService:
         self.timing = timing
         self.on_change = on_change or (lambda _t: None)
         self.on_set_current = on_set_current or (lambda _s: False)
-        self.lists: dict[int, tuple[MissionItem, ...]] = {t: () for t in MISSION_TYPES}
+        self.lists: dict[int, tuple[StoredItem, ...]] = {t: () for t in MISSION_TYPES}
         self._upload: _Upload | None = None
         self._completed: tuple[int, int, tuple[int, int]] | None = None  # (type, last seq, peer) of last upload
         self.stats = {"uploads_accepted": 0, "uploads_failed": 0, "uploads_abandoned": 0, "re_requests": 0,
                       "items_sent": 0, "uploads_refused": 0}
 
     @property
-    def mission(self) -> tuple[MissionItem, ...]:
+    def mission(self) -> tuple[StoredItem, ...]:
         return self.lists[0]
 
     @property
@@ -340,7 +347,7 @@ class MissionService:
             self.stats["re_requests"] += 1
             self._request(up, now)
             return
-        item = MissionItem.from_message(msg)
+        item = StoredItem.from_message(msg)
         result = check_item(item)
         if result != mavlink.MAV_MISSION_ACCEPTED:
             self._upload = None
@@ -376,7 +383,7 @@ class MissionService:
         self.stats["re_requests"] += 1
         self._request(up, now)
 
-    def _stored(self, items: list) -> tuple[MissionItem, ...]:
+    def _stored(self, items: list) -> tuple[StoredItem, ...]:
         """The list as the vehicle keeps it: as sent (PX4), or as ArduCopter stores it."""
         if self.flavour != "ardupilot":
             return tuple(items)

@@ -15,10 +15,10 @@ starts at item 1:
 
 * ``NAV_TAKEOFF`` (22): climb vertically to its altitude (relative to home); reached at the altitude.  This opens
   the *mission window* of the energy meter (``E_mission``, ``T_mission``).
-* ``DO_CHANGE_SPEED`` (178): the cruise speed becomes P2 (m/s, capped at ``max_speed_mps``); reached at once.
+* ``DO_CHANGE_SPEED`` (178): the cruise speed becomes P2 (m/s, capped at ``params.v_max_mps``); reached at once.
 * ``NAV_WAYPOINT`` (16): a straight leg at the cruise speed.  A waypoint with hold time P1 > 0, or followed by
   anything but another waypoint, is a stop (brake to 0 at the point, hold P1 s); otherwise it is passed through
-  at ``min(this speed, next speed)`` once within the acceptance radius (P2, default ``acceptance_radius_m``).
+  at ``min(this speed, next speed)`` once within the acceptance radius (P2, default the profile's ``WPNAV_RADIUS``).
   Reaching the last NAV_WAYPOINT of the mission closes the mission window.
 * ``NAV_LOITER_TIME`` (19): fly there, stop, hold P1 s.  ``NAV_DELAY`` (93): hold P1 s where it is.
 * ``NAV_RETURN_TO_LAUNCH`` (20): fly home at the current altitude, land.  ``NAV_LAND`` (21): fly to its
@@ -36,6 +36,9 @@ import numpy as np
 
 from ebtas_mav.geodesy import enu_to_geodetic, geodetic_to_horizontal, horizontal_to_geodetic
 from ebtas_mav.scenario import Origin
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, GLOBAL_FRAMES, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME,
+                                       NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT,
+                                       RELATIVE_ALT_FRAMES)
 
 from ._mavlink import mavlink
 from .commands import CommandService, ModeEncoding
@@ -46,7 +49,7 @@ from .faults import FaultConfig
 from .kinematics import Limits, PointMass
 from .clock import LockstepClock
 from .link import Link
-from .mission_service import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem, MissionService, MissionTiming
+from .mission_service import StoredItem, MissionService, ProtocolTimeouts
 from .param_service import ParamService
 from .telemetry import Telemetry
 
@@ -61,9 +64,6 @@ STEP_BUDGET_WALL_S = 0.01
 #: Vertical tolerance of a pass-through waypoint [m] (at least this, or the acceptance radius).
 ALT_TOLERANCE_M = 1.0
 
-_CMD_WAYPOINT, _CMD_LOITER_TIME, _CMD_RTL, _CMD_LAND, _CMD_TAKEOFF, _CMD_DELAY, _CMD_SPEED = 16, 19, 20, 21, 22, 93, 178
-_CMD_SPLINE = 82
-_NAV_COMMANDS = {_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME, _CMD_RTL, _CMD_LAND, _CMD_TAKEOFF, _CMD_DELAY}
 
 
 class MockVehicle:
@@ -82,24 +82,22 @@ class MockVehicle:
         self.config = config
         self.params = config.system_params
         self.modes = ModeEncoding(config.autopilot)
-        self.limits = Limits(max_speed_mps=config.max_speed_mps or self.params.v_max_mps,
-                             accel_mps2=config.accel_mps2, climb_mps=config.climb_mps,
-                             descent_mps=config.descent_mps, vertical_accel_mps2=config.vertical_accel_mps2,
-                             dt_s=config.dt_s)
+        self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
+        profile = self.initial_profile
+        self.limits = Limits(max_speed_mps=self.params.v_max_mps, accel_mps2=profile.accel_mps2,
+                             climb_mps=profile.climb_mps, descent_mps=profile.descent_mps, dt_s=config.dt_s)
         self._setup_world(config)
         self.body = PointMass(self.limits, *self.home_en, 0.0)
         faults = FaultConfig(loss=config.loss, latency_s=config.latency_s, duplicate=config.duplicate,
                              link_cut=config.link_cut, seed=config.seed)
         self.link = Link(config.system_id, config.host, config.port, config.transport, config.gcs,
                          config.signing_key, faults)
-        self.missions = MissionService(self.send, MissionTiming(config.mission_first_timeout_s,
+        self.missions = MissionService(self.send, ProtocolTimeouts(config.mission_first_timeout_s,
                                                                 config.mission_item_timeout_s,
                                                                 config.mission_retries),
                                        on_change=self._mission_changed, on_set_current=self.set_current,
                                        flavour=config.autopilot, refuse_until_s=config.mission_refuse_until_s,
                                        home=lambda: self.home, clock=lambda: self.sim_time)
-        self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
-        # the battery is the profile's (battery_wh) unless the config sets its own capacity (issue 18)
         self.energy = EnergyMeter(self.params, profile_battery(self.initial_profile, config.battery_capacity_j,
                                                                config.battery_voltage_v))
         named = self.initial_profile if self.initial_profile.autopilot == config.autopilot \
@@ -113,10 +111,9 @@ class MockVehicle:
         self.armed = False
         self.landed = True
         self.mode = "LOITER" if config.autopilot == "ardupilot" else "GUIDED"
-        if config.nav_model == "ardupilot":
-            self.cruise_speed = self.initial_profile.default_speed_mps
-        else:
-            self.cruise_speed = min(config.default_speed_mps, self.limits.max_speed_mps)
+        self.cruise_speed = self.initial_profile.default_speed_mps  # WPNAV_SPEED until a DO_CHANGE_SPEED
+        if config.nav_model == "point-mass":
+            self.cruise_speed = min(self.cruise_speed, self.limits.max_speed_mps)
         self.current_seq = 0
         self.mission_running = False
         self.mission_finished = False
@@ -169,12 +166,12 @@ class MockVehicle:
     def alt_amsl(self) -> float:
         return self.home_amsl + self.body.up
 
-    def item_en(self, item: MissionItem) -> tuple[float, float]:
+    def item_en(self, item: StoredItem) -> tuple[float, float]:
         """East/north [m] of a global-frame item on the ground plane of the vehicle's frame (ebtas_mav.geodesy)."""
         (e, n), = geodetic_to_horizontal(item.lat_deg, item.lon_deg, self.origin)
         return float(e), float(n)
 
-    def item_up(self, item: MissionItem) -> float:
+    def item_up(self, item: StoredItem) -> float:
         """Item altitude above home [m]: relative frames as they are, AMSL frames minus home."""
         return float(item.z) if item.frame in RELATIVE_ALT_FRAMES else float(item.z) - self.home_amsl
 
@@ -538,7 +535,7 @@ class MockVehicle:
         for item in self.missions.mission[self.current_seq:]:
             has_xy = item.frame in GLOBAL_FRAMES and (item.x != 0 or item.y != 0)
             e, n = self.item_en(item) if has_xy else (None, None)
-            up = self.item_up(item) if (has_xy or item.command == _CMD_TAKEOFF) else None
+            up = self.item_up(item) if (has_xy or item.command == NAV_TAKEOFF) else None
             out.append(NavItem(item.seq, item.command, float(item.param1), float(item.param2), float(item.param3),
                                float(item.param4), e, n, up))
         return out
@@ -582,27 +579,27 @@ class MockVehicle:
             self.send(self.mission_current())
         return nav.speed, nav.climb
 
-    def _announce_reached(self, item: MissionItem) -> None:
+    def _announce_reached(self, item: StoredItem) -> None:
         """ArduCopter 4.5.6: STATUSTEXT "Reached command #N", and MISSION_ITEM_REACHED naming the DO item that
         follows a waypoint instead of the waypoint (ardupilot-sitl/README.md); then the data model's leg check."""
         mission = self.missions.mission
         self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")
         reported = item.seq
         if self.config.autopilot == "ardupilot" and item.seq + 1 < len(mission) and \
-                mission[item.seq + 1].command == _CMD_SPEED and item.command in (_CMD_WAYPOINT, _CMD_SPLINE):
+                mission[item.seq + 1].command == DO_CHANGE_SPEED and item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT):
             reported = item.seq + 1
         self.reached.append(item.seq)
         self.send(M.MAVLink_mission_item_reached_message(reported))
-        if item.command == _CMD_TAKEOFF:
+        if item.command == NAV_TAKEOFF:
             self.energy.mission_open = True
-        if item.command in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
+        if item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
             self._leg_check(item)
 
-    def _leg_check(self, item: MissionItem) -> None:
+    def _leg_check(self, item: StoredItem) -> None:
         """At a waypoint: the data model's capture / leg check; the last waypoint closes the mission window."""
         last = item.seq == self._last_waypoint_seq()
         if self.data is not None:
-            radius = float(item.param2) if item.param2 > 0 else self.config.acceptance_radius_m
+            radius = float(item.param2) if item.param2 > 0 else self.initial_profile.radius_m
             e, n = self.item_en(item)
             point = self.data.match_point(e, n, radius)
             if point is not None or last:
@@ -620,7 +617,7 @@ class MockVehicle:
             self.mission_running = False
             return self._hold_step()
         item = mission[self.current_seq]
-        while item.command == _CMD_SPEED:  # DO items take no time: apply, then fly the next item this step
+        while item.command == DO_CHANGE_SPEED:  # DO items take no time: apply, then fly the next item this step
             if item.param2 > 0:
                 self.cruise_speed = min(float(item.param2), self.limits.max_speed_mps)
             self._item_done(item)
@@ -631,7 +628,7 @@ class MockVehicle:
         if self._phase is None:
             self._phase = self._begin_item(item)
         ph = self._phase
-        if cmd == _CMD_TAKEOFF:
+        if cmd == NAV_TAKEOFF:
             target = ph["up"]
             if self.body.up >= target - 1e-9 and not self.landed:
                 self._item_done(item)
@@ -643,7 +640,7 @@ class MockVehicle:
                 self._hold_up = target
                 self._item_done(item)
             return h, vz
-        if cmd in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
+        if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
             if ph["stage"] == "fly":
                 arrived, h, vz = self._fly_to(ph["e"], ph["n"], ph["up"], self.cruise_speed, ph["exit"],
                                               ph["radius"])
@@ -658,18 +655,18 @@ class MockVehicle:
             if self.sim_time + self.limits.dt_s >= ph["until"]:
                 self._advance()
             return self._hold_step()
-        if cmd == _CMD_DELAY:
+        if cmd == NAV_DELAY:
             if self.sim_time + self.limits.dt_s >= ph["until"]:
                 self._item_done(item)
             return self._hold_step()
-        if cmd == _CMD_LAND:
+        if cmd == NAV_LAND:
             h, vz = self._land_step(ph["xy"])
             if self.landed:
                 self._item_done(item, advance=False)
                 self.mission_finished = True
                 self.send(self.mission_current())
             return h, vz
-        if cmd == _CMD_RTL:
+        if cmd == NAV_RETURN_TO_LAUNCH:
             if ph["stage"] == "home":
                 arrived, h, vz = self._fly_to(self.home_en[0], self.home_en[1], max(self.body.up, 0.0),
                                               self.cruise_speed, 0.0, None)
@@ -685,27 +682,27 @@ class MockVehicle:
         self._item_done(item)  # cannot happen: uploads reject other commands
         return self._hold_step()
 
-    def _begin_item(self, item: MissionItem) -> dict:
+    def _begin_item(self, item: StoredItem) -> dict:
         cmd = item.command
-        if cmd == _CMD_TAKEOFF:
+        if cmd == NAV_TAKEOFF:
             up = self.item_up(item)
             return {"up": up if up > 0 else self.config.takeoff_alt_m}
-        if cmd in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
+        if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
             e, n = self.item_en(item)
             hold = float(item.param1) if item.param1 > 0 else 0.0
-            radius = float(item.param2) if cmd in (_CMD_WAYPOINT, _CMD_SPLINE) and item.param2 > 0 else \
-                self.config.acceptance_radius_m
-            next_speed = self._pass_through_speed(self.current_seq) if cmd in (_CMD_WAYPOINT, _CMD_SPLINE) and hold == 0 else None
+            radius = float(item.param2) if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT) and item.param2 > 0 else \
+                self.initial_profile.radius_m
+            next_speed = self._pass_through_speed(self.current_seq) if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT) and hold == 0 else None
             return {"stage": "fly", "e": e, "n": n, "up": self.item_up(item), "hold": hold,
                     "radius": radius if next_speed is not None else None, "accept_radius": radius,
                     "exit": min(next_speed, self.cruise_speed) if next_speed is not None else 0.0}
-        if cmd == _CMD_DELAY:
+        if cmd == NAV_DELAY:
             self._hold_up = self.body.up
             return {"until": self.sim_time + max(float(item.param1), 0.0)}
-        if cmd == _CMD_LAND:
+        if cmd == NAV_LAND:
             has_xy = item.frame in GLOBAL_FRAMES and (item.x != 0 or item.y != 0)
             return {"xy": self.item_en(item) if has_xy else None}
-        if cmd == _CMD_RTL:
+        if cmd == NAV_RETURN_TO_LAUNCH:
             return {"stage": "home"}
         return {}
 
@@ -713,11 +710,11 @@ class MockVehicle:
         """Speed of the next leg if waypoint ``seq`` is passed through, ``None`` if the vehicle stops there."""
         speed = self.cruise_speed
         for item in self.missions.mission[seq + 1:]:
-            if item.command == _CMD_SPEED:
+            if item.command == DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     speed = min(float(item.param2), self.limits.max_speed_mps)
                 continue
-            if item.command in (_CMD_WAYPOINT, _CMD_SPLINE):
+            if item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT):
                 return speed
             return None
         return None
@@ -725,21 +722,21 @@ class MockVehicle:
     def _last_waypoint_seq(self) -> int | None:
         mission = self.missions.mission
         for item in reversed(mission[self._first_index():]):
-            if item.command in (_CMD_WAYPOINT, _CMD_SPLINE, _CMD_LOITER_TIME):
+            if item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
                 return item.seq
         return None
 
-    def _item_done(self, item: MissionItem, advance: bool = True) -> None:
-        if self.config.autopilot == "ardupilot" and item.command != _CMD_SPEED:
+    def _item_done(self, item: StoredItem, advance: bool = True) -> None:
+        if self.config.autopilot == "ardupilot" and item.command != DO_CHANGE_SPEED:
             self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")
         self.reached.append(item.seq)
         self.send(M.MAVLink_mission_item_reached_message(item.seq))
-        if item.command == _CMD_TAKEOFF:
+        if item.command == NAV_TAKEOFF:
             self.energy.mission_open = True
         if advance:
             self._advance()
 
-    def _reached_point(self, item: MissionItem, ph: dict) -> None:
+    def _reached_point(self, item: StoredItem, ph: dict) -> None:
         """Arrival at a waypoint (point mass): announce it, run the data model's leg check, close the window."""
         if self.config.autopilot == "ardupilot":
             self.statustext(M.MAV_SEVERITY_INFO, f"Reached command #{item.seq}")

@@ -6,7 +6,7 @@ import pytest
 
 from ebtas_mav.physics.propulsion import hover_power
 from sitl_mock import DEFAULT_HOME, MockVehicle, VehicleConfig
-from sitl_mock.mission_service import MissionItem
+from sitl_mock.mission_service import StoredItem
 
 
 def ll(e, n):
@@ -19,7 +19,7 @@ def load(v, rows):
     items = []
     for seq, (cmd, e, n, z, p1, p2) in enumerate(rows):
         x, y = ll(e, n) if e is not None else (0, 0)
-        items.append(MissionItem(seq, 0 if seq == 0 else 6, cmd, int(seq == 0), 1, p1, p2, 0.0, 0.0, x, y, z))
+        items.append(StoredItem(seq, 0 if seq == 0 else 6, cmd, int(seq == 0), 1, p1, p2, 0.0, 0.0, x, y, z))
     v.missions.lists[0] = tuple(items)
     v._mission_changed(0)
 

@@ -6,7 +6,7 @@ import pytest
 
 from ebtas_mav.vehicle import VehicleProfile
 from gcs import M
-from sitl_mock.energy import DEFAULT_CAPACITY_J, profile_battery
+from sitl_mock.energy import Battery, profile_battery
 from test_flight_energy import straight_leg_mission
 
 
@@ -63,5 +63,6 @@ def test_the_scenario_vehicle_battery_reaches_the_mock(vehicle_and_gcs):
 def test_a_configured_capacity_wins_over_the_profile():
     assert profile_battery(VehicleProfile(battery_wh=10.0)).capacity_j == 36_000.0
     assert profile_battery(VehicleProfile(battery_wh=10.0), 50_000.0).capacity_j == 50_000.0
-    assert profile_battery(None).capacity_j == DEFAULT_CAPACITY_J
-    assert profile_battery(VehicleProfile()).capacity_j == DEFAULT_CAPACITY_J   # 100 Wh: unchanged by default
+    assert profile_battery(None).capacity_j == Battery().capacity_j
+    assert profile_battery(VehicleProfile()).capacity_j == 360_000.0            # 100 Wh
+    assert profile_battery(VehicleProfile(battery_wh=10.0), 360_000.0).capacity_j == 360_000.0  # explicit: kept
