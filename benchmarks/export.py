@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 from ebtas_mav.plan import load_plan  # noqa: E402
 from mission_export.export import ExportOptions, build_missions, export_plan  # noqa: E402
 from ebtas_mav.geodesy import geodetic_to_horizontal  # noqa: E402
-from mission_export.items import DO_CHANGE_SPEED, NAV_LAND, NAV_WAYPOINT  # noqa: E402
+from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_WAYPOINT  # noqa: E402
 from mission_export.timing import mission_timing  # noqa: E402
 
 

@@ -2,7 +2,7 @@
 sweep --dask``): a local process pool, this process, or a Dask ``distributed`` cluster.  All three are a
 :class:`concurrent.futures.Executor` (or ``None`` for in-process), so the callers have one code path.
 
-Workers run with one BLAS thread (:func:`ebtas_mav.planner._init_worker`): the pool through its initializer, the
+Workers run with one BLAS thread (:func:`init_worker`): the pool through its initializer, the
 Dask workers present at connection through ``client.run``.  Workers that join a Dask cluster later are not
 reached; start them with ``OMP_NUM_THREADS=1`` (a ``LocalCluster`` with ``threads_per_worker=1``).
 """
@@ -14,6 +14,20 @@ from contextlib import contextmanager
 from typing import Iterator
 
 from .errors import ScenarioError
+
+
+def init_worker() -> None:
+    """Worker processes: one BLAS thread each, or two workers oversubscribe two cores (SOLVERS.md); and the leg
+    solver loaded (Dask workers at connection, spawned workers at start; forked ones usually have it already)."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+    except Exception:  # threadpoolctl is optional
+        pass
+    from .trajectory import sca  # noqa: F401
 
 
 @contextmanager
@@ -44,11 +58,9 @@ def open_executor(workers: int | None = None, dask_address: str | None = None,
 
 
 def process_pool(n: int) -> ProcessPoolExecutor:
-    """A pool of ``n`` worker processes, each set up by :func:`ebtas_mav.planner._init_worker` (one BLAS thread,
+    """A pool of ``n`` worker processes, each set up by :func:`init_worker` (one BLAS thread,
     the leg solver loaded)."""
-    from .planner import _init_worker
-
-    return ProcessPoolExecutor(max_workers=n, initializer=_init_worker)
+    return ProcessPoolExecutor(max_workers=n, initializer=init_worker)
 
 
 @contextmanager
@@ -68,10 +80,8 @@ def dask_client(address: str, connect_timeout_s: float | None = None):
     except (OSError, TimeoutError) as exc:
         raise ScenarioError(f"--dask {address}: cannot connect to the scheduler: {exc}") from None
     try:
-        from .planner import _init_worker
-
         try:
-            client.run(_init_worker)
+            client.run(init_worker)
         except Exception as exc:  # e.g. ebtas_mav not importable on a worker
             raise ScenarioError(f"--dask {address}: the workers cannot run ebtas_mav ({type(exc).__name__}: "
                                 f"{exc}); install it on every worker") from None

@@ -86,20 +86,6 @@ class LegTask:
     hover_s: float
 
 
-def _init_worker() -> None:
-    """Worker processes: one BLAS thread each, or two workers oversubscribe two cores (SOLVERS.md); and the leg
-    solver loaded (Dask workers at connection, spawned workers at start; forked ones usually have it already)."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-    except Exception:  # threadpoolctl is optional
-        pass
-    from .trajectory import sca  # noqa: F401
-
-
 def _solve_leg(task: LegTask, gbs_xy: np.ndarray, params: SystemParams, trajectory_options,
                data_margin: float = 0.0, no_fly=None) -> object:
     from .trajectory import optimise_segment

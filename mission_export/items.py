@@ -29,11 +29,10 @@ import numpy as np
 from ebtas_mav.geodesy import horizontal_to_geodetic
 from .timed_path import TimedPath
 
-from ebtas_mav.vehicle.commands import (CONDITION_DELAY, DO_CHANGE_SPEED, DO_JUMP, FRAME_GLOBAL,  # noqa: F401
-                                       FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT, FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                       FRAME_GLOBAL_TERRAIN_ALT, FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_MISSION,
-                                       NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_TURNS, NAV_LOITER_UNLIM,
-                                       NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
+from ebtas_mav.vehicle.commands import (CONDITION_DELAY, DO_CHANGE_SPEED, DO_JUMP, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT,
+                                       FRAME_MISSION, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_TURNS,
+                                       NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF,
+                                       NAV_WAYPOINT)
 
 #: Commands this package names in tables and understands when timing a mission.
 COMMAND_NAMES: dict[int, str] = {

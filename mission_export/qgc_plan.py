@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .errors import MissionFileError, read_mission_text
-from .items import FRAME_GLOBAL, KNOWN_FRAMES, NAV_WAYPOINT, MissionItem, is_known_command
+from ebtas_mav.vehicle.commands import FRAME_GLOBAL, NAV_WAYPOINT
+from .items import KNOWN_FRAMES, MissionItem, is_known_command
 from .qgc_wpl import atomic_write_text
 
 FIRMWARE_TYPES = {"ardupilot": 3, "px4": 12, "generic": 0}

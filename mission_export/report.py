@@ -770,8 +770,8 @@ def infer_status(log: FlightLog | None) -> str:
 def build_report(plan: FleetPlan, flight_dir: str | Path, outcomes: Sequence[Any] | None = None,
                  tol: Tolerances = Tolerances()) -> tuple[FlightReport, dict[str, FlightLog]]:
     """Read every ``flight_dir/uav-<id>.tlog`` and compare with ``plan``; ``outcomes`` (from
-    :func:`mission_export.flight.fly_fleet`) supply each flight's status, else it is inferred from the log."""
-    from .flight import tlog_path
+    :func:`mission_export.gcs.flight.fly_fleet`) supply each flight's status, else it is inferred from the log."""
+    from .gcs.flight import tlog_path
     from .telemetry import link_loss
 
     by_id = {o.uav_id: o for o in outcomes or ()}

@@ -37,8 +37,10 @@ from typing import Sequence
 import numpy as np
 
 from .errors import ExportError
-from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_INT, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME,
-                    NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem)
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_INT, NAV_DELAY, NAV_LAND,
+                                        NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF,
+                                        NAV_WAYPOINT)
+from .items import MissionItem
 from .timed_path import TimedPath
 
 __all__ = ["TimedPath", "SpeedOptions", "timed_path_from_plan", "simplify_path", "command_speeds",

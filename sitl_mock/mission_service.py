@@ -48,7 +48,7 @@ from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLO
                                        FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT,
                                        FRAME_GLOBAL_TERRAIN_ALT_INT, FRAME_MISSION, GLOBAL_FRAMES, NAV_DELAY,
                                        NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT,
-                                       NAV_TAKEOFF, NAV_WAYPOINT, RELATIVE_ALT_FRAMES)
+                                       NAV_TAKEOFF, NAV_WAYPOINT)
 
 from ._mavlink import mavlink
 

@@ -149,9 +149,9 @@ def load_missions(plan, plandir: Path) -> dict[str, list]:
 
 def _preflight(plan, plandir: Path, missions: dict, addresses: dict, set_params: bool) -> None:
     """Set (``--set-params``) and check every vehicle's navigation parameters before the flight
-    (:func:`mission_export.vehicle_params.prepare_fleet`): one line per UAV; raises on what cannot be flown."""
+    (:func:`mission_export.gcs.params.prepare_fleet`): one line per UAV; raises on what cannot be flown."""
     from mission_export.export import plan_vehicle
-    from mission_export.vehicle_params import prepare_fleet
+    from mission_export.gcs.params import prepare_fleet
 
     for r in prepare_fleet(plan_vehicle(plan), missions, addresses, plandir, set_params):
         if r.warnings:
@@ -161,7 +161,7 @@ def _preflight(plan, plandir: Path, missions: dict, addresses: dict, set_params:
 
 
 def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
-    from mission_export.flight import FlightOptions, fly_fleet
+    from mission_export.gcs.flight import FlightOptions, fly_fleet
     from mission_export.report import build_report, format_report, plot_report, write_report
 
     uav_ids = [u.id for u in plan.uavs]
@@ -194,7 +194,7 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
         if len(args.connect) != len(uav_ids):
             raise EbtasError(f"--connect: {len(args.connect)} address(es) for {len(uav_ids)} UAVs "
                              f"({', '.join(uav_ids)}); give one per UAV in plan order")
-        from mission_export.link import parse_address
+        from mission_export.gcs.connection import parse_address
 
         for address in args.connect:  # a kind the client cannot use: one line now (exit 2), not a timeout
             parse_address(address, args.client)

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from ebtas_mav.plan import save_plan
 from mission_export.export import ExportOptions, build_missions, export_plan
 from ebtas_mav.geodesy import geodetic_to_horizontal
-from mission_export.items import DO_CHANGE_SPEED, NAV_LAND, NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
+from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
 from mission_export.qgc_wpl import read_waypoints
 from mission_export.timing import mission_timing
 

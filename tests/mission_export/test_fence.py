@@ -10,8 +10,9 @@ import pytest
 
 from ebtas_mav.nofly import NoFlyZone
 from ebtas_mav.scenario import scenario_from_dict
-from mission_export.link import (FENCE_POLYGON_VERTEX_EXCLUSION, MissionUploadError, VehicleLink, fence_items,
-                                 fence_polygons_from_items)
+from mission_export.gcs.fence import FENCE_POLYGON_VERTEX_EXCLUSION, fence_items, fence_polygons_from_items
+from mission_export.gcs.mission import MissionUploadError
+from mission_export.gcs.vehicle import VehicleLink
 from mission_export.qgc_plan import no_fly_fence_polygons, read_plan_document, write_plan_file
 from mission_export.report import no_fly_check
 from mission_export.telemetry import FlightLog, Series
@@ -86,7 +87,7 @@ def test_fence_read_back_from_the_mock_equals_the_uploaded_one():
         assert np.array_equal(np.round(np.array(got[0]) * 1e7), np.round(np.array(polys[0]) * 1e7))
         assert np.array_equal(np.round(np.array(got[1]) * 1e7), np.round(np.array(polys[1]) * 1e7))
         # the fence list refuses a mission command
-        from mission_export.link import WireItem  # noqa: F401
+        from mission_export.gcs.mission import WireItem  # noqa: F401
 
         class Waypoint:
             seq, frame, command, current, autocontinue = 0, 0, 16, 0, 1
@@ -163,7 +164,7 @@ def test_a_zoned_plan_flown_on_the_mock_stays_out_and_keeps_its_fence(tmp_path):
 
     from ebtas_mav.planner import PlannerOptions, plan_fleet
     from mission_export.export import build_missions
-    from mission_export.flight import FlightOptions, fly_fleet
+    from mission_export.gcs.flight import FlightOptions, fly_fleet
     from mission_export.report import build_report
     from mission_export.telemetry import read_flight_log
     from sitl_mock.fleet import MockFleet
@@ -176,7 +177,7 @@ def test_a_zoned_plan_flown_on_the_mock_stays_out_and_keeps_its_fence(tmp_path):
     with MockFleet(1, base_port=0, scenario=s, speedup=speedup) as fleet:
         with VehicleLink(fleet.addresses[0], name="a") as link:
             link.wait_heartbeat()
-            assert link.download_fence() == []
+            assert link.fence.download() == []
         # fly_fleet uploads the fence with the mission and reads it back (as ebtas fly does for a zoned plan)
         outcomes = fly_fleet(missions, {"a": fleet.addresses[0]}, tmp_path, FlightOptions(speedup=speedup),
                              {u.id: u.time_s + 200 for u in plan.uavs}, fences={"a": fence})

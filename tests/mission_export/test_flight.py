@@ -21,8 +21,9 @@ import numpy as np
 import pytest
 
 from mission_export.export import build_missions
-from mission_export.flight import FlightOptions, fly_fleet
-from mission_export.link import MissionUploadError, VehicleLink
+from mission_export.gcs.flight import FlightOptions, fly_fleet
+from mission_export.gcs.mission import MissionUploadError
+from mission_export.gcs.vehicle import VehicleLink
 from mission_export.report import build_report
 from mission_export.telemetry import link_loss, read_flight_log
 from sitl_mock.fleet import MockFleet

@@ -8,8 +8,8 @@ import pytest
 from mission_export.errors import ExportError
 from mission_export.export import ExportOptions, MissionBudgetWarning, build_missions
 from ebtas_mav.geodesy import geodetic_to_horizontal
-from mission_export.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND,
-                                  NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND,
+                                        NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 
 from test_export_support import synthetic_plan
 

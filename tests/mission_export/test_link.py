@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from mission_export.link import (MissionUploadError, VehicleLink, VehicleLinkError, WireItem, decode_xy, encode_xy,
-                                 pymavlink_url, result_name)
+from mission_export.gcs.mission import MissionUploadError, WireItem, decode_xy, encode_xy
+from mission_export.gcs.vehicle import VehicleLink
+from mission_export.gcs.connection import VehicleLinkError, pymavlink_url, result_name
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -212,7 +213,8 @@ def test_a_udp_link_asks_for_a_receive_buffer_that_holds_a_burst_of_telemetry():
     """The default ~200 KB dropped 0.4 % of a fast mock's stream on a loaded machine (a tlog test saw it)."""
     import socket
 
-    from mission_export.link import UDP_RECEIVE_BUFFER, VehicleLink
+    from mission_export.gcs.connection import UDP_RECEIVE_BUFFER
+    from mission_export.gcs.vehicle import VehicleLink
 
     with open("/proc/sys/net/core/rmem_max") as f:
         cap = int(f.read())

@@ -7,8 +7,9 @@ from dataclasses import replace
 import pytest
 
 from mission_export.export import build_missions
-from mission_export.link import AddressError, MissionUploadError, VehicleLinkError, WireItem
-from mission_export.mavsdk_client import MavsdkVehicle, vehicle_endpoint
+from mission_export.gcs.connection import AddressError, VehicleLinkError
+from mission_export.gcs.mission import MissionUploadError, WireItem
+from mission_export.gcs.mavsdk_client import MavsdkVehicle, vehicle_endpoint
 from sitl_mock.fleet import MockFleet
 from test_link import MavsdkAutopilot, free_udp_port, mission, received_items, wait_for
 from test_report_plans import small_scenario, straight_plan

@@ -1,4 +1,4 @@
-"""The ground station's waiting policy (mission_export.patience), and both clients waiting out a vehicle that the
+"""The ground station's waiting policy (mission_export.gcs.patience), and both clients waiting out a vehicle that the
 machine does not schedule for 2 s in the middle of a mission upload and of a download, then flying the mission.
 
 The starved vehicle is the mock (real MAVLink over loopback UDP): :meth:`sitl_mock.MockVehicle.stall` stops its
@@ -8,15 +8,16 @@ resends of 250 ms) the download failed here.
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import pytest
 
 from mission_export.export import build_missions
-from mission_export.flight import MissionMonitor
-from mission_export.link import MissionUploadError, VehicleCommandError, VehicleLink
-from mission_export.patience import Patience
+from mission_export.gcs.flight import MissionMonitor
+from mission_export.gcs.mission import MissionUploadError
+from mission_export.gcs.commands import VehicleCommandError
+from mission_export.gcs.vehicle import VehicleLink
+from mission_export.gcs.patience import Patience
 from sitl_mock import MockVehicle, VehicleConfig
 from sitl_mock.fleet import MockFleet
 from test_report_plans import small_scenario, straight_plan
@@ -66,7 +67,7 @@ def test_a_vehicle_that_never_answers_is_given_up_after_the_patience():
             time.sleep(0.1)  # it takes effect at the vehicle loop's next pass
             started = time.monotonic()
             with pytest.raises(VehicleCommandError, match=r"vehicle a: .* not acknowledged \(\d+ resends in 1\.\d s\)"):
-                link.arm()
+                link.commands.arm()
             assert 1.0 <= time.monotonic() - started < 2.5
 
 
@@ -86,7 +87,7 @@ class StallAt:
 
 def _session(client: str, address: str, listeners: list):
     if client == "mavsdk":
-        from mission_export.mavsdk_client import MavsdkVehicle
+        from mission_export.gcs.mavsdk_client import MavsdkVehicle
 
         return MavsdkVehicle(address, name="a", on_message=listeners)
     return VehicleLink(address, name="a", on_message=listeners)

@@ -14,10 +14,11 @@ import pytest
 
 from arducopter_peer import ArduCopterPeer
 from mission_export.export import ExportOptions, build_missions
-from mission_export.flight import FlightOptions, MissionMonitor, fly_vehicle
-from mission_export.link import (MissionUploadError, VehicleIdentity, VehicleLink, WireItem, compare_downloaded,
-                                 mavlink, stored_differences)
-from mission_export.mavsdk_client import MavsdkVehicle
+from mission_export.gcs.flight import FlightOptions, MissionMonitor, fly_vehicle
+from mission_export.gcs.mission import MissionUploadError, WireItem, compare_downloaded, stored_differences
+from mission_export.gcs.connection import VehicleIdentity, mavlink
+from mission_export.gcs.vehicle import VehicleLink
+from mission_export.gcs.mavsdk_client import MavsdkVehicle
 from sitl_mock import MockVehicle, VehicleConfig
 from test_report_plans import small_scenario, straight_plan
 

@@ -8,8 +8,9 @@ from ebtas_mav.plan import SegmentPlan, UavPlan
 from ebtas_mav.scenario import Origin
 from mission_export.errors import ExportError
 from ebtas_mav.geodesy import horizontal_to_geodetic
-from mission_export.items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_LAND,
-                                  NAV_TAKEOFF, NAV_WAYPOINT, MissionItem)
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION,
+                                        NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT)
+from mission_export.items import MissionItem
 from mission_export.timing import (SpeedOptions, command_speeds, cross_track_error_m, mission_timing, simplify_path,
                                    timed_path_from_plan)
 

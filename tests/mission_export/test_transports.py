@@ -14,9 +14,10 @@ import pytest
 
 from ebtas_mav.plan import save_plan
 from mission_export.export import build_missions
-from mission_export.flight import FlightOptions, fly_fleet
-from mission_export.link import AddressError, VehicleLink, VehicleLinkError, parse_address, pymavlink_url
-from mission_export.mavsdk_client import MavsdkVehicle
+from mission_export.gcs.flight import FlightOptions, fly_fleet
+from mission_export.gcs.connection import AddressError, VehicleLinkError, parse_address, pymavlink_url
+from mission_export.gcs.vehicle import VehicleLink
+from mission_export.gcs.mavsdk_client import MavsdkVehicle
 from mission_export.telemetry import link_loss
 from sitl_mock import MockVehicle, VehicleConfig
 from test_report_plans import small_scenario, straight_plan

@@ -1,4 +1,4 @@
-"""The parameter client (mission_export.vehicle_params) over real loopback sockets: reads with retries on a lossy
+"""The parameter client (mission_export.gcs.params) over real loopback sockets: reads with retries on a lossy
 link and a bounded timeout, sets read back and checked, the pre-flight check against the plan's vehicle profile,
 and ``ebtas fly --set-params`` / the pre-flight stop on mock vehicles (values read back with pymavlink's own
 client, independent of ours)."""
@@ -20,11 +20,11 @@ from pymavlink import mavutil  # noqa: E402
 from ebtas_mav.plan import save_plan  # noqa: E402
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile  # noqa: E402
 from mission_export.export import export_plan  # noqa: E402
-from mission_export.link import VehicleLink  # noqa: E402
+from mission_export.gcs.vehicle import VehicleLink  # noqa: E402
 from mission_export.param_file import read_param_file, write_param_file  # noqa: E402
-from mission_export.patience import Patience  # noqa: E402
-from mission_export.vehicle_params import (PreflightError, VehicleParamError, ParamClient, preflight_check,  # noqa: E402
-                                           prepare_fleet, prepare_vehicle, read_parameters, set_parameters)
+from mission_export.gcs.patience import Patience  # noqa: E402
+from mission_export.gcs.params import (PreflightError, VehicleParamError, ParamClient, preflight_check,  # noqa: E402
+                                       prepare_fleet, prepare_vehicle, read_parameters, set_parameters)
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
 from sitl_mock._mavlink import mavlink as M  # noqa: E402
 from sitl_mock.faults import FaultConfig  # noqa: E402

@@ -1,7 +1,7 @@
 """Fly a fleet at once: per vehicle upload, verify, start, watch until landed, record a tlog; progress per UAV.
 
 One thread per vehicle runs :func:`fly_vehicle`: connect (wait for the autopilot heartbeat), upload the mission
-and download it again to compare (:mod:`mission_export.link`, or MAVSDK with ``client="mavsdk"``), arm and start
+and download it again to compare (:mod:`mission_export.gcs.vehicle`, or MAVSDK with ``client="mavsdk"``), arm and start
 it, then watch the telemetry until the vehicle has landed and disarmed.  Every message of the vehicle goes to
 ``<out_dir>/uav-<id>.tlog`` as it arrives.  A vehicle that stops answering for ``link_timeout_s`` ends its own
 thread with status ``"lost"`` (the others fly on); a rejected mission ends it with ``"failed"`` and the error's
@@ -9,8 +9,8 @@ message.  :func:`fly_fleet` returns one :class:`VehicleOutcome` per UAV and neve
 finished when the *vehicle's* clock (``time_boot_ms``) has run :meth:`FlightOptions.deadline_s` past its start
 times out — a mock that runs slower than its asked speed-up under load is not cut short — and a wall-clock
 backstop (:meth:`FlightOptions.wall_deadline_s`) ends the wait for a vehicle whose clock does not move.  Every address is checked for the chosen
-client before anything flies (:func:`mission_export.link.parse_address`: an address kind the client cannot use is
-an :class:`~mission_export.link.AddressError` at once, not a timeout).
+client before anything flies (:func:`mission_export.gcs.connection.parse_address`: an address kind the client cannot use is
+an :class:`~mission_export.gcs.connection.AddressError` at once, not a timeout).
 
 Progress (:class:`MissionMonitor`) does not assume that a vehicle names every item it reaches: ArduCopter's
 ``MISSION_ITEM_REACHED`` may name the DO item after the waypoint it reached, and its ``STATUSTEXT``
@@ -27,8 +27,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ebtas_mav.errors import EbtasError
 
-from .link import STARTUP_RETRY_S, MissionItemLike, VehicleCommandError, VehicleLink, mavlink, parse_address
-from .telemetry import REACHED_TEXT, TlogRecorder
+from .connection import STARTUP_RETRY_S, mavlink, parse_address
+from .mission import MissionItemLike
+from .commands import VehicleCommandError
+from .vehicle import VehicleLink
+from mission_export.telemetry import REACHED_TEXT
+from .tlog import TlogRecorder
 
 CLIENTS = ("pymavlink", "mavsdk")
 #: Status of a vehicle's flight, in the order of severity.

@@ -1,13 +1,13 @@
 """The second, independent client: MAVSDK 4.x (the ctypes binding over ``libcmavsdk``) does the mission upload,
 download and start; our code only compares and records.
 
-:class:`MavsdkVehicle` has the same surface as :class:`mission_export.link.VehicleLink` (``wait_heartbeat``,
+:class:`MavsdkVehicle` has the same surface as :class:`mission_export.gcs.vehicle.VehicleLink` (``wait_heartbeat``,
 ``upload_mission``, ``verify_mission``, ``start_mission``, ``seconds_since_last_message``), so
-:func:`mission_export.flight.fly_vehicle` drives either.  MAVSDK owns its UDP socket, so it talks to a
-:class:`~mission_export.telemetry.TlogRelay` that forwards to the vehicle and hands every vehicle frame to the
+:func:`mission_export.gcs.flight.fly_vehicle` drives either.  MAVSDK owns its UDP socket, so it talks to a
+:class:`~mission_export.gcs.tlog.TlogRelay` that forwards to the vehicle and hands every vehicle frame to the
 listeners (tlog recorder, mission monitor) — the tlog is the same whichever client flew.
 
-MAVSDK waits by the same :class:`~mission_export.patience.Patience` as the pymavlink client as far as it can be
+MAVSDK waits by the same :class:`~mission_export.gcs.patience.Patience` as the pymavlink client as far as it can be
 told to: its timeout (every command and mission-transfer step, resent up to its own 5 times) is set to the
 patience's first wait, so that it too waits out a vehicle that is silent for some seconds (5 resends of 1.5 s),
 and a transfer it still reports as ``TIMEOUT`` is started again, up to :attr:`MavsdkVehicle.upload_attempts`
@@ -19,11 +19,11 @@ and ``MISSION_ACK`` frames, so a rejection is reported like the pymavlink client
 starting up: ``NO_SPACE`` / ``DENIED`` / ``ERROR``) is retried for ``startup_retry_s`` wall seconds, as by the
 pymavlink client.
 
-Addresses (:func:`mission_export.link.parse_address` with ``client="mavsdk"``): ``udp:HOST:PORT`` and its forms
-(the vehicle listens; :class:`~mission_export.telemetry.TlogRelay` sends to it), ``udpin:HOST:PORT`` (the relay
+Addresses (:func:`mission_export.gcs.connection.parse_address` with ``client="mavsdk"``): ``udp:HOST:PORT`` and its forms
+(the vehicle listens; :class:`~mission_export.gcs.tlog.TlogRelay` sends to it), ``udpin:HOST:PORT`` (the relay
 listens there and answers whoever sends) and ``tcp:HOST:PORT`` / ``tcp://`` / ``tcpout://`` (the relay is the TCP
 client of the vehicle's server, e.g. ArduPilot SITL).  MAVSDK itself always talks UDP to the relay, so every form
-keeps the tlog.  Other kinds (serial, ``tcpin:``) are refused at once with :class:`~mission_export.link.AddressError`.
+keeps the tlog.  Other kinds (serial, ``tcpin:``) are refused at once with :class:`~mission_export.gcs.connection.AddressError`.
 """
 from __future__ import annotations
 
@@ -34,11 +34,13 @@ import threading
 import time
 from typing import Any, Callable, Iterable, Sequence
 
-from .link import (STARTUP_RETRY_INTERVAL_S, AddressError, STARTUP_RETRY_S, TRANSIENT_COUNT_RESULTS, MissionItemLike,
-                   MissionUploadError, VehicleAddress, VehicleCommandError, VehicleIdentity, VehicleLinkError,
-                   WireItem, compare_downloaded, mavlink, parse_address, result_name)
+from .mission import (STARTUP_RETRY_INTERVAL_S, TRANSIENT_COUNT_RESULTS, MissionItemLike,
+                                        MissionUploadError, WireItem, compare_downloaded)
+from .connection import (AddressError, STARTUP_RETRY_S, VehicleAddress, VehicleIdentity,
+                                           VehicleLinkError, mavlink, parse_address, result_name)
+from .commands import VehicleCommandError
 from .patience import PATIENCE, Patience
-from .telemetry import RecordingRelay, TlogRelay
+from .tlog import RecordingRelay, TlogRelay
 
 #: Wall seconds to wait for a vehicle's TCP server to accept the connection.
 TCP_CONNECT_TIMEOUT_S = 3.0
@@ -46,7 +48,7 @@ TCP_CONNECT_TIMEOUT_S = 3.0
 
 def vehicle_endpoint(address: str) -> tuple[str, int]:
     """Where a UDP vehicle listens: ``udp://HOST:PORT``, ``udpout:HOST:PORT`` or ``HOST:PORT`` -> ``(HOST, PORT)``;
-    :class:`~mission_export.link.AddressError` for any other kind."""
+    :class:`~mission_export.gcs.connection.AddressError` for any other kind."""
     parsed = parse_address(address, "mavsdk")
     if parsed.kind != "udpout":
         raise AddressError(
@@ -57,7 +59,7 @@ def vehicle_endpoint(address: str) -> tuple[str, int]:
 class StreamRelay(RecordingRelay):
     """The recording relay for a vehicle reached over TCP or by listening on UDP (``udpin``).
 
-    Same surface as :class:`~mission_export.telemetry.TlogRelay`: MAVSDK sends UDP to ``127.0.0.1:self.port``
+    Same surface as :class:`~mission_export.gcs.tlog.TlogRelay`: MAVSDK sends UDP to ``127.0.0.1:self.port``
     (:attr:`client_url`); the relay forwards to the vehicle (its TCP connection, or the address the vehicle's
     datagrams come from) and hands every frame from the vehicle to the listeners before passing it on unchanged.
     """
@@ -270,8 +272,8 @@ class MavsdkVehicle:
         MAVSDK gives up after its own few retries on a lossy link (result ``TIMEOUT``); the vehicle then keeps its
         previous mission (atomic replace), so the whole transfer is tried again, up to :attr:`upload_attempts`
         times.  A transient reject of the item count (the vehicle's ``MISSION_ACK`` seen by the relay is one of
-        :data:`~mission_export.link.TRANSIENT_COUNT_RESULTS` before any item was requested) is retried every
-        :data:`~mission_export.link.STARTUP_RETRY_INTERVAL_S` for :attr:`startup_retry_s` wall seconds.  Any
+        :data:`~mission_export.gcs.mission.TRANSIENT_COUNT_RESULTS` before any item was requested) is retried every
+        :data:`~mission_export.gcs.mission.STARTUP_RETRY_INTERVAL_S` for :attr:`startup_retry_s` wall seconds.  Any
         other result is final.
         """
         from mavsdk.plugins.mission_raw import MissionRawError, MissionRawResult

@@ -1,8 +1,8 @@
 """Vehicle parameters over MAVLink (pymavlink): read, set and check them against the plan (issue 14).
 
-* :class:`ParamClient` rides on a :class:`~mission_export.link.VehicleLink` (it adds a listener for
+* :class:`ParamClient` rides on a :class:`~mission_export.gcs.vehicle.VehicleLink` (it adds a listener for
   ``PARAM_VALUE`` and sends through the link): :meth:`~ParamClient.read` asks each name by ``PARAM_REQUEST_READ``
-  and re-asks the missing ones by the link's :class:`~mission_export.patience.Patience` (quickly while answers
+  and re-asks the missing ones by the link's :class:`~mission_export.gcs.patience.Patience` (quickly while answers
   come, backing off while none do, given up after its silence); :meth:`~ParamClient.set` sends ``PARAM_SET``
   (REAL32) per name, resent by the same policy until the vehicle answers with its ``PARAM_VALUE``, then reads every
   name back with a fresh ``PARAM_REQUEST_READ`` and
@@ -41,8 +41,9 @@ from ebtas_mav.errors import EbtasError
 from ebtas_mav.vehicle import ProfileError, VehicleProfile, hold_speed_for_angle
 from ebtas_mav.vehicle.profile import PARAMETER_TOLERANCE
 
-from .export import highest_commanded_speed
-from .link import VehicleLink, mavlink
+from mission_export.export import highest_commanded_speed
+from .vehicle import VehicleLink
+from .connection import mavlink
 from .patience import Patience, Silence
 
 PREFLIGHT_HEARTBEAT_S = 15.0
@@ -139,7 +140,7 @@ class ParamClient:
     def read(self, names: Iterable[str], allow_missing: bool = False) -> dict[str, float]:
         """Read ``names`` by PARAM_REQUEST_READ; missing ones raise unless ``allow_missing`` (then left out)."""
         names = [_name(n) for n in names]
-        ts, tc = self.link._target()
+        ts, tc = self.link.target()
         got: dict[str, float] = {}
         self._drain()
         silence = self._ask(names, lambda n: self.link.send("param_request_read_send", ts, tc, n.encode("ascii"), -1),
@@ -161,7 +162,7 @@ class ParamClient:
         for name, value in values.items():
             if not math.isfinite(value):
                 raise VehicleParamError(f"vehicle {self.name}: parameter {name}: cannot set {value!r}")
-        ts, tc = self.link._target()
+        ts, tc = self.link.target()
         for name, value in values.items():
             self._drain()
             echo: dict[str, float] = {}
@@ -269,8 +270,8 @@ def preflight_check(uav_id: str, values: Mapping[str, float], plan_profile: Vehi
 def _fleet_parameters(plan_profile: VehicleProfile, plandir: Path | None, uav_id: str,
                       is_px4: bool) -> dict[str, float]:
     """What --set-params applies: ``PLANDIR/uav-<id>.parm`` if there, else the plan profile's parameters."""
-    from .export import mission_file_name
-    from .param_file import read_param_file
+    from mission_export.export import mission_file_name
+    from mission_export.param_file import read_param_file
 
     if plandir is not None:
         path = Path(plandir) / mission_file_name(uav_id, "parm")
@@ -305,7 +306,7 @@ def prepare_fleet(plan_profile: VehicleProfile | Mapping[str, VehicleProfile], m
     cannot be applied: the error is raised).  Raises :class:`VehicleParamError` when setting fails and
     :class:`PreflightError` (one line, every failing UAV) when the plan needs more than a vehicle allows.
     """
-    from .link import VehicleLinkError
+    from .connection import VehicleLinkError
 
     uav_ids = list(missions)
     results: dict[str, PreflightResult] = {}

@@ -1,0 +1,81 @@
+"""Commands (``COMMAND_LONG`` -> ``COMMAND_ACK``), MAVSDK's Action: arm, the mission mode, the mission start and
+stream rates, over a :class:`~mission_export.gcs.connection.Connection`.
+
+Starting a mission follows what MAVSDK does (MAVLINK.md, "Commands and telemetry"): for an ArduPilot-typed vehicle
+``DO_SET_MODE(1, 3)`` (AUTO) then ``MISSION_START``; for a PX4-typed one ``DO_SET_MODE(1, 4, 4)`` (AUTO/MISSION);
+both after ``ARM``.  A command is resent (with an increasing ``confirmation``) by the connection's patience.
+"""
+from __future__ import annotations
+
+from ebtas_mav.errors import EbtasError
+
+from .connection import Connection, mavlink, result_name
+
+#: ArduCopter custom mode numbers and PX4 main/sub modes used here.
+ARDUCOPTER_MODE_AUTO = 3
+PX4_MAIN_MODE_AUTO = 4
+PX4_SUB_MODE_AUTO_MISSION = 4
+
+
+class VehicleCommandError(EbtasError):
+    """A command was refused (``COMMAND_ACK`` not accepted) or never acknowledged; names vehicle, command, result."""
+
+    exit_code = 4
+
+
+class CommandClient:
+    """Commands to one vehicle."""
+
+    def __init__(self, conn: Connection):
+        self.conn = conn
+
+    def command(self, command: int, *params: float) -> int:
+        """``COMMAND_LONG`` with up to 7 params, resent with an increasing ``confirmation`` by the link's
+        :attr:`patience` until a ``COMMAND_ACK`` arrives.
+
+        Returns the ``MAV_RESULT`` (ACCEPTED or IN_PROGRESS); anything else raises :class:`VehicleCommandError`.
+        """
+        p = list(params) + [0.0] * (7 - len(params))
+        ts, tc = self.conn.target()
+        name = result_name("MAV_CMD", command)
+        silence = self.conn.patience.silence()
+        confirmation = 0
+        while True:
+            self.conn.send("command_long_send", ts, tc, command, min(confirmation, 255), *p)
+            ack = self.conn.await_message(lambda m: m.get_type() == "COMMAND_ACK" and int(m.command) == command,
+                              silence.wait_s)
+            if ack is not None:
+                break
+            if silence.expired():
+                raise VehicleCommandError(f"vehicle {self.conn.name}: {name} not acknowledged ({silence.resends} resends "
+                                          f"in {silence.silent_s:.1f} s)")
+            confirmation += 1
+        if ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
+            return int(ack.result)
+        raise VehicleCommandError(f"vehicle {self.conn.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}")
+
+    def set_message_interval(self, message_id: int, interval_s: float) -> None:
+        """``MAV_CMD_SET_MESSAGE_INTERVAL`` (511): stream ``message_id`` every ``interval_s`` wall seconds."""
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
+
+    def arm(self) -> None:
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+    def set_mission_mode(self) -> None:
+        """AUTO (ArduPilot) or AUTO/MISSION (PX4) by ``DO_SET_MODE``."""
+        ident = self.conn.identity or self.conn.wait_heartbeat()
+        custom = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if ident.is_px4:
+            self.command(mavlink.MAV_CMD_DO_SET_MODE, custom, PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION)
+        else:
+            self.command(mavlink.MAV_CMD_DO_SET_MODE, custom, ARDUCOPTER_MODE_AUTO)
+
+    def start_mission(self) -> None:
+        """Arm, switch to the mission mode and (ArduPilot-like) send ``MISSION_START`` from item 0."""
+        ident = self.conn.identity or self.conn.wait_heartbeat()
+        self.arm()
+        self.set_mission_mode()
+        if not ident.is_px4:
+            self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
+
+
