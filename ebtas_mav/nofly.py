@@ -1,4 +1,4 @@
-"""No-fly zones (issue 18): polygons the UAVs must keep out of, the detours around them, GeoJSON input.
+"""No-fly zones: polygons the UAVs must keep out of, the detours around them, GeoJSON input.
 
 A zone is a simple polygon in the scenario's local east/north metres with a margin (``[[no_fly]]`` in the
 scenario file, :class:`NoFlyZone`).  What the planner keeps out of is the *buffered* zone: the polygon grown by

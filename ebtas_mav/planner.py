@@ -54,18 +54,10 @@ class PlannerOptions:
     #: paper scenario 0.03 skipped it and ended 0.9 % higher in P0)
     plain_slack: float = float("inf")
     #: a candidate after the first is planned only if its estimated P0, calibrated on the legs solved so far, is
-    #: within this fraction of the best planned P0 (``inf``: plan every candidate).  Measured on the 8 scenarios
-    #: of ``benchmarks/planning.py`` with every candidate planned (issue 17, after the leg solver's update): the
-    #: second restart was calibrated -0.28 / -0.26 % against the first and won on fig11 and K = 20 (planned -0.83 /
-    #: -0.25 %); it was calibrated -0.06 to +1.83 % and lost everywhere else; planned minus calibrated ranged from
-    #: -0.55 to +0.59 %.  At 0.5 % the losers calibrated +0.68 to +1.83 % (fig7, q100, fig10, K = 200) are not
-    #: planned — at K = 200 the 142 legs of the losing second restart, 8.5 s of 30 — and no winner is lost.
-    #: The plain best-P1 assignment was calibrated 6-24 % and planned 3.7-23 % behind every time.
+    #: within this fraction of the best planned P0 (``inf``: plan every candidate; docs/DECISIONS.md, "Planner")
     candidate_slack: float = 0.005
     #: outer-loop refinement rounds on the planned P0 (the loop stops earlier at a round that improves nothing),
-    #: and the most promising single-point moves tried per round.  Measured on the 8 scenarios of
-    #: ``benchmarks/planning.py`` (issue 17): against 3 and 3, 10 rounds of 4 moves lower P0 by 0.57 % at K = 200
-    #: (15.3 -> 19.5 s, 6 rounds run) and by 0.31 % on fig11 (6.3 -> 6.5 s); the other six end where they did.
+    #: and the most promising single-point moves tried per round (docs/DECISIONS.md, "Planner")
     max_rounds: int = 10
     moves_per_round: int = 4
     trajectory_options: object | None = None   #: passed to ``optimise_segment``

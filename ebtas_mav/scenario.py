@@ -124,8 +124,8 @@ class Scenario:
     params: SystemParams = field(default_factory=SystemParams)
     c_max_override: int | None = None
     description: str = ""
-    vehicle: VehicleProfile = field(default_factory=VehicleProfile)  #: what limits the flight (issue 14)
-    no_fly: tuple[NoFlyZone, ...] = ()   #: zones every leg keeps out of, with their margins (issue 18)
+    vehicle: VehicleProfile = field(default_factory=VehicleProfile)  #: what limits the flight
+    no_fly: tuple[NoFlyZone, ...] = ()   #: zones every leg keeps out of, with their margins
 
     def __post_init__(self) -> None:
         # The planner's V_max never exceeds what the vehicle holds (a file asking for more is refused on reading).

@@ -1,4 +1,4 @@
-"""Real sites (issue 18): inspection points and cell sites in latitude/longitude -> a scenario.
+"""Real sites: inspection points and cell sites in latitude/longitude -> a scenario.
 
 Readers (pure: a file in, records out; every error is one line naming the file and the line or feature):
 

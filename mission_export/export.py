@@ -1,4 +1,4 @@
-"""Fleet plan -> one MAVLink mission per UAV, and the files (issue 7).
+"""Fleet plan -> one MAVLink mission per UAV, and the files.
 
 ``build_missions(plan, options)`` runs, for every UAV: :func:`~.timing.timed_path_from_plan` ->
 :func:`~.timing.simplify_path` (cross-track ``tolerance_m``) -> :func:`~.timing.command_speeds` ->

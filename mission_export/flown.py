@@ -1,4 +1,4 @@
-"""What the vehicle will fly: mission items -> the navigation model's track and timing (issue 14).
+"""What the vehicle will fly: mission items -> the navigation model's track and timing.
 
 :func:`nav_items` turns exported or downloaded :class:`~mission_export.items.MissionItem` rows (item 0 is home)
 into :class:`ebtas_mav.vehicle.navigation.NavItem` in metres about home; :func:`predict_flight` flies them with the

@@ -1,4 +1,4 @@
-"""MAVLink mission items for one UAV (issue 7, "Mission items"; MAVLINK.md).
+"""MAVLink mission items for one UAV (MAVLINK.md).
 
 Conventions of every mission this module builds:
 

@@ -1,4 +1,4 @@
-"""Autopilot parameter files (``.parm``): our writer and a strict reader (issue 14).
+"""Autopilot parameter files (``.parm``): our writer and a strict reader.
 
 Format (Mission Planner, ArduPilot's ``Tools/autotest/default_params/*.parm``): one parameter per line,
 ``NAME,VALUE``; ``#`` starts a comment (a whole line or the rest of one); blank lines are ignored.  The reader also

@@ -357,7 +357,7 @@ PLAN_IDEAL = "idealised: the planner's point-mass optimum (the plan has no flyab
 
 
 def planned_figures(plan: FleetPlan, uav_plan: UavPlan) -> dict[str, Any]:
-    """What a flight is compared with: the plan's flyable figures where it has them (issue 15), else the
+    """What a flight is compared with: the plan's flyable figures where it has them, else the
     idealised optimum.  ``time_s``, ``energy_j``, ``flight_energy_j`` (the propulsion part) for the UAV and per
     leg, and the ``source``."""
     flyable = plan.leg_figures(uav_plan.id)
@@ -678,7 +678,7 @@ def no_fly_check(scenario, log: FlightLog, uav_id: str, window_s: tuple[float, f
 
 
 def battery_reserve(rep: UavReport, vehicle, energy: Series, t_lift: float | None, t_land: float | None) -> None:
-    """The reserve at landing (issue 18): the vehicle profile's battery less the energy the flight drew from
+    """The reserve at landing: the vehicle profile's battery less the energy the flight drew from
     lift-off (else the first sample) to touchdown (else the last sample) — the same energy figure the report
     compares with the plan (the mock's meter, or the propulsion model on the flown track), take-off and landing
     included."""

@@ -1,5 +1,5 @@
 """Time parametrisation of a UAV's optimised path, its simplification to a flyable mission, and the kinematic
-flight time of a mission (issue 7, "Time parametrisation").
+flight time of a mission.
 
 From plan to mission path, in three steps:
 

@@ -1,4 +1,4 @@
-"""The timed path of a mission as CSV and GeoJSON, for viewing in any GIS tool (issue 7, "Writers and readers").
+"""The timed path of a mission as CSV and GeoJSON, for viewing in any GIS tool.
 
 One row / point feature per vertex of the mission path (:class:`~mission_export.timing.TimedPath`): its route
 node id (empty for a shape point), east/north [m], WGS84 lat/lon [deg], altitude above home [m], the planned and

@@ -1,4 +1,4 @@
-"""A mock MAVLink vehicle for the EBTAS flight plans (issue 8).
+"""A mock MAVLink vehicle for the EBTAS flight plans.
 
 It behaves like an ArduPilot (or PX4) SITL vehicle to any MAVLink client: heartbeat, mission protocol,
 commands, a point-mass flight, telemetry; plus the project's accounting: propulsion energy from eq. 7 and the

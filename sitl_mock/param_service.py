@@ -1,4 +1,4 @@
-"""The parameter microservice, vehicle side (mavlink.io "Parameter Protocol"; issue 14).
+"""The parameter microservice, vehicle side (mavlink.io "Parameter Protocol").
 
 The vehicle's parameters are the autopilot parameters of its :class:`~ebtas_mav.vehicle.VehicleProfile`
 (``VehicleProfile.parameters()``: ``WPNAV_SPEED``, ``WPNAV_ACCEL``, ``WPNAV_JERK``, ``ANGLE_MAX``, ``WPNAV_RADIUS``,

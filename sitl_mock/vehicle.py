@@ -1,5 +1,5 @@
 """The mock vehicle: one MAVLink link, the mission and command services, a point-mass autopilot, telemetry,
-energy and data accounting (DESIGN.md, "sitl_mock"; issue 8).
+energy and data accounting (DESIGN.md, "sitl_mock").
 
 One thread per vehicle runs :meth:`MockVehicle.run`.  Each pass answers what arrived first (mission, parameter
 and command services never wait for the simulation), fires protocol timeouts and the wall-clocked heartbeat,

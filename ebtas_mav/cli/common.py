@@ -19,7 +19,7 @@ def progress_enabled() -> bool:
 
 
 def add_real_autopilot_options(p, note: str = "") -> None:
-    """The mock's real-autopilot behaviours, for ``ebtas mock`` and ``ebtas fly --mock`` alike (issue 14):
+    """The mock's real-autopilot behaviours, for ``ebtas mock`` and ``ebtas fly --mock`` alike:
     the boot-time upload refusal and the navigation model.  ``note`` prefixes each help text (e.g. "mock only: ")."""
     p.add_argument("--refuse-uploads-s", type=float, default=None, metavar="S",
                    help=f"{note}ardupilot flavour: answer MISSION_COUNT with MAV_MISSION_NO_SPACE for the first S "

@@ -1,4 +1,4 @@
-"""``ebtas export PLAN --format ... --out DIR`` and ``ebtas mission show FILE`` (issue 7).
+"""``ebtas export PLAN --format ... --out DIR`` and ``ebtas mission show FILE``.
 
 Both top-level commands live here: ``export`` re-exports a saved plan as MAVLink missions and map files,
 ``mission show`` prints a mission file's items, its length, its kinematic flight time at the commanded speeds,

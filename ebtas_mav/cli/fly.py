@@ -203,7 +203,7 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
           + (f", loss {args.loss:g}" if args.loss else "") + "): "
           + ", ".join(f"{u} -> {addresses[u]} ({len(missions[u])} items)" for u in uav_ids), flush=True)
     try:
-        _preflight(plan, plandir, missions, addresses, getattr(args, "set_params", False))  # issue 14: parameters
+        _preflight(plan, plandir, missions, addresses, getattr(args, "set_params", False))
         from mission_export.qgc_plan import no_fly_fence_polygons
 
         zones = no_fly_fence_polygons(plan.scenario)

@@ -1,4 +1,4 @@
-"""``ebtas mock``: run N mock MAVLink vehicles until Ctrl-C (issue 8)."""
+"""``ebtas mock``: run N mock MAVLink vehicles until Ctrl-C."""
 from __future__ import annotations
 
 import argparse

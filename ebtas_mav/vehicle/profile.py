@@ -1,4 +1,4 @@
-"""The vehicle profile: what limits a real multirotor under its autopilot (issue 14; DESIGN.md, "The vehicle").
+"""The vehicle profile: what limits a real multirotor under its autopilot (DESIGN.md, "The vehicle").
 
 A profile holds the autopilot's waypoint-navigation parameters that decide how a mission is flown, in the
 autopilot's own units, and the speed the airframe can really hold.  The default is the calibration vehicle of
@@ -98,7 +98,7 @@ class VehicleProfile:
     wpnav_speed_dn_cms: float = 150.0   #: WPNAV_SPEED_DN: descent rate [cm/s]
     land_speed_cms: float = 50.0        #: LAND_SPEED: final descent rate [cm/s]
     max_speed_mps: float | None = None  #: the speed the airframe holds [m/s]; None: from ANGLE_MAX
-    #: usable battery energy [Wh] (issue 18).  Default 100 Wh = 360 kJ, the mock's battery: a 6S 4.5 Ah pack,
+    #: usable battery energy [Wh].  Default 100 Wh = 360 kJ, the mock's battery: a 6S 4.5 Ah pack,
     #: the largest a drone battery may be and still travel without airline approval (IATA's 100 Wh line), and
     #: enough for the paper's missions (about 110-250 kJ per UAV)
     battery_wh: float = 100.0

@@ -1,4 +1,4 @@
-"""Vehicle parameters over MAVLink (pymavlink): read, set and check them against the plan (issue 14).
+"""Vehicle parameters over MAVLink (pymavlink): read, set and check them against the plan.
 
 * :class:`ParamClient` rides on a :class:`~mission_export.gcs.vehicle.VehicleLink` (it adds a listener for
   ``PARAM_VALUE`` and sends through the link): :meth:`~ParamClient.read` asks each name by ``PARAM_REQUEST_READ``

@@ -10,7 +10,7 @@ import pytest
 
 from ebtas_mav.cli import main
 
-distributed = pytest.importorskip("distributed")
+import distributed  # noqa: E402
 
 #: Keys of plan.json that are wall times (they differ between any two runs).
 TIMING_KEYS = {"plan_wall_s", "leg_solve_wall_s"}

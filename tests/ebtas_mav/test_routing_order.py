@@ -89,11 +89,6 @@ def test_routes_json_uses_scenario_ids():
 
 
 def test_route_command(tmp_path, capsys):
-    pytest.importorskip("ebtas_mav.assignment", reason="assignment package not built yet")
-    from ebtas_mav import assignment
-
-    if not hasattr(assignment, "get_strategy"):
-        pytest.skip("ebtas_mav.assignment.get_strategy not available yet")
     s = scenario(12, uavs=2, seed=3)
     path = save_scenario(s, tmp_path / "s.toml")
     assert main(["route", str(path), "--strategy", "region", "--json"]) == 0

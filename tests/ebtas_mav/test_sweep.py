@@ -189,7 +189,8 @@ def test_parquet_needs_pyarrow_or_round_trips(tmp_path):
 def test_process_pool_and_dask_cluster_give_the_in_process_table(tmp_path):
     """The same grid in this process, on a 2-process local pool and on a Dask LocalCluster (127.0.0.1):
     one table, apart from the timing columns."""
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     cfg = tiny_config(seeds=(0, 1), strategies=("region", "shortest", "ebtas"),
                       planner={"outer_loop": True, "candidates_planned": 1, "max_rounds": 1})
     serial = run_sweep(cfg, tmp_path / "serial.csv", workers=1)
@@ -204,7 +205,6 @@ def test_process_pool_and_dask_cluster_give_the_in_process_table(tmp_path):
 
 
 def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path):
-    pytest.importorskip("distributed")
     import socket
 
     with socket.socket() as s:  # a free port on loopback that nobody listens on

@@ -12,7 +12,7 @@ from mission_export.export import build_missions, export_plan
 
 from test_export_support import synthetic_plan
 
-mavsdk = pytest.importorskip("mavsdk")
+import mavsdk  # noqa: E402
 
 
 def _free_udp_port() -> int:

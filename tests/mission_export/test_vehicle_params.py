@@ -93,14 +93,12 @@ def harness():
 
 @pytest.fixture
 def mock_vehicle():
-    """A started MockVehicle (the real mock) with the given profile; skipped until it serves parameters."""
+    """A started MockVehicle (the real mock) with the given profile."""
     made = []
 
     def make(profile, speedup=50.0, **config):
         v = MockVehicle(VehicleConfig(port=0, speedup=speedup, profile=profile, **config)).start()
         made.append(v)
-        if getattr(v, "params_service", None) is None:
-            pytest.skip("sitl_mock.vehicle does not dispatch PARAM_* to ParamService yet (the lead's wiring)")
         return v
 
     yield make

@@ -51,8 +51,7 @@ def mavproxy_executable():
 
 def test_mavproxy_loads_waypoints_and_reads_them_back(tmp_path):
     exe = mavproxy_executable()
-    if exe is None:
-        pytest.skip("MAVProxy (mavproxy.py) is not installed")
+    assert exe is not None, "MAVProxy (mavproxy.py, a test dependency) is not installed"
     src, back = tmp_path / "in.waypoints", tmp_path / "back.waypoints"
     src.write_text(WAYPOINTS)
     with MockVehicle(VehicleConfig(port=0, speedup=20.0)) as v:

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-mavsdk = pytest.importorskip("mavsdk")
+import mavsdk  # noqa: E402
 from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk  # noqa: E402
 from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # noqa: E402

@@ -199,8 +199,6 @@ def test_pymavlink_client_lists_reads_and_sets_over_loopback(param_vehicle):
 
 def test_mock_vehicle_serves_its_profile_parameters(vehicle_and_gcs):
     v, g = vehicle_and_gcs(speedup=20, profile=STOCK_ARDUCOPTER)
-    if getattr(v, "params_service", None) is None:
-        pytest.skip("sitl_mock.vehicle does not dispatch PARAM_* to ParamService yet")
     g.conn.mav.param_request_list_send(g.target, 1)
     values = {}
     end = time.monotonic() + 5
