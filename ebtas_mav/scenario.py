@@ -49,7 +49,7 @@ import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -313,7 +313,8 @@ class _Checker:
 
 
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Validate a scenario mapping (as read from TOML/JSON) and build the :class:`Scenario`."""
+    """Validate a scenario mapping (as read from TOML/JSON) and build the :class:`Scenario`: the top level here,
+    each table by its own reader; any error is one :class:`ScenarioError` naming ``source`` and the field."""
     c = _Checker(source)
     if not isinstance(data, Mapping):
         c.fail("top level", f"expected a table, got {type(data).__name__}")
@@ -329,31 +330,52 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     description = data.get("description", "")
     if not isinstance(description, str):
         c.fail("description", f"expected a string, got {description!r}")
+    origin = _read_origin(c, data["origin"])
+    params, vehicle = _read_params_and_vehicle(c, data.get("params", {}), data.get("vehicle", {}), source)
+    points = _read_points(c, data["cruise_points"])
+    stations = _read_stations(c, data["gbs"])
+    uavs = _read_uavs(c, data["uavs"], {p.id for p in points})
+    c_max = data.get("c_max")
+    if c_max is not None:
+        if isinstance(c_max, bool) or not isinstance(c_max, int) or c_max < 1:
+            c.fail("c_max", f"expected a positive integer, got {c_max!r}")
+        if len(uavs) * c_max < len(points):
+            c.fail("c_max", f"{len(uavs)} UAVs x c_max {c_max} = {len(uavs) * c_max} < {len(points)} cruise points")
+    _check_geodetic(c, origin, points, stations, uavs)
+    zones = _no_fly_zones(c, data.get("no_fly", []), points, uavs)
+    _check_separation(c, points)
+    return Scenario(name=name, cruise_points=tuple(points), gbs=tuple(stations), uavs=tuple(uavs), origin=origin,
+                    params=params, c_max_override=c_max, description=description, vehicle=vehicle,
+                    no_fly=zones)
 
-    o = c.table(data["origin"], "origin", _ORIGIN_KEYS)
+
+def _read_origin(c: "_Checker", raw: Any) -> Origin:
+    o = c.table(raw, "origin", _ORIGIN_KEYS)
     lat = c.number(o["lat"], "origin.lat")
     lon = c.number(o["lon"], "origin.lon")
     if not -90 <= lat <= 90:
         c.fail("origin.lat", f"must be within [-90, 90], got {lat!r}")
     if not -180 <= lon <= 180:
         c.fail("origin.lon", f"must be within [-180, 180], got {lon!r}")
-    origin = Origin(lat, lon, c.number(o["alt_m"], "origin.alt_m"))
+    return Origin(lat, lon, c.number(o["alt_m"], "origin.alt_m"))
 
-    raw_params = data.get("params", {})
+
+def _read_params_and_vehicle(c: "_Checker", raw_params: Any, raw_vehicle: Any,
+                             source: str) -> tuple[SystemParams, VehicleProfile]:
+    """``[params]`` and ``[vehicle]``; the planner's V_max comes from the vehicle: by default the speed it holds,
+    and asking for more is an error."""
     if not isinstance(raw_params, Mapping):
         c.fail("params", f"expected a table, got {raw_params!r}")
     try:
         params = SystemParams.from_overrides(raw_params, where="params")
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
-    raw_vehicle = data.get("vehicle", {})
     if not isinstance(raw_vehicle, Mapping):
         c.fail("vehicle", f"expected a table, got {raw_vehicle!r}")
     try:
         vehicle = VehicleProfile.from_dict(raw_vehicle, where="vehicle")
     except ProfileError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
-    # The planner's V_max comes from the vehicle: by default the speed it holds; asking for more is an error.
     hold = vehicle.hold_speed_mps
     if "v_max_mps" in raw_params:
         if params.v_max_mps > hold * (1 + 1e-9):
@@ -361,9 +383,12 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
                                        f"at ANGLE_MAX {vehicle.angle_max_cdeg:g} cdeg); lower it or change [vehicle]")
     else:
         params = params.replace(v_max_mps=hold)
+    return params, vehicle
 
+
+def _read_points(c: "_Checker", raw_points: Any) -> list[CruisePoint]:
     points = []
-    for i, raw in enumerate(c.array(data["cruise_points"], "cruise_points")):
+    for i, raw in enumerate(c.array(raw_points, "cruise_points")):
         w = f"cruise_points[{i}]"
         p = c.table(raw, w, _POINT_KEYS)
         points.append(CruisePoint(
@@ -373,9 +398,12 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     if not points:
         c.fail("cruise_points", "at least one cruise point is needed")
     c.unique((p.id for p in points), "cruise_points")
+    return points
 
+
+def _read_stations(c: "_Checker", raw_stations: Any) -> list[GroundStation]:
     stations = []
-    for i, raw in enumerate(c.array(data["gbs"], "gbs")):
+    for i, raw in enumerate(c.array(raw_stations, "gbs")):
         w = f"gbs[{i}]"
         g = c.table(raw, w, _GBS_KEYS)
         stations.append(GroundStation(id=c.ident(g["id"], f"{w}.id"), east_m=c.number(g["east_m"], f"{w}.east_m"),
@@ -383,9 +411,12 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     if not stations:
         c.fail("gbs", "at least one ground base station is needed")
     c.unique((g.id for g in stations), "gbs")
+    return stations
 
+
+def _read_uavs(c: "_Checker", raw_uavs: Any, point_ids: set[str]) -> list[Uav]:
     uavs = []
-    for i, raw in enumerate(c.array(data["uavs"], "uavs")):
+    for i, raw in enumerate(c.array(raw_uavs, "uavs")):
         w = f"uavs[{i}]"
         u = c.table(raw, w, _UAV_KEYS)
         uav = Uav(id=c.ident(u["id"], f"{w}.id"), start=c.xy(u["start"], f"{w}.start"),
@@ -400,35 +431,27 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     if not uavs:
         c.fail("uavs", "at least one UAV is needed")
     c.unique((u.id for u in uavs), "uavs")
-    point_ids = {p.id for p in points}
     for i, u in enumerate(uavs):
         for key in ("start_id", "end_id"):
             if getattr(u, key) in point_ids:
                 c.fail(f"uavs[{i}].{key}", f"{getattr(u, key)!r} is also a cruise point id")
+    return uavs
 
-    c_max = data.get("c_max")
-    if c_max is not None:
-        if isinstance(c_max, bool) or not isinstance(c_max, int) or c_max < 1:
-            c.fail("c_max", f"expected a positive integer, got {c_max!r}")
-        if len(uavs) * c_max < len(points):
-            c.fail("c_max", f"{len(uavs)} UAVs x c_max {c_max} = {len(uavs) * c_max} < {len(points)} cruise points")
 
-    _check_geodetic(c, origin, points, stations, uavs)
-    zones = _no_fly_zones(c, data.get("no_fly", []), points, uavs)
+def _check_separation(c: "_Checker", points: Sequence[CruisePoint]) -> None:
+    """Cruise points at least :data:`MIN_POINT_SEPARATION_M` apart (the first too-close pair is named)."""
+    if len(points) < 2:
+        return
+    from scipy.spatial import cKDTree
+
     xy = np.array([[p.east_m, p.north_m] for p in points])
-    if len(points) > 1:
-        from scipy.spatial import cKDTree
+    pairs = cKDTree(xy).query_pairs(MIN_POINT_SEPARATION_M)
+    if pairs:
+        i, j = sorted(min(pairs))
+        dist = float(np.linalg.norm(xy[i] - xy[j]))
+        c.fail(f"cruise_points[{j}]", f"{points[j].id!r} is {dist:.3f} m from cruise_points[{i}] "
+                                      f"{points[i].id!r}; points must be at least {MIN_POINT_SEPARATION_M:g} m apart")
 
-        pairs = cKDTree(xy).query_pairs(MIN_POINT_SEPARATION_M)
-        if pairs:
-            i, j = sorted(min(pairs))
-            dist = float(np.linalg.norm(xy[i] - xy[j]))
-            c.fail(f"cruise_points[{j}]", f"{points[j].id!r} is {dist:.3f} m from cruise_points[{i}] "
-                                          f"{points[i].id!r}; points must be at least "
-                                          f"{MIN_POINT_SEPARATION_M:g} m apart")
-    return Scenario(name=name, cruise_points=tuple(points), gbs=tuple(stations), uavs=tuple(uavs), origin=origin,
-                    params=params, c_max_override=c_max, description=description, vehicle=vehicle,
-                    no_fly=zones)
 
 
 def _no_fly_zones(c: _Checker, raw_list: Any, points, uavs) -> tuple[NoFlyZone, ...]:

@@ -126,8 +126,6 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
     ``origin`` (lat, lon, alt_m) is the scenario origin; positions come back in its east/north frame.
     ``system_id`` picks one vehicle (default: the system of the first autopilot HEARTBEAT).
     """
-    from ebtas_mav.geodesy import geodetic_to_horizontal
-
     path = Path(path)
     if not path.exists():
         raise TelemetryError(f"{path}: no such tlog")
@@ -135,110 +133,139 @@ def read_flight_log(path: str | Path, origin: Any, system_id: int | None = None)
         mlog = mavutil.mavlink_connection(str(path), robust_parsing=True)
     except Exception as exc:  # noqa: BLE001 - pymavlink raises bare exceptions on unreadable files
         raise TelemetryError(f"{path}: cannot open as a tlog: {exc}") from None
-    pos_t, lat, lon, up, spd, climb = [], [], [], [], [], []
-    local: list[tuple[float, float, float, float, float, float, float]] = []  # t, x, y, z, vx, vy, vz (NED)
-    ekf_origin: tuple[float, float, float] | None = None
-    home: tuple[float, float, float, float, float, float] | None = None  # lat, lon, alt, x, y, z
-    pw_t, pw = [], []
-    commands: dict[int, float] = {}
-    en_t, en = [], []
-    named_raw: dict[str, tuple[list, list]] = {}
-    reached: dict[int, float] = {}
-    arm_t, arm_v, land_t, land_v = [], [], [], []
-    types: dict[str, int] = {}
-    clock = 0.0
-    clock_first: float | None = None
-    count = 0
-    wall_first = wall_last = None
+    streams = _Streams(system_id)
     try:
         while True:
             msg = mlog.recv_match()
             if msg is None:
                 break
-            mtype = msg.get_type()
-            if mtype == "BAD_DATA":
-                continue
-            if system_id is None:
-                if mtype == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
-                    system_id = msg.get_srcSystem()
-                else:
-                    continue
-            if msg.get_srcSystem() != system_id:
-                continue
-            count += 1
-            types[mtype] = types.get(mtype, 0) + 1
-            stamp = getattr(msg, "_timestamp", None)
-            if stamp is not None:
-                wall_first = stamp if wall_first is None else wall_first
-                wall_last = stamp
-            boot_ms = getattr(msg, "time_boot_ms", None)
-            if boot_ms is not None and mtype != "BATTERY_STATUS":
-                clock = boot_ms / 1000.0
-                clock_first = clock if clock_first is None else clock_first
-            if mtype == "GLOBAL_POSITION_INT":
-                pos_t.append(clock)
-                lat.append(msg.lat / 1e7)
-                lon.append(msg.lon / 1e7)
-                up.append(msg.relative_alt / 1000.0)
-                spd.append(float(np.hypot(msg.vx, msg.vy)) / 100.0)
-                climb.append(-msg.vz / 100.0)
-            elif mtype == "LOCAL_POSITION_NED":
-                local.append((clock, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
-            elif mtype == "GPS_GLOBAL_ORIGIN":
-                ekf_origin = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
-            elif mtype == "HOME_POSITION":
-                home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0, msg.x, msg.y, msg.z)
-            elif mtype == "BATTERY_STATUS":
-                if msg.energy_consumed >= 0:
-                    en_t.append(clock)
-                    en.append(msg.energy_consumed * HJ)
-                volts = [v for v in list(msg.voltages) + list(getattr(msg, "voltages_ext", []) or [])
-                         if 0 < v < NO_VOLTAGE]
-                if msg.current_battery >= 0 and volts:
-                    pw_t.append(clock)
-                    pw.append(sum(volts) / 1000.0 * msg.current_battery / 100.0)
-            elif mtype == "STATUSTEXT":
-                text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
-                m = REACHED_TEXT.search(text)
-                if m:
-                    commands.setdefault(int(m.group(1)), clock)
-            elif mtype == "NAMED_VALUE_FLOAT":
-                name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode().rstrip("\x00")
-                ts, vs = named_raw.setdefault(name, ([], []))
-                ts.append(clock)
-                vs.append(float(msg.value))
-            elif mtype == "MISSION_ITEM_REACHED":
-                reached.setdefault(int(msg.seq), clock)
-            elif mtype == "HEARTBEAT":
-                arm_t.append(clock)
-                arm_v.append(1.0 if msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED else 0.0)
-            elif mtype == "EXTENDED_SYS_STATE":
-                land_t.append(clock)
-                land_v.append(float(msg.landed_state))
+            if msg.get_type() != "BAD_DATA":
+                streams.add(msg)
     except Exception as exc:  # noqa: BLE001
-        raise TelemetryError(f"{path}: unreadable after {count} messages: {exc}") from None
+        raise TelemetryError(f"{path}: unreadable after {streams.count} messages: {exc}") from None
     finally:
         mlog.close()
-    if system_id is None:
+    if streams.system_id is None:
         raise TelemetryError(f"{path}: no autopilot HEARTBEAT in the log")
-    source = "GLOBAL_POSITION_INT"
-    if pos_t:
-        xy = geodetic_to_horizontal(np.array(lat), np.array(lon), origin)
-    elif local:
-        pos_t, xy, up, spd, climb, source = _local_track(local, ekf_origin, home, origin)
-    else:
-        xy = np.zeros((0, 2))
-    arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
-    return FlightLog(path=path, system_id=int(system_id), t_s=arr(pos_t), east_m=xy[:, 0], north_m=xy[:, 1],
-                     up_m=arr(up), speed_mps=arr(spd), energy=Series(arr(en_t), arr(en)),
-                     named={k: Series(arr(t), arr(v)) for k, (t, v) in named_raw.items()},
-                     items_reached=sorted((t, s) for s, t in reached.items()),
-                     armed=Series(arr(arm_t), arr(arm_v)), landed_state=Series(arr(land_t), arr(land_v)),
-                     message_count=count, message_types=types,
-                     wall_span_s=float(wall_last - wall_first) if wall_first is not None else 0.0,
-                     clock_span_s=clock - clock_first if clock_first is not None else 0.0,
-                     climb_mps=arr(climb), battery_power=Series(arr(pw_t), arr(pw)),
-                     commands_reached=sorted((t, n) for n, t in commands.items()), position_source=source)
+    return streams.flight_log(path, origin)
+
+
+class _Streams:
+    """The time series of one vehicle, gathered message by message on its clock (the last ``time_boot_ms``)."""
+
+    def __init__(self, system_id: int | None):
+        self.system_id = system_id
+        self.pos_t, self.lat, self.lon, self.up, self.spd, self.climb = [], [], [], [], [], []
+        self.local: list[tuple[float, float, float, float, float, float, float]] = []  # t, x, y, z, vx, vy, vz NED
+        self.ekf_origin: tuple[float, float, float] | None = None
+        self.home: tuple[float, float, float, float, float, float] | None = None  # lat, lon, alt, x, y, z
+        self.pw_t, self.pw = [], []
+        self.commands: dict[int, float] = {}
+        self.en_t, self.en = [], []
+        self.named: dict[str, tuple[list, list]] = {}
+        self.reached: dict[int, float] = {}
+        self.arm_t, self.arm_v, self.land_t, self.land_v = [], [], [], []
+        self.types: dict[str, int] = {}
+        self.clock = 0.0
+        self.clock_first: float | None = None
+        self.count = 0
+        self.wall_first = self.wall_last = None
+
+    def add(self, msg: Any) -> None:
+        mtype = msg.get_type()
+        if self.system_id is None:
+            if mtype == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+                self.system_id = msg.get_srcSystem()
+            else:
+                return
+        if msg.get_srcSystem() != self.system_id:
+            return
+        self.count += 1
+        self.types[mtype] = self.types.get(mtype, 0) + 1
+        stamp = getattr(msg, "_timestamp", None)
+        if stamp is not None:
+            self.wall_first = stamp if self.wall_first is None else self.wall_first
+            self.wall_last = stamp
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and mtype != "BATTERY_STATUS":
+            self.clock = boot_ms / 1000.0
+            self.clock_first = self.clock if self.clock_first is None else self.clock_first
+        handler = getattr(self, f"_on_{mtype.lower()}", None)
+        if handler is not None:
+            handler(msg, self.clock)
+
+    def _on_global_position_int(self, msg: Any, clock: float) -> None:
+        self.pos_t.append(clock)
+        self.lat.append(msg.lat / 1e7)
+        self.lon.append(msg.lon / 1e7)
+        self.up.append(msg.relative_alt / 1000.0)
+        self.spd.append(float(np.hypot(msg.vx, msg.vy)) / 100.0)
+        self.climb.append(-msg.vz / 100.0)
+
+    def _on_local_position_ned(self, msg: Any, clock: float) -> None:
+        self.local.append((clock, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))
+
+    def _on_gps_global_origin(self, msg: Any, clock: float) -> None:
+        self.ekf_origin = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+
+    def _on_home_position(self, msg: Any, clock: float) -> None:
+        self.home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0, msg.x, msg.y, msg.z)
+
+    def _on_battery_status(self, msg: Any, clock: float) -> None:
+        if msg.energy_consumed >= 0:
+            self.en_t.append(clock)
+            self.en.append(msg.energy_consumed * HJ)
+        volts = [v for v in list(msg.voltages) + list(getattr(msg, "voltages_ext", []) or []) if 0 < v < NO_VOLTAGE]
+        if msg.current_battery >= 0 and volts:
+            self.pw_t.append(clock)
+            self.pw.append(sum(volts) / 1000.0 * msg.current_battery / 100.0)
+
+    def _on_statustext(self, msg: Any, clock: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+        m = REACHED_TEXT.search(text)
+        if m:
+            self.commands.setdefault(int(m.group(1)), clock)
+
+    def _on_named_value_float(self, msg: Any, clock: float) -> None:
+        name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode().rstrip("\x00")
+        ts, vs = self.named.setdefault(name, ([], []))
+        ts.append(clock)
+        vs.append(float(msg.value))
+
+    def _on_mission_item_reached(self, msg: Any, clock: float) -> None:
+        self.reached.setdefault(int(msg.seq), clock)
+
+    def _on_heartbeat(self, msg: Any, clock: float) -> None:
+        self.arm_t.append(clock)
+        self.arm_v.append(1.0 if msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED else 0.0)
+
+    def _on_extended_sys_state(self, msg: Any, clock: float) -> None:
+        self.land_t.append(clock)
+        self.land_v.append(float(msg.landed_state))
+
+    def flight_log(self, path: Path, origin: Any) -> FlightLog:
+        from ebtas_mav.geodesy import geodetic_to_horizontal
+
+        source = "GLOBAL_POSITION_INT"
+        pos_t, up, spd, climb = self.pos_t, self.up, self.spd, self.climb
+        if pos_t:
+            xy = geodetic_to_horizontal(np.array(self.lat), np.array(self.lon), origin)
+        elif self.local:
+            pos_t, xy, up, spd, climb, source = _local_track(self.local, self.ekf_origin, self.home, origin)
+        else:
+            xy = np.zeros((0, 2))
+        arr = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+        return FlightLog(path=path, system_id=int(self.system_id), t_s=arr(pos_t), east_m=xy[:, 0],
+                         north_m=xy[:, 1], up_m=arr(up), speed_mps=arr(spd), energy=Series(arr(self.en_t), arr(self.en)),
+                         named={k: Series(arr(t), arr(v)) for k, (t, v) in self.named.items()},
+                         items_reached=sorted((t, s) for s, t in self.reached.items()),
+                         armed=Series(arr(self.arm_t), arr(self.arm_v)),
+                         landed_state=Series(arr(self.land_t), arr(self.land_v)),
+                         message_count=self.count, message_types=self.types,
+                         wall_span_s=float(self.wall_last - self.wall_first) if self.wall_first is not None else 0.0,
+                         clock_span_s=self.clock - self.clock_first if self.clock_first is not None else 0.0,
+                         climb_mps=arr(climb), battery_power=Series(arr(self.pw_t), arr(self.pw)),
+                         commands_reached=sorted((t, n) for n, t in self.commands.items()), position_source=source)
 
 
 @dataclass(frozen=True)

@@ -302,61 +302,10 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     P: dict[str, cp.Parameter] = {"q": cp.Parameter(nonneg=True, name="q"),
                                   "w_k": cp.Parameter(n, nonneg=True, name="w_k")}
     V: dict[str, Any] = {"d": d, "w": w, "O": O, "I": I}
-    cons = []
     if kind == "schedule":
-        L = V["L"] = cp.Variable((n, g), nonneg=True, name="L")
-        ell = P["ell"] = cp.Parameter(n, nonneg=True, name="ell")
-        phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
-        P["rhs_const"] = cp.Parameter(n, name="rhs_const")     # -w_k^2 + (V/v0)^2 l^2
-        P["rate"] = cp.Parameter((n, g), nonneg=True, name="rate")
-        P["ell3"] = cp.Parameter(n, nonneg=True, name="ell3")
-        slack_rhs = 2 * cp.multiply(P["w_k"], w) + P["rhs_const"]
-        cons += [d >= ell / u.v_max, L <= cp.multiply(P["rate"], phi),
-                 cp.multiply(P["ell3"], cp.power(d, -2)) <= t_drag]              # l^3 / delta^2 <= t_drag
+        cons, L, ell, phi, slack_rhs = _schedule_rows(n, g, u, P, V, d, t_drag)
     elif kind in ("path", "joint"):
-        q = V["q"] = cp.Variable((n + 1, 2), name="q")
-        ell = cp.Variable(n, nonneg=True, name="ell")          # >= ||q[n+1] - q[n]||
-        if kind == "path":
-            phi = P["phi"] = cp.Parameter((n, g), nonneg=True, name="phi")
-        else:
-            phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
-        for name, shape in (("start", 2), ("end", 2), ("D_k", (n, 2))):
-            P[name] = cp.Parameter(shape, name=name)
-        P["w_k2"] = cp.Parameter(n, nonneg=True, name="w_k2")
-        P["D_k2"] = cp.Parameter(n, nonneg=True, name="D_k2")
-        D = q[1:] - q[:-1]
-        lin_l2 = 2 * cp.sum(cp.multiply(P["D_k"], D), axis=1) - P["D_k2"]   # first-order lower bound of l^2
-        slack_rhs = 2 * cp.multiply(P["w_k"], w) - P["w_k2"] + u.speed_ratio_sq * lin_l2
-        cons += [q[0] == P["start"], q[n] == P["end"], cp.SOC(ell, D, axis=1), ell <= u.max_step, ell <= u.v_max * d,
-                 *_cube_over_square(ell, d, t_drag, cp.Variable(n, nonneg=True, name="r_drag"))]
-        # The offload goes through an effective rate rho <= the concave surrogate a - c s of R at both slot
-        # ends, s = ||q - w_g||^2 (epigraph variable per waypoint and GBS, so no large terms cancel), and
-        # L = phi * rho with phi fixed: slots without airtime carry no degenerate "0 <= L <= 0" rows.
-        P["gbs"] = cp.Parameter((g, 2), name="gbs")
-        S = cp.Variable((n + 1, g), nonneg=True, name="S")
-        ones = np.ones((n + 1, 1))
-        for j in range(g):
-            cons.append(cp.sum(cp.square(q - ones @ P["gbs"][j:j + 1, :]), axis=1) <= S[:, j])
-        rate_lb = cp.Variable((n + 1, g), name="rate_lb")     # surrogate rate at each waypoint
-        for piece in range(pieces):
-            P[f"pa_{piece}"] = cp.Parameter((n + 1, g), name=f"pa_{piece}")
-            P[f"pc_{piece}"] = cp.Parameter((n + 1, g), nonneg=True, name=f"pc_{piece}")
-            cons.append(rate_lb <= P[f"pa_{piece}"] - cp.multiply(P[f"pc_{piece}"], S))
-        rho = cp.Variable((n, g), nonneg=True, name="rho")
-        cons += [rho <= rate_lb[:-1], rho <= rate_lb[1:]]     # the slot's worse end
-        if kind == "path":
-            L = V["L"] = cp.multiply(phi, rho)
-        else:                                                  # L <= phi rho by its SCA bound (joint_bound)
-            L = V["L"] = cp.Variable((n, g), nonneg=True, name="L")
-            for name in JOINT_BOUND_PARAMS:
-                P[name] = cp.Parameter((n, g), nonneg=True, name=name)
-            cons.append(4 * L + cp.square(cp.multiply(P["alpha"], phi) - cp.multiply(P["inv_alpha"], rho))
-                        <= cp.multiply(P["s_alpha2"], phi) + cp.multiply(P["s_inv_alpha2"], rho) - P["s2"])
-        for c in range(corridor):                              # no-fly corridor: both slot ends in a half-plane
-            P[f"cA_{c}"] = cp.Parameter((n, 2), name=f"cA_{c}")
-            P[f"cB_{c}"] = cp.Parameter(n, name=f"cB_{c}")
-            cons += [cp.sum(cp.multiply(P[f"cA_{c}"], q[:-1]), axis=1) >= P[f"cB_{c}"],
-                     cp.sum(cp.multiply(P[f"cA_{c}"], q[1:]), axis=1) >= P[f"cB_{c}"]]
+        cons, L, ell, phi, slack_rhs = _path_rows(n, g, u, P, V, d, t_drag, kind, pieces, corridor)
     else:  # pragma: no cover
         raise ValueError(kind)
     objective = ((u.blade_time + u.time_weight) * cp.sum(d) + u.blade_speed * cp.sum(t_blade)
@@ -382,6 +331,74 @@ def build_block(n: int, g: int, u: ScaledUnits, kind: str, pieces: int = 1, with
     block = _Block(cp.Problem(cp.Minimize(objective), cons), P, V)
     block.tags = {"tdma": tdma, "latency": latency, "captured": captured}
     return block
+
+
+def _schedule_rows(n: int, g: int, u: ScaledUnits, P: dict, V: dict, d: Any, t_drag: Any) -> tuple:
+    """Block (a)'s own rows: the path fixed (slot lengths, the exact rates at the slot ends are parameters),
+    the airtime a variable; returns (rows, L, slot lengths, airtime, the induced-power slack's right side)."""
+    cons = []
+    L = V["L"] = cp.Variable((n, g), nonneg=True, name="L")
+    ell = P["ell"] = cp.Parameter(n, nonneg=True, name="ell")
+    phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
+    P["rhs_const"] = cp.Parameter(n, name="rhs_const")     # -w_k^2 + (V/v0)^2 l^2
+    P["rate"] = cp.Parameter((n, g), nonneg=True, name="rate")
+    P["ell3"] = cp.Parameter(n, nonneg=True, name="ell3")
+    slack_rhs = 2 * cp.multiply(P["w_k"], V["w"]) + P["rhs_const"]
+    cons += [d >= ell / u.v_max, L <= cp.multiply(P["rate"], phi),
+             cp.multiply(P["ell3"], cp.power(d, -2)) <= t_drag]              # l^3 / delta^2 <= t_drag
+    return cons, L, ell, phi, slack_rhs
+
+
+def _path_rows(n: int, g: int, u: ScaledUnits, P: dict, V: dict, d: Any, t_drag: Any, kind: str, pieces: int,
+               corridor: int) -> tuple:
+    """The path and joint blocks' own rows: waypoints, slot lengths, the link's concave surrogate, the offload
+    ``L = phi rho`` (path: airtime fixed) or its SCA bound (joint), the no-fly corridor; returns as
+    :func:`_schedule_rows`."""
+    cons = []
+    q = V["q"] = cp.Variable((n + 1, 2), name="q")
+    ell = cp.Variable(n, nonneg=True, name="ell")          # >= ||q[n+1] - q[n]||
+    if kind == "path":
+        phi = P["phi"] = cp.Parameter((n, g), nonneg=True, name="phi")
+    else:
+        phi = V["phi"] = cp.Variable((n, g), nonneg=True, name="phi")
+    for name, shape in (("start", 2), ("end", 2), ("D_k", (n, 2))):
+        P[name] = cp.Parameter(shape, name=name)
+    P["w_k2"] = cp.Parameter(n, nonneg=True, name="w_k2")
+    P["D_k2"] = cp.Parameter(n, nonneg=True, name="D_k2")
+    D = q[1:] - q[:-1]
+    lin_l2 = 2 * cp.sum(cp.multiply(P["D_k"], D), axis=1) - P["D_k2"]   # first-order lower bound of l^2
+    slack_rhs = 2 * cp.multiply(P["w_k"], V["w"]) - P["w_k2"] + u.speed_ratio_sq * lin_l2
+    cons += [q[0] == P["start"], q[n] == P["end"], cp.SOC(ell, D, axis=1), ell <= u.max_step, ell <= u.v_max * d,
+             *_cube_over_square(ell, d, t_drag, cp.Variable(n, nonneg=True, name="r_drag"))]
+    # The offload goes through an effective rate rho <= the concave surrogate a - c s of R at both slot
+    # ends, s = ||q - w_g||^2 (epigraph variable per waypoint and GBS, so no large terms cancel), and
+    # L = phi * rho with phi fixed: slots without airtime carry no degenerate "0 <= L <= 0" rows.
+    P["gbs"] = cp.Parameter((g, 2), name="gbs")
+    S = cp.Variable((n + 1, g), nonneg=True, name="S")
+    ones = np.ones((n + 1, 1))
+    for j in range(g):
+        cons.append(cp.sum(cp.square(q - ones @ P["gbs"][j:j + 1, :]), axis=1) <= S[:, j])
+    rate_lb = cp.Variable((n + 1, g), name="rate_lb")     # surrogate rate at each waypoint
+    for piece in range(pieces):
+        P[f"pa_{piece}"] = cp.Parameter((n + 1, g), name=f"pa_{piece}")
+        P[f"pc_{piece}"] = cp.Parameter((n + 1, g), nonneg=True, name=f"pc_{piece}")
+        cons.append(rate_lb <= P[f"pa_{piece}"] - cp.multiply(P[f"pc_{piece}"], S))
+    rho = cp.Variable((n, g), nonneg=True, name="rho")
+    cons += [rho <= rate_lb[:-1], rho <= rate_lb[1:]]     # the slot's worse end
+    if kind == "path":
+        L = V["L"] = cp.multiply(phi, rho)
+    else:                                                  # L <= phi rho by its SCA bound (joint_bound)
+        L = V["L"] = cp.Variable((n, g), nonneg=True, name="L")
+        for name in JOINT_BOUND_PARAMS:
+            P[name] = cp.Parameter((n, g), nonneg=True, name=name)
+        cons.append(4 * L + cp.square(cp.multiply(P["alpha"], phi) - cp.multiply(P["inv_alpha"], rho))
+                    <= cp.multiply(P["s_alpha2"], phi) + cp.multiply(P["s_inv_alpha2"], rho) - P["s2"])
+    for c in range(corridor):                              # no-fly corridor: both slot ends in a half-plane
+        P[f"cA_{c}"] = cp.Parameter((n, 2), name=f"cA_{c}")
+        P[f"cB_{c}"] = cp.Parameter(n, name=f"cB_{c}")
+        cons += [cp.sum(cp.multiply(P[f"cA_{c}"], q[:-1]), axis=1) >= P[f"cB_{c}"],
+                 cp.sum(cp.multiply(P[f"cA_{c}"], q[1:]), axis=1) >= P[f"cB_{c}"]]
+    return cons, L, ell, phi, slack_rhs
 
 
 def build_conic_block(n: int, g: int, u: ScaledUnits, kind: str, values: dict[str, Any], pieces: int = 1,

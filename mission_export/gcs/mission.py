@@ -242,6 +242,26 @@ def stored_differences(ours: "WireItem", theirs: "WireItem", strict: bool = Fals
     return out
 
 
+class _StartupRefusals:
+    """Transient rejects of the item count within the start-up window: :meth:`refused` counts one and raises
+    :class:`MissionUploadError` once the window since the first has passed."""
+
+    def __init__(self, name: str, window_s: float):
+        self.name, self.window_s = name, window_s
+        self.first: float | None = None
+        self.count = 0
+
+    def refused(self, result: int) -> None:
+        now = time.monotonic()
+        self.first = now if self.first is None else self.first
+        self.count += 1
+        if now - self.first >= self.window_s:
+            raise MissionUploadError(
+                f"vehicle {self.name}: mission rejected at the item count: {result_name('MAV_MISSION_RESULT', result)}"
+                f" ({self.count} attempt(s) in {now - self.first:.1f} s; still refused after the {self.window_s:g} s "
+                f"start-up window)")
+
+
 class MissionClient:
     """The mission protocol over one connection (MAVSDK's MissionRaw)."""
 
@@ -249,103 +269,97 @@ class MissionClient:
         self.conn = conn
 
     def upload(self, items: Sequence[MissionItemLike], mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
-                       startup_retry_s: float | None = None) -> bool:
+               startup_retry_s: float | None = None) -> bool:
         """Upload ``items`` (seq 0..n-1 in order) by the MAVLink mission protocol, waiting and resending by the
-        link's :attr:`patience`.
+        connection's patience.
 
         Returns True when the vehicle ACCEPTED, False when every item went out but the final ``MISSION_ACK``
-        never arrived (lost on a lossy link: :meth:`verify_mission` then decides).  Raises
-        :class:`MissionUploadError` on an error ACK (final), an out-of-range request, or when the vehicle left
-        the transfer unanswered for longer than the patience before all items were requested.  A transient
-        reject of the count (:data:`TRANSIENT_COUNT_RESULTS`: a vehicle still starting up) is retried every
-        :data:`STARTUP_RETRY_INTERVAL_S` for ``startup_retry_s`` wall seconds (default: the link's) first.
+        never arrived (lost on a lossy link: :meth:`verify` then decides).  Raises :class:`MissionUploadError` on
+        an error ACK (final), an out-of-range request, or when the vehicle left the transfer unanswered for
+        longer than the patience before all items were requested.  A transient reject of the count
+        (:data:`TRANSIENT_COUNT_RESULTS`: a vehicle still starting up) is retried every
+        :data:`STARTUP_RETRY_INTERVAL_S` for ``startup_retry_s`` wall seconds (default: the connection's) first.
         """
-        window = self.conn.startup_retry_s if startup_retry_s is None else startup_retry_s
+        conn = self.conn
+        refusals = _StartupRefusals(conn.name, conn.startup_retry_s if startup_retry_s is None else startup_retry_s)
         wire = [WireItem.from_item(it) for it in items]
         for i, w in enumerate(wire):
             if w.seq != i:
-                raise MissionUploadError(f"vehicle {self.conn.name}: item {i} has seq {w.seq}; items must be numbered "
+                raise MissionUploadError(f"vehicle {conn.name}: item {i} has seq {w.seq}; items must be numbered "
                                          f"0..{len(wire) - 1} in order")
-        ts, tc = self.conn.target()
-        self.conn.drain_mailbox()
+        ts, tc = conn.target()
+        conn.drain_mailbox()
 
         def send_count() -> None:
-            self.conn.send("mission_count_send", ts, tc, len(wire), mission_type)
+            conn.send("mission_count_send", ts, tc, len(wire), mission_type)
 
         def send_item(seq: int) -> None:
             w = wire[seq]
-            self.conn.send("mission_item_int_send", ts, tc, seq, w.frame, w.command, 1 if seq == 0 else 0,
+            conn.send("mission_item_int_send", ts, tc, seq, w.frame, w.command, 1 if seq == 0 else 0,
                       w.autocontinue, w.param1, w.param2, w.param3, w.param4, w.x, w.y, w.z, mission_type)
 
         def answer(msg: Any) -> bool:
             t = msg.get_type()
-            if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
                 return getattr(msg, "mission_type", 0) == mission_type
-            return t == "MISSION_ACK" and getattr(msg, "mission_type", 0) == mission_type
+            return False
 
         resend: Callable[[], None] = send_count
         resend()
-        silence = self.conn.patience.silence()
+        silence = conn.patience.silence()
         last_sent: int | None = None  # the seq of the last item we sent (None: only the count so far)
-        sent_any = set()
-        first_refusal: float | None = None  # when the count was first refused (transiently)
-        refusals = 0
+        sent_any: set[int] = set()
         while True:
-            msg = self.conn.await_message(answer, silence.wait_s)
+            msg = conn.await_message(answer, silence.wait_s)
             if msg is None:
-                if silence.expired():
-                    if len(sent_any) == len(wire):
-                        return False
-                    what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
-                    raise MissionUploadError(
-                        f"vehicle {self.conn.name}: upload of {len(wire)} items timed out after {what} "
-                        f"({silence.resends} resends in {silence.silent_s:.1f} s, no answer from "
-                        f"{self.conn.address})")
-                resend()
-                continue
+                if not silence.expired():
+                    resend()
+                    continue
+                if len(sent_any) == len(wire):
+                    return False
+                what = "MISSION_COUNT" if last_sent is None else f"item {last_sent}"
+                raise MissionUploadError(f"vehicle {conn.name}: upload of {len(wire)} items timed out after {what} "
+                                         f"({silence.resends} resends in {silence.silent_s:.1f} s, no answer from "
+                                         f"{conn.address})")
             silence.answered()
             if msg.get_type() == "MISSION_ACK":
-                if msg.type != mavlink.MAV_MISSION_ACCEPTED and last_sent is None \
-                        and msg.type in TRANSIENT_COUNT_RESULTS:
-                    now = time.monotonic()
-                    first_refusal = now if first_refusal is None else first_refusal
-                    refusals += 1
-                    if now - first_refusal < window:
-                        if self.conn.closing.wait(STARTUP_RETRY_INTERVAL_S):
-                            raise MissionUploadError(f"vehicle {self.conn.name}: link closed during the upload")
-                        self.conn.drain_mailbox()  # a late answer to the refused count must not count now
-                        resend = send_count
-                        resend()
-                        silence = self.conn.patience.silence()
-                        continue
-                    raise MissionUploadError(
-                        f"vehicle {self.conn.name}: mission rejected at the item count: "
-                        f"{result_name('MAV_MISSION_RESULT', msg.type)} ({refusals} attempt(s) in "
-                        f"{now - first_refusal:.1f} s; still "
-                        f"refused after the {window:g} s start-up window)")
-                if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                    item = "the item count" if last_sent is None else f"item {last_sent}"
-                    detail = ""
-                    if last_sent is not None:
-                        w = wire[last_sent]
-                        detail = (f" ({result_name('MAV_CMD', w.command)}, frame {w.frame}, params "
-                                  f"{[w.param1, w.param2, w.param3, w.param4]}, x {w.x}, y {w.y}, z {w.z:g})")
-                    raise MissionUploadError(f"vehicle {self.conn.name}: mission rejected at {item}{detail}: "
-                                             f"{result_name('MAV_MISSION_RESULT', msg.type)}")
-                if len(sent_any) < len(wire):
-                    missing = sorted(set(range(len(wire))) - sent_any)
-                    raise MissionUploadError(f"vehicle {self.conn.name}: accepted the mission before requesting items "
-                                             f"{missing[:5]}{'...' if len(missing) > 5 else ''}")
+                if last_sent is None and msg.type in TRANSIENT_COUNT_RESULTS:
+                    refusals.refused(msg.type)  # raises once the start-up window is over
+                    if conn.closing.wait(STARTUP_RETRY_INTERVAL_S):
+                        raise MissionUploadError(f"vehicle {conn.name}: link closed during the upload")
+                    conn.drain_mailbox()  # a late answer to the refused count must not count now
+                    resend = send_count
+                    resend()
+                    silence = conn.patience.silence()
+                    continue
+                self._check_final_ack(msg, wire, last_sent, sent_any)
                 return True
             seq = int(msg.seq)
             if not 0 <= seq < len(wire):
-                raise MissionUploadError(f"vehicle {self.conn.name}: requested item {seq} of a {len(wire)}-item mission "
+                raise MissionUploadError(f"vehicle {conn.name}: requested item {seq} of a {len(wire)}-item mission "
                                          f"({result_name('MAV_MISSION_RESULT', mavlink.MAV_MISSION_INVALID_SEQUENCE)})")
             send_item(seq)
             sent_any.add(seq)
             last_sent = seq
             resend = (lambda s=seq: send_item(s))  # the next request, or the ACK after the last item (a repeat
             #                                         re-ACKs), is then awaited for the patience's next_s
+
+    def _check_final_ack(self, msg: Any, wire: list[WireItem], last_sent: int | None, sent_any: set[int]) -> None:
+        """The ACK that ends an upload: an error names the item last sent with its fields; an ACCEPTED before
+        every item was requested is an error too."""
+        if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+            item = "the item count" if last_sent is None else f"item {last_sent}"
+            detail = ""
+            if last_sent is not None:
+                w = wire[last_sent]
+                detail = (f" ({result_name('MAV_CMD', w.command)}, frame {w.frame}, params "
+                          f"{[w.param1, w.param2, w.param3, w.param4]}, x {w.x}, y {w.y}, z {w.z:g})")
+            raise MissionUploadError(f"vehicle {self.conn.name}: mission rejected at {item}{detail}: "
+                                     f"{result_name('MAV_MISSION_RESULT', msg.type)}")
+        if len(sent_any) < len(wire):
+            missing = sorted(set(range(len(wire))) - sent_any)
+            raise MissionUploadError(f"vehicle {self.conn.name}: accepted the mission before requesting items "
+                                     f"{missing[:5]}{'...' if len(missing) > 5 else ''}")
 
     def download(self, mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION) -> list[WireItem]:
         """Download the vehicle's mission (``MISSION_REQUEST_LIST`` -> count -> each item -> ``MISSION_ACK``),
