@@ -552,8 +552,46 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     battery, battery_from = vehicle_battery(log)
     energy = log.energy if mock_energy else model     # the figure compared with the plan
     rep.energy_compared_j = rep.planned_energy_j if mock_energy else rep.planned_flight_energy_j
-    rep.sources = {
-        "plan": planned["source"],
+    rep.sources = _sources(planned["source"], log, mock_energy, mock_data, battery_from)
+    times = node_times(log, plan, uav_plan, tol)
+    reached_nodes = sum(t is not None for t in times[1:])
+    rep.points_reached = min(reached_nodes, len(uav_plan.points))
+    _mission_figures(rep, log, times, energy, model, battery, scenario.vehicle)
+    events = _leg_events(log)
+    captured_before = 0.0
+    for k, (leg, seg) in enumerate(zip(legs, uav_plan.segments)):
+        t0, t1 = times[k], times[k + 1]
+        if t0 is None or t1 is None:
+            _mark_unflown(rep, k)
+            break
+        leg.reached = True
+        leg.time_s = (t0, t1)
+        leg.flown_time_s = t1 - t0
+        leg.flown_energy_j = _energy_between(energy, t0, t1)
+        leg.model_energy_j = _energy_between(model, t0, t1)
+        leg.vehicle_battery_j = _energy_between(battery, t0, t1)
+        if seg.q_bits <= 0:
+            leg.processed_bits, leg.data_source = 0.0, ""
+        elif not mock_data:  # a vehicle without the mock's data model: what the best schedule could do here
+            leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
+            leg.achievable_bits = achievable_bits(plan, log, t0, t1, seg.q_bits)
+            leg.processed_bits, leg.data_source = leg.achievable_bits, LEG_DATA_BEST
+        else:
+            _mock_leg_data(leg, seg, plan, log, events, captured_before, tol)
+            captured_before += seg.q_bits
+        _judge_leg(leg, seg.q_bits, tol)
+    rep.checks = _uav_checks(rep, tol)
+    if rep.reserve_j is not None:
+        rep.checks.append(reserve_check(rep, scenario.vehicle.reserve_fraction))
+    if getattr(scenario, "no_fly", ()):
+        rep.checks.append(no_fly_check(scenario, log, uav_plan.id, rep.window_s))
+    return rep
+
+
+def _sources(plan_source: str, log: FlightLog, mock_energy: bool, mock_data: bool, battery_from: str) -> dict:
+    """Where each figure of a UAV's report comes from, in words."""
+    return {
+        "plan": plan_source,
         "time": TIME_TRACK.format(source=log.position_source),
         "energy": (f"{ENERGY_MOCK} (the mock's BATTERY_STATUS), compared with the plan's total energy" if mock_energy
                    else f"{ENERGY_MODEL} (eq. 7 at the flown ground speed + climb), compared with the plan's "
@@ -565,9 +603,10 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
                     f"{ENERGY_BATTERY}: {battery_from}; not compared with the plan"),
     }
 
-    times = node_times(log, plan, uav_plan, tol)
-    reached_nodes = sum(t is not None for t in times[1:])
-    rep.points_reached = min(reached_nodes, len(uav_plan.points))
+
+def _mission_figures(rep: UavReport, log: FlightLog, times: list, energy: Series, model: Series, battery: Series,
+                     vehicle: Any) -> None:
+    """The mission window's time and energy, the vehicle's own figures, take-off, landing and the reserve."""
     t_start, t_end = times[0], times[-1]
     if t_start is not None and t_end is not None:
         rep.window_s = (t_start, t_end)
@@ -589,62 +628,45 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     t_land = _landing_time(log, t_end) if t_end is not None else None
     rep.landing = {"time_s": None if t_land is None else t_land - t_end,
                    "energy_j": _energy_between(energy, t_end, t_land)}
-    battery_reserve(rep, scenario.vehicle, energy, t_arm, t_land)
+    battery_reserve(rep, vehicle, energy, t_arm, t_land)
 
-    events = _leg_events(log)
-    captured_before = 0.0
-    for k, (leg, seg) in enumerate(zip(legs, uav_plan.segments)):
-        t0, t1 = times[k], times[k + 1]
-        if t0 is None or t1 is None:
-            _mark_unflown(rep, k)
-            break
-        leg.reached = True
-        leg.time_s = (t0, t1)
-        leg.flown_time_s = t1 - t0
-        leg.flown_energy_j = _energy_between(energy, t0, t1)
-        leg.model_energy_j = _energy_between(model, t0, t1)
-        leg.vehicle_battery_j = _energy_between(battery, t0, t1)
-        if seg.q_bits <= 0:
-            leg.processed_bits, leg.data_source = 0.0, ""
-        elif not mock_data:  # a vehicle without the mock's data model: what the best schedule could do here
-            leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
-            leg.achievable_bits = achievable_bits(plan, log, t0, t1, seg.q_bits)
-            leg.processed_bits, leg.data_source = leg.achievable_bits, LEG_DATA_BEST
-        else:
-            idx = scenario.point_index(seg.from_id) if seg.from_id in scenario.point_ids else None
-            event = events.get(idx) if idx is not None else None
-            if event is not None and abs(event[0] - t1) <= tol.event_time_s:
-                leg.processed_bits, leg.data_source = event[1], "leg_proc"
-            else:  # no event, or the vehicle's arrival is not ours (its final waypoint short of the end point)
-                leg.processed_bits = _processed_from_total(log, seg.q_bits, captured_before, t1)
-                leg.data_source = "proc_mbit" if leg.processed_bits is not None else "none"
-            captured_before += seg.q_bits
-            leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
-            leg.achievable_bits = achievable_bits(plan, log, t0, t1, seg.q_bits)
-            leg.rate_error_rel, leg.rate_samples = _rate_check(plan, log, t0, t1)
-        data_ok = leg.processed_bits is not None and leg.processed_bits >= seg.q_bits * (1 - tol.data_rel)
-        ceiling = leg.achievable_bits if leg.achievable_bits is not None else leg.capacity_bits
-        consistent = (ceiling is None or leg.processed_bits is None or not np.isfinite(ceiling)
-                      or leg.processed_bits <= ceiling * (1 + tol.capacity_rel))
-        consistent &= leg.rate_error_rel is None or leg.rate_error_rel <= tol.rate_rel
-        leg.ok = data_ok and consistent
-        if leg.ok:
-            leg.status = "ok"
-        elif leg.data_source == LEG_DATA_BEST and not np.isfinite(leg.processed_bits):
-            leg.status = "data unknown: the best-schedule LP failed"
-        elif not consistent:
-            leg.status = "inconsistent"
-        elif leg.achievable_bits is not None and leg.achievable_bits >= seg.q_bits * (1 - tol.data_rel):
-            leg.status = "data late: scheduling"   # an ideal scheduler could have done it on this track
-        else:
-            leg.status = "data late: track"        # not possible on the track and timing flown
 
-    rep.checks = _uav_checks(rep, tol)
-    if rep.reserve_j is not None:
-        rep.checks.append(reserve_check(rep, scenario.vehicle.reserve_fraction))
-    if getattr(scenario, "no_fly", ()):
-        rep.checks.append(no_fly_check(scenario, log, uav_plan.id, rep.window_s))
-    return rep
+def _mock_leg_data(leg: LegReport, seg: Any, plan: FleetPlan, log: FlightLog, events: dict, captured_before: float,
+                   tol: Tolerances) -> None:
+    """A leg's data on the mock: its own leg event at the arrival (else the processed total), the ceilings an
+    ideal schedule gives on the flown track, and the check of its reported link rate."""
+    scenario = plan.scenario
+    t0, t1 = leg.time_s
+    idx = scenario.point_index(seg.from_id) if seg.from_id in scenario.point_ids else None
+    event = events.get(idx) if idx is not None else None
+    if event is not None and abs(event[0] - t1) <= tol.event_time_s:
+        leg.processed_bits, leg.data_source = event[1], "leg_proc"
+    else:  # no event, or the vehicle's arrival is not ours (its final waypoint short of the end point)
+        leg.processed_bits = _processed_from_total(log, seg.q_bits, captured_before, t1)
+        leg.data_source = "proc_mbit" if leg.processed_bits is not None else "none"
+    leg.capacity_bits = processing_capacity_bits(plan, log, t0, t1)
+    leg.achievable_bits = achievable_bits(plan, log, t0, t1, seg.q_bits)
+    leg.rate_error_rel, leg.rate_samples = _rate_check(plan, log, t0, t1)
+
+
+def _judge_leg(leg: LegReport, q_bits: float, tol: Tolerances) -> None:
+    """A flown leg's verdict: its data in time and consistent with what the flown track allows."""
+    data_ok = leg.processed_bits is not None and leg.processed_bits >= q_bits * (1 - tol.data_rel)
+    ceiling = leg.achievable_bits if leg.achievable_bits is not None else leg.capacity_bits
+    consistent = (ceiling is None or leg.processed_bits is None or not np.isfinite(ceiling)
+                  or leg.processed_bits <= ceiling * (1 + tol.capacity_rel))
+    consistent &= leg.rate_error_rel is None or leg.rate_error_rel <= tol.rate_rel
+    leg.ok = data_ok and consistent
+    if leg.ok:
+        leg.status = "ok"
+    elif leg.data_source == LEG_DATA_BEST and not np.isfinite(leg.processed_bits):
+        leg.status = "data unknown: the best-schedule LP failed"
+    elif not consistent:
+        leg.status = "inconsistent"
+    elif leg.achievable_bits is not None and leg.achievable_bits >= q_bits * (1 - tol.data_rel):
+        leg.status = "data late: scheduling"   # an ideal scheduler could have done it on this track
+    else:
+        leg.status = "data late: track"        # not possible on the track and timing flown
 
 
 def no_fly_check(scenario, log: FlightLog, uav_id: str, window_s: tuple[float, float] | None = None) -> Check:
