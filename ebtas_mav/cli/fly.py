@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 import sys
 import time
 from pathlib import Path
@@ -84,7 +85,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from ..plan import load_plan
 
     plan = load_plan(args.plandir)
-    return fly_plan(plan, args.plandir, args)
+    return fly_plan(plan, args.plandir, FlyRequest.from_args(args))
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -129,7 +130,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"UAV {u.id} {len(u.points)} points {figures[u.id][0]:.0f} s {figures[u.id][1] / 1e3:.1f} kJ as flown "
         f"(idealised {u.time_s:.0f} s {u.energy_j / 1e3:.1f} kJ)" for u in plan.uavs)
         + f"; missions in {args.out}", flush=True)
-    code = fly_plan(plan, args.out, args)
+    code = fly_plan(plan, args.out, FlyRequest.from_args(args))
     print(f"demo: finished in {time.monotonic() - started:.0f} s; report in {args.out / FLIGHT_DIR / 'report.json'}")
     return code
 
@@ -160,50 +161,86 @@ def _preflight(plan, plandir: Path, missions: dict, addresses: dict, set_params:
             print(f"fly: pre-flight: {r.line()}", flush=True)
 
 
-def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class FlyRequest:
+    """How ``ebtas fly`` and ``ebtas demo`` fly a plan: on mock vehicles or at the ``connect`` addresses, with
+    which client, and the mock's options (:func:`fly_plan`)."""
+
+    mock: bool
+    connect: tuple[str, ...] = ()
+    client: str = "pymavlink"
+    speedup: float | None = None        #: default: DEFAULT_MOCK_SPEEDUP with the mock, 1 otherwise
+    loss: float = 0.0
+    autopilot: str = "ardupilot"
+    nav_model: str = "ardupilot"
+    refuse_uploads_s: float | None = None
+    upload_retry_s: float | None = None
+    link_timeout_s: float = 5.0
+    plot: bool = True
+    set_params: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loss < 1.0:
+            raise EbtasError(f"--loss: a probability in [0, 1), got {self.loss!r}")
+        if self.link_timeout_s <= 0:
+            raise EbtasError(f"--link-timeout: must be > 0, got {self.link_timeout_s!r}")
+        if self.refuse_uploads_s is not None and not self.refuse_uploads_s >= 0:
+            raise EbtasError(f"--refuse-uploads-s: must be >= 0 simulated seconds, got {self.refuse_uploads_s!r}")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "FlyRequest":
+        return cls(mock=bool(args.mock), connect=tuple(args.connect or ()), client=args.client, speedup=args.speedup,
+                   loss=args.loss, autopilot=args.autopilot, nav_model=args.nav_model,
+                   refuse_uploads_s=args.refuse_uploads_s, upload_retry_s=args.upload_retry,
+                   link_timeout_s=args.link_timeout, plot=not args.no_plot,
+                   set_params=getattr(args, "set_params", False))
+
+    @property
+    def effective_speedup(self) -> float:
+        if self.speedup is not None:
+            return self.speedup
+        return DEFAULT_MOCK_SPEEDUP if self.mock else 1.0
+
+
+def fly_plan(plan, plandir: Path, request: FlyRequest) -> int:
+    """The main job: pre-flight check, upload, fly every UAV at once, record, report; the exit status."""
     from mission_export.gcs.flight import FlightOptions, fly_fleet
     from mission_export.report import build_report, format_report, plot_report, write_report
 
     uav_ids = [u.id for u in plan.uavs]
-    speedup = args.speedup if args.speedup is not None else (DEFAULT_MOCK_SPEEDUP if args.mock else 1.0)
-    if not 0.0 <= args.loss < 1.0:
-        raise EbtasError(f"--loss: a probability in [0, 1), got {args.loss!r}")
-    if args.link_timeout <= 0:
-        raise EbtasError(f"--link-timeout: must be > 0, got {args.link_timeout!r}")
-    if args.refuse_uploads_s is not None and not args.refuse_uploads_s >= 0:
-        raise EbtasError(f"--refuse-uploads-s: must be >= 0 simulated seconds, got {args.refuse_uploads_s!r}")
-    options = FlightOptions(client=args.client, speedup=speedup, link_timeout_s=args.link_timeout,
-                            **({} if args.upload_retry is None else {"startup_retry_s": args.upload_retry}))
+    speedup = request.effective_speedup
+    options = FlightOptions(client=request.client, speedup=speedup, link_timeout_s=request.link_timeout_s,
+                            **({} if request.upload_retry_s is None else {"startup_retry_s": request.upload_retry_s}))
     missions = load_missions(plan, plandir)
     expected = {u.id: u.time_s + 2 * plan.params.h_uav_m for u in plan.uavs}  # + climb and descent, generously
     flight_dir = plandir / FLIGHT_DIR
     fleet = None
-    if args.mock:
+    if request.mock:
         from sitl_mock.fleet import MockFleetProcess, refuse_uploads_s
 
         order = [u.id for u in plan.scenario.uavs]
         # the vehicles run in a process of their own, as a simulator does: in this one they would compete with
         # the clients for the interpreter's lock
-        fleet = MockFleetProcess(len(order), scenario=plan.scenario, speedup=speedup, loss=args.loss,
-                                 autopilot=args.autopilot, nav_model=getattr(args, "nav_model", "ardupilot"),
-                                 mission_refuse_until_s=refuse_uploads_s(args.autopilot, speedup,
-                                                                         args.refuse_uploads_s))
+        fleet = MockFleetProcess(len(order), scenario=plan.scenario, speedup=speedup, loss=request.loss,
+                                 autopilot=request.autopilot, nav_model=request.nav_model,
+                                 mission_refuse_until_s=refuse_uploads_s(request.autopilot, speedup,
+                                                                         request.refuse_uploads_s))
         fleet.start()
         addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
     else:
-        if len(args.connect) != len(uav_ids):
-            raise EbtasError(f"--connect: {len(args.connect)} address(es) for {len(uav_ids)} UAVs "
+        if len(request.connect) != len(uav_ids):
+            raise EbtasError(f"--connect: {len(request.connect)} address(es) for {len(uav_ids)} UAVs "
                              f"({', '.join(uav_ids)}); give one per UAV in plan order")
         from mission_export.gcs.connection import parse_address
 
-        for address in args.connect:  # a kind the client cannot use: one line now (exit 2), not a timeout
-            parse_address(address, args.client)
-        addresses = dict(zip(uav_ids, args.connect))
-    print(f"fly: {len(uav_ids)} UAVs ({args.client}, speedup {speedup:g}"
-          + (f", loss {args.loss:g}" if args.loss else "") + "): "
+        for address in request.connect:  # a kind the client cannot use: one line now (exit 2), not a timeout
+            parse_address(address, request.client)
+        addresses = dict(zip(uav_ids, request.connect))
+    print(f"fly: {len(uav_ids)} UAVs ({request.client}, speedup {speedup:g}"
+          + (f", loss {request.loss:g}" if request.loss else "") + "): "
           + ", ".join(f"{u} -> {addresses[u]} ({len(missions[u])} items)" for u in uav_ids), flush=True)
     try:
-        _preflight(plan, plandir, missions, addresses, getattr(args, "set_params", False))
+        _preflight(plan, plandir, missions, addresses, request.set_params)
         from mission_export.qgc_plan import no_fly_fence_polygons
 
         zones = no_fly_fence_polygons(plan.scenario)
@@ -225,8 +262,8 @@ def fly_plan(plan, plandir: Path, args: argparse.Namespace) -> int:
         print(line + (f" - {o.error}" if o.error else ""), flush=True)
     report, logs = build_report(plan, flight_dir, outcomes)
     path = write_report(report, flight_dir)
-    if not args.no_plot:
+    if request.plot:
         plot_report(plan, logs, report, flight_dir / "report.png")
     print(format_report(report), end="")
-    print(f"wrote {path}" + ("" if args.no_plot else f" and {flight_dir / 'report.png'}"))
+    print(f"wrote {path}" + (f" and {flight_dir / 'report.png'}" if request.plot else ""))
     return 0 if report.ok else EXIT_CHECKS_FAILED
