@@ -10,12 +10,9 @@ from typing import Sequence
 
 from ebtas_mav.scenario import Origin
 from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.items import AMSL_FRAMES
+from ebtas_mav.vehicle.items import nav_items as items_about
 from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, FlownTrack, NavItem, fly_mission
-
-from ebtas_mav.geodesy import geodetic_to_horizontal
-
-#: Frames whose altitude is AMSL (the others used here are relative to home).
-_AMSL_FRAMES = (0, 5)
 
 
 def nav_items(items: Sequence, home_index: int = 0) -> tuple[list[NavItem], Origin]:
@@ -27,19 +24,8 @@ def nav_items(items: Sequence, home_index: int = 0) -> tuple[list[NavItem], Orig
     if not items:
         raise ValueError("an empty mission has no items to fly")
     home = items[home_index]
-    origin = Origin(float(home.x), float(home.y), float(home.z) if home.frame in _AMSL_FRAMES else 0.0)
-    rest = list(items[home_index + 1:])
-    with_pos = [it for it in rest if not (it.x == 0 and it.y == 0)]
-    xy = geodetic_to_horizontal([it.x for it in with_pos], [it.y for it in with_pos], origin) if with_pos else []
-    where = {id(it): xy[k] for k, it in enumerate(with_pos)}
-    out = []
-    for it in rest:
-        p = where.get(id(it))
-        up = float(it.z) - origin.alt_m if it.frame in _AMSL_FRAMES else float(it.z)
-        out.append(NavItem(int(it.seq), int(it.command), float(it.param1), float(it.param2), float(it.param3),
-                           float(it.param4), None if p is None else float(p[0]), None if p is None else float(p[1]),
-                           up if (p is not None or it.command == 22) else None))
-    return out, origin
+    origin = Origin(float(home.x), float(home.y), float(home.z) if home.frame in AMSL_FRAMES else 0.0)
+    return items_about(list(items[home_index + 1:]), origin), origin
 
 
 def predict_flight(items: Sequence, profile: VehicleProfile | None = None, start_up_m: float = 0.0,

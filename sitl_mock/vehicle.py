@@ -54,6 +54,7 @@ from .param_service import ParamService
 from .telemetry import Telemetry
 
 from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.items import nav_items
 from ebtas_mav.vehicle.navigation import Navigator, NavItem
 
 M = mavlink
@@ -531,14 +532,9 @@ class MockVehicle:
         return self.params_service.profile()
 
     def _nav_items(self) -> list[NavItem]:
-        out = []
-        for item in self.missions.mission[self.current_seq:]:
-            has_xy = item.frame in GLOBAL_FRAMES and (item.x != 0 or item.y != 0)
-            e, n = self.item_en(item) if has_xy else (None, None)
-            up = self.item_up(item) if (has_xy or item.command == NAV_TAKEOFF) else None
-            out.append(NavItem(item.seq, item.command, float(item.param1), float(item.param2), float(item.param3),
-                               float(item.param4), e, n, up))
-        return out
+        """The stored mission from the current item on, in the vehicle's frame (``ebtas_mav.vehicle.items``)."""
+        return nav_items(self.missions.mission[self.current_seq:], self.origin,
+                         latlon=lambda it: (it.lat_deg, it.lon_deg) if it.frame in GLOBAL_FRAMES else (0.0, 0.0))
 
     def _model_auto_step(self) -> tuple[float, float]:
         """One step of the mission flown by the navigation model; announces reached items as ArduCopter does."""
