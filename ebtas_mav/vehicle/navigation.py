@@ -668,6 +668,116 @@ def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
+def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
+             max_time_s: float) -> int:
+    """Steps ``nav`` through its current horizontal run as ``n``-th and later steps of :func:`fly_mission` would
+    (the same arithmetic in the same order, so the track is the same to the last bit), without the per-step
+    overhead of :meth:`Navigator.step`: the run's state lives in local variables, the position is interpolated
+    only where a sample is taken or the run hands back, and one step's braking distances are not recomputed.
+    Returns the step count; hands back to :meth:`Navigator.step` where a step would do anything but move along
+    the run (its end, a pending item, the time limit)."""
+    run, ax, fit = nav._run, nav._axis, nav.fit
+    seqs, holds, s_points = run.seqs, run.holds, run.s_points_list
+    leg_caps, spline_legs = run.leg_caps.tolist(), run.spline_legs.tolist()
+    caps, caps_s = run.caps, run.caps_s
+    n_seq, last_leg = len(seqs), len(leg_caps) - 1
+    stop_s = s_points[run.stop_index + 1]
+    jerk, tau, brake = nav.jerk, fit.speed_tau_s, braking_distance
+    accel_straight, accel_spline = nav.accel, nav.accel * fit.spline_accel_factor
+    grow = jerk_dt(jerk, dt)
+    lo_step = jerk * dt
+    left, right = bisect.bisect_left, bisect.bisect_right
+    s, v, a, time = ax.s, ax.v, ax.a, nav.time
+    next_wp = nav._next_wp
+    leg = min(nav._leg, last_leg)
+    v_cruise = min(nav.cruise, leg_caps[leg])
+    accel = accel_spline if spline_legs[leg] else accel_straight
+
+    def feasible(a_next: float) -> bool:           # Axis._feasible, from the state (s, v, a) of this step
+        v1 = v + 0.5 * (a + a_next) * dt
+        if v1 < 0.0:
+            return True
+        s1 = s + 0.5 * (v + v1) * dt
+        reach = brake(v1, a_next, 0.0, accel, jerk)
+        if s1 + reach > stop_s + 1e-6:
+            return False
+        for s_cap, v_cap in step_caps:
+            gap = s_cap - s1
+            if gap > reach:
+                break
+            if v1 > v_cap and brake(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6:
+                return False
+        return True
+
+    moved = False
+    while next_wp < n_seq and not nav._pending and time < max_time_s:
+        time += dt
+        # Navigator._step_run: the caps within reach of this step and a full stop
+        reach = s + (v + abs(a) * dt) * dt + brake(v + abs(a) * dt + grow, max(a, 0.0), 0.0, accel, jerk) + 1.0
+        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, reach)]
+        # Axis.step
+        lo, hi = max(-accel, a - lo_step), min(accel, a + lo_step)
+        sign = 1.0 if v_cruise >= v else -1.0
+        gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
+        disc = 0.25 * dt * dt + 2.0 * gap / jerk
+        want = sign * jerk * (-0.5 * dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
+        if tau > 0.0:
+            want = sign * min(sign * want, abs(v_cruise - v) / tau) if sign * want > 0 else want
+        a_next = min(max(want, lo), hi)
+        if not feasible(a_next):
+            good, bad = lo, a_next
+            if feasible(lo):
+                for _ in range(10):
+                    mid = 0.5 * (good + bad)
+                    if feasible(mid):
+                        good = mid
+                    else:
+                        bad = mid
+            a_next = good
+        v_next = v + 0.5 * (a + a_next) * dt
+        if v_next < 0.0:
+            v_next, a_next = 0.0, 0.0
+        s += 0.5 * (v + v_next) * dt
+        v, a = v_next, a_next
+        if s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05):
+            s, v, a = stop_s, 0.0, 0.0
+        moved = True
+        # passed waypoints
+        passed: list[int] = []
+        settled = False
+        while next_wp < n_seq and s >= s_points[next_wp + 1] - ARRIVE_M:
+            j = next_wp
+            if holds[j] >= 0:  # the stop
+                if v > 0.0:
+                    break
+                settled = True
+                break
+            passed.append(seqs[j])
+            nav._advance_leg(j)
+            next_wp = j + 1
+            leg = min(nav._leg, last_leg)
+            v_cruise = min(nav.cruise, leg_caps[leg])
+            accel = accel_spline if spline_legs[leg] else accel_straight
+        for seq in passed:
+            reached.setdefault(seq, time)
+        n += 1
+        if settled:
+            ax.s, ax.v, ax.a, nav.time = s, v, a, time
+            nav._set_position(s, 0.0)
+            nav._stop_reached_at = time + fit.stop_settle_s
+            nav.phase = "settle"
+            if n % every == 0:
+                rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+            return n
+        if n % every == 0:
+            nav._set_position(s, v)
+            rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+    ax.s, ax.v, ax.a, nav.time = s, v, a, time
+    if moved:
+        nav._set_position(s, v)
+    return n
+
+
 def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
                 start: tuple[float, float, float] = (0.0, 0.0, 0.0), vertical_speed: float = 0.0,
                 fit: Fit = DEFAULT_FIT, dt: float = 0.05, sample_s: float = 0.1, max_time_s: float = 36_000.0,
@@ -682,6 +792,9 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
     reached: dict[int, float] = {}
     n = 0
     while not nav.done and nav.time < max_time_s:
+        if nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending:
+            n = _fly_run(nav, dt, every, n, rows, reached, max_time_s)
+            continue
         for seq in nav.step(dt):
             reached.setdefault(seq, nav.time)
         n += 1

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
-from ebtas_mav.vehicle.navigation import (DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Axis, NavItem,
+from ebtas_mav.vehicle.navigation import (DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Axis, NavItem, Navigator,
                                           braking_distance, fly_mission, leg_peak_speed)
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -126,3 +126,52 @@ def test_model_reach_times_match_every_calibration_flight_within_3_percent():
     assert len(rows) == 23 and sum("spline" in r["flight"] for r in rows) == 2
     bad = [(r["flight"], round(r["worst_pct"], 2)) for r in rows if not abs(r["worst_pct"]) <= 3.0]
     assert not bad
+
+
+def _fly_by_steps(items, profile, start=(0.0, 0.0, 0.0), vertical_speed=0.0, dt=0.05, every=2):
+    """The reference: :func:`fly_mission`'s loop written with nothing but :meth:`Navigator.step` (the mock
+    vehicle's per-tick path), sampled the same way."""
+    nav = Navigator(items, profile, start, vertical_speed)
+    rows, reached, n = [], {}, 0
+    while not nav.done and nav.time < 36_000.0:
+        for seq in nav.step(dt):
+            reached.setdefault(seq, nav.time)
+        n += 1
+        if n % every == 0 or nav.done:
+            rows.append((nav.time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+    return np.array(rows), reached, (nav.time if nav.landed else None)
+
+
+def _assert_same_flight(track, reference):
+    rows, reached, landed = reference
+    flown = np.column_stack([track.t, track.east, track.north, track.up, track.speed, track.climb])
+    assert flown.shape == rows.shape
+    assert np.array_equal(flown, rows)          # to the last bit
+    assert track.reached == reached and track.landed_s == landed
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
+def test_fly_mission_flies_every_calibration_mission_exactly_as_the_per_tick_navigator():
+    from benchmarks.navigation import CALIBRATION_PROFILE, load_flights
+    from mission_export.flown import nav_items
+
+    for flight in load_flights(SHARED):
+        nav, _ = nav_items(flight.items)
+        start = (0.0, 0.0, 30.0)
+        _assert_same_flight(fly_mission(nav, CALIBRATION_PROFILE, start=start),
+                            _fly_by_steps(nav, CALIBRATION_PROFILE, start=start))
+
+
+@pytest.mark.parametrize("kind", ["spline", "waypoint"])
+def test_fly_mission_flies_exported_plans_exactly_as_the_per_tick_navigator(kind):
+    sys.path.insert(0, str(ROOT / "tests" / "mission_export"))
+    from test_export_support import synthetic_plan
+
+    from mission_export.export import ExportOptions, build_missions
+    from mission_export.flown import nav_items, predict_flight
+
+    plan = synthetic_plan(5, points=6, uavs=2, waits=False)
+    for mission in build_missions(plan, ExportOptions(waypoint_kind=kind)).values():
+        nav, _ = nav_items(mission.items)
+        _assert_same_flight(predict_flight(mission.items, plan.scenario.vehicle),
+                            _fly_by_steps(nav, plan.scenario.vehicle))
