@@ -17,6 +17,7 @@ beside the idealised ones:
 """
 from __future__ import annotations
 
+from concurrent.futures import Executor
 from dataclasses import replace
 from typing import Any
 
@@ -98,6 +99,14 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
             "flight_s": (max(track.reached.values()) - times[0]) if track.reached else 0.0}
 
 
+def _fly_uav(plan: FleetPlan, scales: np.ndarray, options: ExportOptions, profile: VehicleProfile) -> dict:
+    """One UAV's flyable figures at commanded speeds ``scales`` (one factor per leg): its mission exported and
+    flown.  ``plan`` need hold only that UAV, so that a worker is sent no more than it flies."""
+    uav_id = plan.uavs[0].id
+    mission = build_missions(commanded_plan(plan, {uav_id: scales}), options)[uav_id]
+    return flyable_uav(plan, mission, profile)
+
+
 def _flyable_dict(plan: FleetPlan, uavs: list[dict], profile: VehicleProfile, options: ExportOptions,
                   iterations: int) -> dict[str, Any]:
     times = [u["time_s"] for u in uavs]
@@ -109,7 +118,7 @@ def _flyable_dict(plan: FleetPlan, uavs: list[dict], profile: VehicleProfile, op
 
 
 def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterations: int = SPEED_ITERATIONS,
-                   ) -> FleetPlan:
+                   executor: Executor | None = None) -> FleetPlan:
     """The plan with ``flyable`` figures: the missions ``options`` exports, flown by the navigation model.
 
     Plan <-> model iteration (``iterations`` rounds): each leg's commanded speeds are raised by the ratio of its
@@ -119,16 +128,24 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     every leg still processes its data is kept, and
     ``plan.flyable['speed_scales']`` says what the missions command: ``build_missions`` and ``ebtas export``
     write those missions for the plan.
+
+    ``executor`` (e.g. the planner's process pool): where the UAVs are flown, one job per UAV and round; the
+    figures are the same as in this process (``None``).
     """
     options = options or ExportOptions()
     plan = replace(plan, flyable=None)
     profile = plan_vehicle(plan) or VehicleProfile()
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
 
+    alone = {u.id: replace(plan, uavs=(u,)) for u in plan.uavs}
+
     def fly(round_: int) -> dict[str, Any]:
-        missions = build_missions(commanded_plan(plan, scales), options)
-        flyable = _flyable_dict(plan, [flyable_uav(plan, missions[u.id], profile) for u in plan.uavs], profile,
-                                options, round_)
+        if executor is None:
+            uavs = [_fly_uav(alone[u.id], scales[u.id], options, profile) for u in plan.uavs]
+        else:
+            jobs = [executor.submit(_fly_uav, alone[u.id], scales[u.id], options, profile) for u in plan.uavs]
+            uavs = [job.result() for job in jobs]
+        flyable = _flyable_dict(plan, uavs, profile, options, round_)
         flyable["speed_scales"] = {k: v.tolist() for k, v in scales.items()}
         return flyable
 

@@ -105,16 +105,17 @@ def _plan(scenario, strategy: str, args, executor=None):
                                                  data_margin=args.data_margin), progress=progress)
     finally:
         progress.close()
-    return with_flyable(plan, args)
+    return with_flyable(plan, args, executor)
 
 
-def with_flyable(plan, args):
+def with_flyable(plan, args, executor=None):
     """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), exported
-    the way ``args.waypoints`` says."""
+    the way ``args.waypoints`` says; the UAVs are flown on ``executor`` (the planner's pool) where given."""
     from mission_export.export import ExportOptions
     from mission_export.flyable import attach_flyable
 
-    return attach_flyable(plan, ExportOptions(waypoint_kind=getattr(args, "waypoints", "spline")))
+    return attach_flyable(plan, ExportOptions(waypoint_kind=getattr(args, "waypoints", "spline")),
+                          executor=executor)
 
 
 def plan_summary_rows(plan) -> list[list]:
@@ -195,7 +196,7 @@ def check_or_rebalance(plan, args, stream=None, executor=None):
         progress = _Progress("rebalance")
         try:
             result = rebalance(plan, workers=args.workers, executor=executor, progress=progress, kind=kind,
-                               refigure=lambda p: with_flyable(p, args))  # flyable figures of the new routes
+                               refigure=lambda p: with_flyable(p, args, executor))  # flyable figures of the new routes
         finally:
             progress.close()
         plan = result.plan
@@ -206,22 +207,17 @@ def check_or_rebalance(plan, args, stream=None, executor=None):
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from contextlib import nullcontext
-
     from ..errors import ScenarioError
     from ..plan import save_plan
     from ..scenario import load_scenario
 
     if args.dask is not None and args.workers is not None:
         raise ScenarioError("--dask and --workers exclude each other (the cluster decides its workers)")
-    scenario = with_battery(load_scenario(args.scenario), args)
-    if args.dask is None:
-        cluster = nullcontext(None)  # plan_fleet and rebalance each use a pool of --workers
-    else:
-        from ..executors import open_executor
+    from ..executors import open_executor
 
-        cluster = open_executor(dask_address=args.dask)
-    with cluster as executor:
+    scenario = with_battery(load_scenario(args.scenario), args)
+    # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
+    with open_executor(workers=args.workers, dask_address=args.dask) as executor:
         plan = check_or_rebalance(_plan(scenario, args.strategy, args, executor), args, executor=executor)
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
@@ -278,8 +274,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..plots import plot_distances, plot_plan_trajectories
     from ..scenario import load_scenario
 
+    from ..executors import open_executor
+
     scenario = load_scenario(args.scenario)
-    plans = {name: _plan(scenario, name, args) for name in COMPARE_STRATEGIES}
+    with open_executor(workers=args.workers) as executor:  # one pool for every strategy's legs and flights
+        plans = {name: _plan(scenario, name, args, executor) for name in COMPARE_STRATEGIES}
     args.out.mkdir(parents=True, exist_ok=True)
     comp = comparison_dict(plans, args.figures)
     _atomic_write(args.out / "comparison.json", json.dumps(comp, indent=2) + "\n")
@@ -307,14 +306,17 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--q-mbit: expected comma-separated numbers, got {args.q_mbit!r}") from None
     if any(q < 0 for q in qs):
         raise ScenarioError(f"--q-mbit: values must be >= 0, got {args.q_mbit!r}")
+    from ..executors import open_executor
+
     results = {name: [] for name in COMPARE_STRATEGIES}
-    for q in qs:
-        points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
-        sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
-        for name in COMPARE_STRATEGIES:
-            s = comparison_dict({name: _plan(sc, name, args)}, args.figures)["strategies"][name]
-            results[name].append({"q_mbit": q, "total_energy_j": s["total_energy_j"], "avg_time_s": s["avg_time_s"],
-                                  "objective": s["objective"]})
+    with open_executor(workers=args.workers) as executor:
+        for q in qs:
+            points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
+            sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
+            for name in COMPARE_STRATEGIES:
+                s = comparison_dict({name: _plan(sc, name, args, executor)}, args.figures)["strategies"][name]
+                results[name].append({"q_mbit": q, "total_energy_j": s["total_energy_j"],
+                                      "avg_time_s": s["avg_time_s"], "objective": s["objective"]})
     args.out.mkdir(parents=True, exist_ok=True)
     _atomic_write(args.out / "sweep-q.json", json.dumps(results, indent=2) + "\n")
     plot_q_sweep(results, args.out / "sweep-q.png")
