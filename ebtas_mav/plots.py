@@ -71,12 +71,33 @@ def _colour(i: int) -> str:
     return UAV_COLOURS[i % len(UAV_COLOURS)]
 
 
+def _figure(figsize):
+    """A figure outside pyplot's global state (so that it can be drawn in a thread beside other work), for
+    Agg."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
+def _save(fig, path, dpi: int):
+    """Write ``fig`` as a PNG at ``path``, atomically (a temporary file renamed over the target), or into
+    ``path`` if it is a binary file object."""
+    if hasattr(path, "write"):
+        fig.savefig(path, dpi=dpi, format="png")
+        return path
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=dpi, format="png")
+    tmp.replace(path)
+    return path
+
+
 def plot_plan_trajectories(plans: dict, path: str | Path) -> Path:
     """Routes (dashed straight lines) and optimised trajectories over the GBS map, one panel per strategy
     (paper Figs. 5, 7, 10, 11)."""
-    plt = _pyplot()
     n = len(plans)
-    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 7.0), squeeze=False)
+    fig = _figure((6.2 * n, 7.0))
+    axes = fig.subplots(1, n, squeeze=False)
     for ax, (name, plan) in zip(axes[0], plans.items()):
         draw_scenario_map(ax, plan.scenario, heat=True, labels=plan.scenario.n_points <= 60)
         for i, u in enumerate(plan.uavs):
@@ -89,10 +110,7 @@ def plot_plan_trajectories(plans: dict, path: str | Path) -> Path:
         ax.set_title(f"{name}: total {plan.total_energy_j / 1e3:.1f} kJ, avg T {plan.avg_time_s:.0f} s", fontsize=10)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2, fontsize=7, framealpha=0.85)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 110)
 
 
 def speed_rate_series(uav_plan):
@@ -116,30 +134,32 @@ def speed_rate_series(uav_plan):
 
 
 def plot_speed_rate(plan, path: str | Path) -> Path:
-    """Speed and communication rate over time per UAV (paper Figs. 8-9); cruise point arrivals marked."""
-    plt = _pyplot()
+    """Speed and communication rate over time per UAV (paper Figs. 8-9); cruise point arrivals marked.  The
+    pieces are drawn as one step line (speed) and one filled step area (rate) per UAV, the arrivals as one
+    line collection per panel: a handful of artists however many slots a plan has."""
     n = len(plan.uavs)
-    fig, axes = plt.subplots(n, 2, figsize=(11, 2.4 * n), squeeze=False, sharex="row")
+    fig = _figure((11, 2.4 * n))
+    axes = fig.subplots(n, 2, squeeze=False, sharex="row")
     for i, u in enumerate(plan.uavs):
         edges, speed, rate = speed_rate_series(u)
-        axes[i, 0].stairs(speed, edges, color=_colour(i))
+        if len(speed):
+            x = np.repeat(edges, 2)[1:-1]
+            axes[i, 0].plot(x, np.repeat(speed, 2), color=_colour(i))
+            axes[i, 1].fill_between(x, np.repeat(rate, 2), color=_colour(i), alpha=0.6, lw=0)
         axes[i, 0].axhline(plan.params.v_max_mps, color="k", lw=0.6, ls="--")
         axes[i, 0].set_ylabel(f"UAV {u.id}\nspeed [m/s]")
-        axes[i, 1].stairs(rate, edges, color=_colour(i), fill=True, alpha=0.6)
         axes[i, 1].set_ylabel("offload rate [Mbit/s]")
-        t = 0.0
-        for s in u.segments[:-1]:
-            t += s.hover_s + s.duration_s
+        arrivals = np.cumsum([s.hover_s + s.duration_s for s in u.segments[:-1]])
+        if len(arrivals):
             for ax in axes[i]:
-                ax.axvline(t, color="grey", lw=0.4)
+                ax.vlines(arrivals, 0, 1, transform=ax.get_xaxis_transform(), color="grey", lw=0.4)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(f"{plan.scenario.name} ({plan.strategy}): speed and communication rate")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    height = 2.4 * n  # fixed margins in inches: tight_layout would draw every tick label once more to find them
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.55 / height, top=1 - 0.45 / height, hspace=0.35,
+                        wspace=0.22)
+    return _save(fig, path, 110)
 
 
 def plot_distances(plans: dict, path: str | Path) -> Path:

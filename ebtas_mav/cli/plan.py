@@ -95,7 +95,9 @@ class _Progress:
             self.bar.close()
 
 
-def _plan(scenario, strategy: str, args, executor=None):
+def _plan(scenario, strategy: str, args, executor=None, on_planned=None):
+    """Plan with ``strategy`` and attach the flyable figures; ``on_planned(plan)`` is called with the idealised
+    plan before its missions are flown (e.g. to draw its figures meanwhile)."""
     from ..planner import PlannerOptions, plan_fleet
 
     progress = _Progress(strategy)
@@ -105,7 +107,57 @@ def _plan(scenario, strategy: str, args, executor=None):
                                                  data_margin=args.data_margin), progress=progress)
     finally:
         progress.close()
+    if on_planned is not None:
+        on_planned(plan)
     return with_flyable(plan, args, executor)
+
+
+def plan_figures(plan) -> dict[str, bytes]:
+    """``ebtas plan``'s figures of ``plan`` as PNG bytes by file name."""
+    import io
+
+    from ..plots import plot_plan_trajectories, plot_speed_rate
+
+    out = {}
+    for name, draw in (("trajectories.png", lambda f: plot_plan_trajectories({plan.strategy: plan}, f)),
+                       ("speed-rate.png", lambda f: plot_speed_rate(plan, f))):
+        buf = io.BytesIO()
+        draw(buf)
+        out[name] = buf.getvalue()
+    return out
+
+
+class BackgroundFigures:
+    """The figures of a plan drawn in a thread while its missions are flown on the pool (this process only waits
+    for the workers then), so that they cost the command next to nothing; :meth:`result` returns them for the
+    final plan, drawing them again if it is not the plan they were started with (``--rebalance`` moved points).
+    The figures depend only on the idealised plan, which the flyable figures do not change."""
+
+    def __init__(self):
+        self._plan = self._thread = self._error = None
+        self._png: dict[str, bytes] = {}
+
+    def start(self, plan) -> None:
+        import threading
+
+        self._plan = plan
+        self._thread = threading.Thread(target=self._draw, name="ebtas-figures", daemon=True)
+        self._thread.start()
+
+    def _draw(self) -> None:
+        try:
+            self._png = plan_figures(self._plan)
+        except BaseException as exc:  # raised again in result()
+            self._error = exc
+
+    def result(self, plan) -> dict[str, bytes]:
+        if self._thread is not None:
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
+        if self._plan is None or plan.uavs is not self._plan.uavs:
+            return plan_figures(plan)
+        return self._png
 
 
 def with_flyable(plan, args, executor=None):
@@ -158,8 +210,12 @@ def write_summary(plan, out, stream=None) -> None:
 
 
 def _atomic_write(path: Path, text: str) -> None:
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
+    tmp.write_bytes(data)
     tmp.replace(path)
 
 
@@ -217,8 +273,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     scenario = with_battery(load_scenario(args.scenario), args)
     # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
+    figures = None if args.no_plots else BackgroundFigures()
     with open_executor(workers=args.workers, dask_address=args.dask) as executor:
-        plan = check_or_rebalance(_plan(scenario, args.strategy, args, executor), args, executor=executor)
+        plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
+        plan = check_or_rebalance(plan, args, executor=executor)
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     write_summary(plan, args.out / "summary.txt")
@@ -227,11 +285,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         from mission_export.export import export_plan
 
         written += export_plan(plan, args.out)
-    if not args.no_plots:
-        from ..plots import plot_plan_trajectories, plot_speed_rate
-
-        written.append(plot_plan_trajectories({plan.strategy: plan}, args.out / "trajectories.png"))
-        written.append(plot_speed_rate(plan, args.out / "speed-rate.png"))
+    if figures is not None:
+        for name, png in figures.result(plan).items():
+            _atomic_write_bytes(args.out / name, png)
+            written.append(args.out / name)
     print(f"wrote {', '.join(str(p.name) for p in written)} in {args.out}")
     return 0
 

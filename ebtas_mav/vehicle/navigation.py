@@ -57,6 +57,9 @@ WAYPOINT_COMMANDS = frozenset({NAV_WAYPOINT, NAV_SPLINE_WAYPOINT})
 LAND_ALT_LOW_M = 10.0
 #: Along-track distance [m] below which a stop target counts as arrived.
 ARRIVE_M = 1e-3
+#: Room [m] far above the rounding of a braking distance: a check passed with it still passes at a smaller
+#: acceleration, whatever the rounding (``_fly_run``).
+_ROOM_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -709,6 +712,40 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
                 return False
         return True
 
+    def suspects_at(a_next: float) -> tuple[bool, list]:
+        """At a step's first infeasible acceleration: whether the stop's check passes with room to spare, and the
+        caps whose check does not (or might not).  The braking distance grows with the speed and the
+        acceleration, so every other cap, and a stop with room, passes at any smaller acceleration of the step:
+        the bisection below it need only look at these."""
+        v1 = v + 0.5 * (a + a_next) * dt
+        s1 = s + 0.5 * (v + v1) * dt
+        reach = brake(v1, a_next, 0.0, accel, jerk)
+        out = []
+        for s_cap, v_cap in step_caps:
+            gap = s_cap - s1
+            if gap > reach + _ROOM_M:
+                break
+            if v1 > v_cap and brake(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6 - _ROOM_M:
+                out.append((s_cap, v_cap))
+        return s1 + reach <= stop_s + 1e-6 - _ROOM_M, out
+
+    def feasible_below(a_next: float, stop_room: bool, suspects: list) -> bool:
+        """``feasible(a_next)`` for an acceleration below the step's first infeasible one (``suspects_at``)."""
+        v1 = v + 0.5 * (a + a_next) * dt
+        if v1 < 0.0 or (stop_room and not suspects):
+            return True
+        s1 = s + 0.5 * (v + v1) * dt
+        reach = brake(v1, a_next, 0.0, accel, jerk)
+        if s1 + reach > stop_s + 1e-6:
+            return False
+        for s_cap, v_cap in suspects:
+            gap = s_cap - s1
+            if gap > reach:
+                break
+            if v1 > v_cap and brake(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6:
+                return False
+        return True
+
     moved = False
     while next_wp < n_seq and not nav._pending and time < max_time_s:
         time += dt
@@ -726,10 +763,11 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
         a_next = min(max(want, lo), hi)
         if not feasible(a_next):
             good, bad = lo, a_next
-            if feasible(lo):
+            stop_room, suspects = suspects_at(a_next)
+            if feasible_below(lo, stop_room, suspects):
                 for _ in range(10):
                     mid = 0.5 * (good + bad)
-                    if feasible(mid):
+                    if feasible_below(mid, stop_room, suspects):
                         good = mid
                     else:
                         bad = mid
