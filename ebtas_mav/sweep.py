@@ -51,6 +51,7 @@ import sys
 import time
 import tomllib
 from concurrent.futures import Executor, Future, as_completed
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -440,23 +441,21 @@ def run_sweep(cells: SweepConfig | Sequence[SweepCell], out: str | Path, executo
         else:
             skipped.append(c.key)
     show = sys.stderr.isatty() if progress is None else progress
-    bar = None
-    if show and todo:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(grid), initial=len(skipped), desc="sweep", unit="cell", file=sys.stderr)
-    journal = _Journal(_journal_path(out))
     ran: list[str] = []
-    try:
+    with ExitStack() as stack:
         if executor is None and (dask_address is not None or (workers or 0) != 1):
-            with sweep_executor(workers, dask_address) as ex:
-                _run_cells(todo, ex, cell_fn, journal, existing, ran, bar)
-        else:
-            _run_cells(todo, executor, cell_fn, journal, existing, ran, bar)
-    finally:
-        journal.close()
-        if bar is not None:
-            bar.close()
+            # connect before the journal is opened: a scheduler nobody answers at fails in one line and leaves
+            # no results file behind (not a header-only one)
+            executor = stack.enter_context(sweep_executor(workers, dask_address))
+        bar = None
+        if show and todo:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(grid), initial=len(skipped), desc="sweep", unit="cell", file=sys.stderr)
+            stack.callback(bar.close)
+        journal = _Journal(_journal_path(out))
+        stack.callback(journal.close)
+        _run_cells(todo, executor, cell_fn, journal, existing, ran, bar)
     order = {k: i for i, k in enumerate(keys)}
     rows = sorted(existing.values(), key=lambda r: order.get(r["cell"], len(order)))
     _write_table(out, rows)

@@ -217,6 +217,24 @@ def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path):
             pass
 
 
+def test_cli_sweep_on_an_unreachable_scheduler_fails_in_one_line_and_writes_no_table(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    import socket
+
+    import dask
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "r.csv"
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = main(["sweep", str(EXAMPLES / "sweep-small.toml"), "--out", str(out), "--dask",
+                     f"tcp://127.0.0.1:{port}"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot connect to the scheduler" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()     # no header-only table
+
+
 # ------------------------------------------------------------------------------------------ CLI
 def test_cli_sweep_writes_the_table_and_resumes(tmp_path, capsys):
     cfg = tmp_path / "sweep.toml"
