@@ -33,6 +33,7 @@ is reported by :class:`Rebalance`.
 """
 from __future__ import annotations
 
+import math
 from concurrent.futures import Executor
 from dataclasses import dataclass, fields, replace
 from typing import Callable, Sequence
@@ -133,12 +134,76 @@ def over_budget(plan: FleetPlan, kind: str = "flyable") -> list[BatteryUse]:
     return sorted((b for b in battery_use(plan, kind) if not b.fits), key=lambda b: -b.excess_j)
 
 
-def check_battery(plan: FleetPlan, hint: str = "plan with --rebalance to move points to other UAVs, or raise "
-                                              "--battery-wh", kind: str = "flyable") -> None:
-    """Raise :class:`BatteryError` (one line: each UAV over budget with its figures) unless every UAV fits."""
+def least_battery_wh(need_j: float, reserve_fraction: float) -> float:
+    """The smallest whole-Wh battery whose budget (less ``reserve_fraction``) covers ``need_j``."""
+    return float(math.ceil(need_j / (1.0 - reserve_fraction) / 3600.0 - 1e-9))
+
+
+def check_battery(plan: FleetPlan, hint: str | None = None, kind: str = "flyable") -> None:
+    """Raise :class:`BatteryError` (one line: each UAV over budget with its figures, then the two ways out: the
+    battery that would fit, ``--battery-wh``, or ``--rebalance``) unless every UAV fits."""
     over = over_budget(plan, kind)
     if over:
+        if hint is None:
+            wh = least_battery_wh(over[0].need_j, plan.scenario.vehicle.reserve_fraction)
+            hint = (f"plan with --battery-wh {wh:g} (the least battery that fits; or battery_wh in the scenario's "
+                    f"[vehicle] table), or with --rebalance to move points to other UAVs")
         raise BatteryError("battery: " + "; ".join(b.describe() for b in over) + (f"; {hint}" if hint else ""))
+
+
+#: ``scenario new`` sizes the battery for the straight-leg estimate of each UAV's route (EBTAS assignment, P2
+#: order) times this: the flyable energy of the planned routes came out 4-13 % above that estimate on the
+#: scenarios measured (docs/DECISIONS.md, "Batteries a generated scenario gets"), and the outer loop may load
+#: one UAV more than the first assignment does.
+SIZING_FACTOR = 1.25
+#: ... rounded up to a multiple of this [Wh].
+SIZING_STEP_WH = 10.0
+
+
+@dataclass(frozen=True)
+class BatterySizing:
+    """What :func:`size_battery` found: the battery [Wh] to write and why."""
+
+    battery_wh: float    #: the scenario's battery, raised where its vehicle's would not do
+    need_j: float        #: the largest estimated need of a UAV (E_i x SIZING_FACTOR + take-off and landing) [J]
+    uav_id: str          #: that UAV
+    raised: bool         #: whether battery_wh is more than the vehicle profile's
+
+    def describe(self, before_wh: float) -> str:
+        if not self.raised:
+            return (f"battery {self.battery_wh:g} Wh: the largest estimated need (UAV {self.uav_id}, "
+                    f"{self.need_j / 1e3:.0f} kJ with {100 * (SIZING_FACTOR - 1):.0f} % to spare) fits")
+        return (f"battery_wh = {self.battery_wh:g} (the default {before_wh:g} Wh is too small: UAV {self.uav_id} "
+                f"needs about {self.need_j / 1e3:.0f} kJ with {100 * (SIZING_FACTOR - 1):.0f} % to spare, by the "
+                f"straight-leg estimate of its route)")
+
+
+def size_battery(scenario) -> BatterySizing:
+    """The battery a scenario's UAVs need so that it plans as written: every UAV's route by the EBTAS assignment
+    (seed 0) in its P2 order, costed with the planner's straight-leg estimate, times :data:`SIZING_FACTOR`,
+    plus take-off and landing, less the reserve; the vehicle profile's battery where that covers it, else the
+    need rounded up to :data:`SIZING_STEP_WH`.  Raises :class:`BatteryError` where a route's estimate is not
+    finite (a leg whose data no flight can process): no battery makes such a scenario plan."""
+    from .assignment import get_strategy
+    from .planner import LegEstimator
+
+    est = LegEstimator(scenario)
+    groups = get_strategy("ebtas", seed=0).assign(scenario).groups
+    vertical = vertical_energy_j(scenario)
+    needs = {}
+    for uav in scenario.uavs:
+        energy, _ = est.route(uav, est.order(uav, groups[uav.id]))
+        if not math.isfinite(energy):
+            raise BatteryError(f"battery: UAV {uav.id}: a leg of its route cannot process its data at any speed "
+                               f"(estimate {energy!r} J), so no battery makes the scenario plan")
+        needs[uav.id] = energy * SIZING_FACTOR + vertical
+    uav_id = max(needs, key=needs.get)
+    vehicle = scenario.vehicle
+    need = needs[uav_id]
+    if need <= vehicle.energy_budget_j:
+        return BatterySizing(float(vehicle.battery_wh), need, uav_id, False)
+    wh = SIZING_STEP_WH * math.ceil(need / (1.0 - vehicle.reserve_fraction) / 3600.0 / SIZING_STEP_WH)
+    return BatterySizing(float(wh), need, uav_id, True)
 
 
 def battery_summary(plan: FleetPlan, kind: str = "flyable") -> str:

@@ -107,12 +107,27 @@ def cmd_new(args: argparse.Namespace) -> int:
                                    args.q_range, args.map_m, spacing)
     else:
         scenario = preset_scenario(args.preset, args.map_m, spacing, args.seed)
+    scenario, battery_note = _with_sized_battery(scenario)
     command = "ebtas " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "ebtas scenario new"
     header = f"{scenario.description}\n{provenance(command, spacing)}"
     save_scenario(scenario, args.output, header=header)
     print(f"wrote {args.output}: {scenario.n_points} cruise points, {len(scenario.gbs)} GBSs, "
-          f"{scenario.n_uavs} UAVs")
+          f"{scenario.n_uavs} UAVs; {battery_note}")
     return 0
+
+
+def _with_sized_battery(scenario):
+    """The scenario with a battery its plan fits (``battery.size_battery``), and a note saying which."""
+    import dataclasses
+
+    from ..battery import size_battery
+
+    sizing = size_battery(scenario)
+    note = sizing.describe(scenario.vehicle.battery_wh)
+    if sizing.raised:
+        vehicle = dataclasses.replace(scenario.vehicle, battery_wh=sizing.battery_wh)
+        scenario = dataclasses.replace(scenario, vehicle=vehicle)
+    return scenario, note
 
 
 def cmd_import(args: argparse.Namespace) -> int:

@@ -214,3 +214,44 @@ def test_cli_refuses_a_plan_over_the_battery_and_rebalances_on_request(tmp_path,
 
     code, _, err = _cli(capsys, "plan", src, "--workers", 1, "--out", out, "--battery-wh", -3)
     assert code == 2 and "vehicle.battery_wh: must be a number > 0 [Wh], got -3.0" in err
+
+
+# ------------------------------------------------------------------------------------------- sizing
+def test_the_battery_a_scenario_is_sized_for_fits_its_plan_where_its_own_did_not():
+    from mission_export.flyable import attach_flyable
+
+    from ebtas_mav.battery import size_battery
+
+    sizing = size_battery(small_scenario())          # 12.2 Wh: the plain plan is over it (SMALL's comment)
+    assert sizing.raised and sizing.battery_wh % 10 == 0 and sizing.battery_wh > BATTERY_WH
+    options = PlannerOptions(outer_loop=False)
+    before = attach_flyable(plan_fleet(small_scenario(), "ebtas", workers=1, options=options))
+    after = attach_flyable(plan_fleet(small_scenario(sizing.battery_wh), "ebtas", workers=1, options=options))
+    assert over_budget(before) and not over_budget(after)
+    # and not far more than it needs: within the sizing factor and one step of the least battery that fits
+    need = max(b.need_j for b in battery_use(after))
+    assert sizing.battery_wh * 3600 * 0.8 <= need * 1.25 + 10 * 3600 * 0.8 + 1e-6
+
+
+def test_scenario_new_writes_the_battery_its_scenario_needs_and_says_so(tmp_path, capsys):
+    big, small = tmp_path / "big.toml", tmp_path / "small.toml"
+    assert main(["scenario", "new", "--preset", "random", "--points", "12", "--uavs", "1", "--map-m", "9000",
+                 "--seed", "3", "-o", str(big)]) == 0
+    said = capsys.readouterr().out
+    written = load_scenario(big).vehicle.battery_wh
+    assert written > 100 and f"battery_wh = {written:g} (the default 100 Wh is too small: UAV a needs" in said
+    assert main(["scenario", "new", "--preset", "random", "--points", "4", "--uavs", "2", "-o", str(small)]) == 0
+    assert "battery 100 Wh: the largest estimated need" in capsys.readouterr().out
+    assert "[vehicle]" not in small.read_text()     # a scenario the default battery carries keeps the default
+
+
+def test_the_refusal_names_the_battery_that_fits_and_the_rebalance():
+    vertical = vertical_energy_j(small_scenario())
+    budget = 10 * 3600 * 0.8
+    plan = _synthetic_plan({"a": budget - vertical + 3000.0, "b": 0.0}, 10.0)
+    with pytest.raises(BatteryError) as err:
+        check_battery(plan)
+    least = float(re.search(r"--battery-wh (\d+)", str(err.value)).group(1))
+    assert "--rebalance" in str(err.value)
+    assert not over_budget(_synthetic_plan({"a": budget - vertical + 3000.0, "b": 0.0}, least))
+    assert over_budget(_synthetic_plan({"a": budget - vertical + 3000.0, "b": 0.0}, least - 1))
