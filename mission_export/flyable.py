@@ -17,6 +17,7 @@ beside the idealised ones:
 """
 from __future__ import annotations
 
+import copy
 from concurrent.futures import Executor
 from dataclasses import replace
 from typing import Any
@@ -138,13 +139,18 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
 
     alone = {u.id: replace(plan, uavs=(u,)) for u in plan.uavs}
+    flights: dict[tuple, dict[str, Any]] = {}   # (UAV, its commanded speeds) -> its figures: a flight is pure
 
     def fly(round_: int) -> dict[str, Any]:
+        keys = {u.id: (u.id, tuple(scales[u.id].tolist())) for u in plan.uavs}
+        todo = [u for u in plan.uavs if keys[u.id] not in flights]
         if executor is None:
-            uavs = [_fly_uav(alone[u.id], scales[u.id], options, profile) for u in plan.uavs]
+            done = [_fly_uav(alone[u.id], scales[u.id], options, profile) for u in todo]
         else:
-            jobs = [executor.submit(_fly_uav, alone[u.id], scales[u.id], options, profile) for u in plan.uavs]
-            uavs = [job.result() for job in jobs]
+            jobs = [executor.submit(_fly_uav, alone[u.id], scales[u.id], options, profile) for u in todo]
+            done = [job.result() for job in jobs]
+        flights.update((keys[u.id], figures) for u, figures in zip(todo, done))
+        uavs = [copy.deepcopy(flights[keys[u.id]]) for u in plan.uavs]
         flyable = _flyable_dict(plan, uavs, profile, options, round_)
         flyable["speed_scales"] = {k: v.tolist() for k, v in scales.items()}
         return flyable
