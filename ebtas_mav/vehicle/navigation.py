@@ -108,13 +108,14 @@ def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: fl
     drop = v - v_target
     if b * b / (2.0 * jerk) >= drop:  # ramping back to zero at once already gets there
         disc = b * b - 2.0 * jerk * drop
-        tau = (b - math.sqrt(max(disc, 0.0))) / jerk
+        tau = (b - math.sqrt(0.0 if 0.0 > disc else disc)) / jerk  # max(disc, 0.0), without the call
         return d0 + v * tau - 0.5 * b * tau * tau + jerk * tau ** 3 / 6.0
     a_p = math.sqrt(0.5 * (2.0 * jerk * drop + b * b))
     t2 = 0.0
     if a_p > accel:
-        a_p = max(accel, b)
-        t2 = max(0.0, (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p)
+        a_p = b if b > accel else accel                                   # max(accel, b)
+        t2 = (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p
+        t2 = t2 if t2 > 0.0 else 0.0                                      # max(0.0, t2)
     t1 = (a_p - b) / jerk
     d1 = v * t1 - 0.5 * b * t1 * t1 - jerk * t1 ** 3 / 6.0
     v1 = v - (a_p * a_p - b * b) / (2.0 * jerk)
@@ -560,6 +561,7 @@ class Navigator:
                 k += 1
             s_points.append(s[k])
         caps = []
+        hold = self.profile.hold_speed_mps
         for i in range(1, len(xy) - 1):
             if ds[i - 1] <= 0 or ds[i] <= 0:
                 continue
@@ -567,7 +569,7 @@ class Navigator:
             curvature = turn / (0.5 * (ds[i - 1] + ds[i]))
             if curvature > 0:
                 v = math.sqrt(self.lateral_accel / curvature)
-                if v < self.profile.hold_speed_mps:
+                if v < hold:
                     caps.append((float(s[i]), v))
         return xy, s, np.asarray(s_points), caps
 
@@ -671,106 +673,121 @@ def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
+def _caps_pass(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> bool:
+    """The caps part of ``Axis._feasible``: every cap ``(s, v)`` within ``reach`` of ``s1`` can still be met."""
+    for s_cap, v_cap in caps:
+        gap = s_cap - s1
+        if gap > reach:
+            break
+        if v1 > v_cap and braking_distance(v1, a_next, v_cap, accel, jerk) > (0.0 if 0.0 > gap else gap) + 1e-6:
+            return False
+    return True
+
+
+def _suspects(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> list:
+    """At a step's first infeasible acceleration: the caps whose check does not pass with room to spare.  The
+    braking distance grows with the speed and the acceleration, so every other cap passes at any smaller
+    acceleration of the step: the bisection below it need only look at these (``_fly_run``)."""
+    out = []
+    for cap in caps:
+        gap = cap[0] - s1
+        if gap > reach + _ROOM_M:
+            break
+        if v1 > cap[1] and braking_distance(v1, a_next, cap[1], accel, jerk) > ((0.0 if 0.0 > gap else gap)
+                                                                               + 1e-6 - _ROOM_M):
+            out.append(cap)
+    return out
+
+
 def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
              max_time_s: float) -> int:
     """Steps ``nav`` through its current horizontal run as ``n``-th and later steps of :func:`fly_mission` would
     (the same arithmetic in the same order, so the track is the same to the last bit), without the per-step
     overhead of :meth:`Navigator.step`: the run's state lives in local variables, the position is interpolated
-    only where a sample is taken or the run hands back, and one step's braking distances are not recomputed.
-    Returns the step count; hands back to :meth:`Navigator.step` where a step would do anything but move along
-    the run (its end, a pending item, the time limit)."""
+    only where a sample is taken or the run hands back, and the bisection for a feasible acceleration looks only
+    at the caps that could fail it.  Returns the step count; hands back to :meth:`Navigator.step` where a step
+    would do anything but move along the run (its end, a pending item, the time limit).
+
+    ``max(x, y)`` is written ``y if y > x else x`` and ``min(x, y)`` ``y if y < x else x``: the same values
+    (the builtins keep the first of equals), without a call."""
     run, ax, fit = nav._run, nav._axis, nav.fit
     seqs, holds, s_points = run.seqs, run.holds, run.s_points_list
     leg_caps, spline_legs = run.leg_caps.tolist(), run.spline_legs.tolist()
     caps, caps_s = run.caps, run.caps_s
     n_seq, last_leg = len(seqs), len(leg_caps) - 1
     stop_s = s_points[run.stop_index + 1]
+    stop_tol = stop_s + 1e-6
     jerk, tau, brake = nav.jerk, fit.speed_tau_s, braking_distance
     accel_straight, accel_spline = nav.accel, nav.accel * fit.spline_accel_factor
     grow = jerk_dt(jerk, dt)
-    lo_step = jerk * dt
+    jdt = jerk * dt
+    half_dt, quarter_dt2 = -0.5 * dt, 0.25 * dt * dt
     left, right = bisect.bisect_left, bisect.bisect_right
     s, v, a, time = ax.s, ax.v, ax.a, nav.time
     next_wp = nav._next_wp
-    leg = min(nav._leg, last_leg)
-    v_cruise = min(nav.cruise, leg_caps[leg])
-    accel = accel_spline if spline_legs[leg] else accel_straight
 
-    def feasible(a_next: float) -> bool:           # Axis._feasible, from the state (s, v, a) of this step
-        v1 = v + 0.5 * (a + a_next) * dt
-        if v1 < 0.0:
-            return True
-        s1 = s + 0.5 * (v + v1) * dt
-        reach = brake(v1, a_next, 0.0, accel, jerk)
-        if s1 + reach > stop_s + 1e-6:
-            return False
-        for s_cap, v_cap in step_caps:
-            gap = s_cap - s1
-            if gap > reach:
-                break
-            if v1 > v_cap and brake(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6:
-                return False
-        return True
+    def leg_state():
+        leg = nav._leg if nav._leg < last_leg else last_leg
+        cap = leg_caps[leg]
+        return (cap if cap < nav.cruise else nav.cruise), (accel_spline if spline_legs[leg] else accel_straight)
 
-    def suspects_at(a_next: float) -> tuple[bool, list]:
-        """At a step's first infeasible acceleration: whether the stop's check passes with room to spare, and the
-        caps whose check does not (or might not).  The braking distance grows with the speed and the
-        acceleration, so every other cap, and a stop with room, passes at any smaller acceleration of the step:
-        the bisection below it need only look at these."""
-        v1 = v + 0.5 * (a + a_next) * dt
-        s1 = s + 0.5 * (v + v1) * dt
-        reach = brake(v1, a_next, 0.0, accel, jerk)
-        out = []
-        for s_cap, v_cap in step_caps:
-            gap = s_cap - s1
-            if gap > reach + _ROOM_M:
-                break
-            if v1 > v_cap and brake(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6 - _ROOM_M:
-                out.append((s_cap, v_cap))
-        return s1 + reach <= stop_s + 1e-6 - _ROOM_M, out
-
-    def feasible_below(a_next: float, stop_room: bool, suspects: list) -> bool:
-        """``feasible(a_next)`` for an acceleration below the step's first infeasible one (``suspects_at``)."""
-        v1 = v + 0.5 * (a + a_next) * dt
-        if v1 < 0.0 or (stop_room and not suspects):
-            return True
-        s1 = s + 0.5 * (v + v1) * dt
-        reach = brake(v1, a_next, 0.0, accel, jerk)
-        if s1 + reach > stop_s + 1e-6:
-            return False
-        for s_cap, v_cap in suspects:
-            gap = s_cap - s1
-            if gap > reach:
-                break
-            if v1 > v_cap and brake(v1, a_next, v_cap, accel, jerk) > max(gap, 0.0) + 1e-6:
-                return False
-        return True
-
+    v_cruise, accel = leg_state()
+    next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
+    pending = nav._pending
     moved = False
-    while next_wp < n_seq and not nav._pending and time < max_time_s:
+    while next_wp < n_seq and not pending and time < max_time_s:
         time += dt
         # Navigator._step_run: the caps within reach of this step and a full stop
-        reach = s + (v + abs(a) * dt) * dt + brake(v + abs(a) * dt + grow, max(a, 0.0), 0.0, accel, jerk) + 1.0
+        av = abs(a)
+        reach = s + (v + av * dt) * dt + brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, accel, jerk) + 1.0
         step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, reach)]
         # Axis.step
-        lo, hi = max(-accel, a - lo_step), min(accel, a + lo_step)
+        lo = a - jdt
+        if lo < -accel:
+            lo = -accel
+        hi = a + jdt
+        if hi > accel:
+            hi = accel
         sign = 1.0 if v_cruise >= v else -1.0
         gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
-        disc = 0.25 * dt * dt + 2.0 * gap / jerk
-        want = sign * jerk * (-0.5 * dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
-        if tau > 0.0:
-            want = sign * min(sign * want, abs(v_cruise - v) / tau) if sign * want > 0 else want
-        a_next = min(max(want, lo), hi)
-        if not feasible(a_next):
+        disc = quarter_dt2 + 2.0 * gap / jerk
+        want = sign * jerk * (half_dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
+        if tau > 0.0 and sign * want > 0:
+            lag = abs(v_cruise - v) / tau
+            want = sign * (lag if lag < sign * want else sign * want)
+        a_next = lo if lo > want else want
+        if hi < a_next:
+            a_next = hi
+        # Axis._feasible(a_next)
+        v1 = v + 0.5 * (a + a_next) * dt
+        if v1 < 0.0:
+            ok = True
+        else:
+            s1 = s + 0.5 * (v + v1) * dt
+            r1 = brake(v1, a_next, 0.0, accel, jerk)
+            ok = s1 + r1 <= stop_tol and (not step_caps or _caps_pass(v1, s1, a_next, r1, step_caps, accel, jerk))
+        if not ok:
+            stop_room = s1 + r1 <= stop_tol - _ROOM_M
+            suspects = _suspects(v1, s1, a_next, r1, step_caps, accel, jerk)
             good, bad = lo, a_next
-            stop_room, suspects = suspects_at(a_next)
-            if feasible_below(lo, stop_room, suspects):
-                for _ in range(10):
-                    mid = 0.5 * (good + bad)
-                    if feasible_below(mid, stop_room, suspects):
-                        good = mid
-                    else:
-                        bad = mid
+            x = lo
+            for k in range(11):             # lo, then ten halvings of [good, bad]
+                if k:
+                    x = 0.5 * (good + bad)
+                v1 = v + 0.5 * (a + x) * dt
+                if v1 < 0.0 or (stop_room and not suspects):
+                    ok = True
+                else:
+                    s1 = s + 0.5 * (v + v1) * dt
+                    r1 = brake(v1, x, 0.0, accel, jerk)
+                    ok = s1 + r1 <= stop_tol and (not suspects or _caps_pass(v1, s1, x, r1, suspects, accel, jerk))
+                if not k:
+                    if not ok:
+                        break
+                elif ok:
+                    good = x
+                else:
+                    bad = x
             a_next = good
         v_next = v + 0.5 * (a + a_next) * dt
         if v_next < 0.0:
@@ -780,33 +797,27 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
         if s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05):
             s, v, a = stop_s, 0.0, 0.0
         moved = True
-        # passed waypoints
-        passed: list[int] = []
-        settled = False
-        while next_wp < n_seq and s >= s_points[next_wp + 1] - ARRIVE_M:
-            j = next_wp
-            if holds[j] >= 0:  # the stop
-                if v > 0.0:
-                    break
-                settled = True
-                break
-            passed.append(seqs[j])
-            nav._advance_leg(j)
-            next_wp = j + 1
-            leg = min(nav._leg, last_leg)
-            v_cruise = min(nav.cruise, leg_caps[leg])
-            accel = accel_spline if spline_legs[leg] else accel_straight
-        for seq in passed:
-            reached.setdefault(seq, time)
         n += 1
-        if settled:
-            ax.s, ax.v, ax.a, nav.time = s, v, a, time
-            nav._set_position(s, 0.0)
-            nav._stop_reached_at = time + fit.stop_settle_s
-            nav.phase = "settle"
-            if n % every == 0:
-                rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
-            return n
+        if s >= next_s:  # passed waypoints
+            settled = False
+            while next_wp < n_seq and s >= s_points[next_wp + 1] - ARRIVE_M:
+                j = next_wp
+                if holds[j] >= 0:  # the stop
+                    settled = v <= 0.0
+                    break
+                reached.setdefault(seqs[j], time)
+                nav._advance_leg(j)
+                next_wp = j + 1
+                v_cruise, accel = leg_state()
+            next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
+            if settled:
+                ax.s, ax.v, ax.a, nav.time = s, v, a, time
+                nav._set_position(s, 0.0)
+                nav._stop_reached_at = time + fit.stop_settle_s
+                nav.phase = "settle"
+                if n % every == 0:
+                    rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+                return n
         if n % every == 0:
             nav._set_position(s, v)
             rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
