@@ -112,6 +112,12 @@ def _plan(scenario, strategy: str, args, executor=None, on_planned=None):
     return with_flyable(plan, args, executor)
 
 
+def load_flyable() -> None:
+    """Import the flyable figures' code before the pool starts: workers forked afterwards have it already
+    (each would spend about half a second importing it for its first flight otherwise)."""
+    import mission_export.flyable  # noqa: F401
+
+
 def plan_figures(plan) -> dict[str, bytes]:
     """``ebtas plan``'s figures of ``plan`` as PNG bytes by file name."""
     import io
@@ -274,6 +280,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     scenario = with_battery(load_scenario(args.scenario), args)
     # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
     figures = None if args.no_plots else BackgroundFigures()
+    load_flyable()
     with open_executor(workers=args.workers, dask_address=args.dask) as executor:
         plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
         plan = check_or_rebalance(plan, args, executor=executor)
@@ -334,6 +341,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..executors import open_executor
 
     scenario = load_scenario(args.scenario)
+    load_flyable()
     with open_executor(workers=args.workers) as executor:  # one pool for every strategy's legs and flights
         plans = {name: _plan(scenario, name, args, executor) for name in COMPARE_STRATEGIES}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -366,6 +374,7 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
     from ..executors import open_executor
 
     results = {name: [] for name in COMPARE_STRATEGIES}
+    load_flyable()
     with open_executor(workers=args.workers) as executor:
         for q in qs:
             points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
