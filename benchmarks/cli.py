@@ -74,7 +74,11 @@ def _child(argv: list[str]) -> None:
     spent = {s: 0.0 for s in STAGES}
     lock = threading.Lock()
 
+    checkout = Path(os.environ["PYTHONPATH"].split(os.pathsep)[0])
+
     def timed(module: str, attr: str, stage: str) -> None:
+        if not (checkout / (module.replace(".", "/") + ".py")).is_file():  # not in this version (no figures...)
+            return
         owner = importlib.import_module(module)
         real = getattr(owner, attr, None)
         if real is None:

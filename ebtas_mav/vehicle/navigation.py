@@ -684,6 +684,19 @@ def _caps_pass(v1: float, s1: float, a_next: float, reach: float, caps, accel: f
     return True
 
 
+def _check(v: float, a: float, s: float, x: float, dt: float, stop_tol: float, caps, accel: float,
+           jerk: float) -> tuple[bool, float, float, float]:
+    """``Axis._feasible(x)`` from the state ``(s, v, a)``: whether the step's acceleration ``x`` keeps the stop
+    (at ``stop_tol``, its tolerance included) and every cap of ``caps`` reachable; with the step's end speed,
+    position and full-stop braking distance (``v1``, ``s1``, ``r1``; zeros where the step would stop)."""
+    v1 = v + 0.5 * (a + x) * dt
+    if v1 < 0.0:
+        return True, 0.0, 0.0, 0.0
+    s1 = s + 0.5 * (v + v1) * dt
+    r1 = braking_distance(v1, x, 0.0, accel, jerk)
+    return s1 + r1 <= stop_tol and (not caps or _caps_pass(v1, s1, x, r1, caps, accel, jerk)), v1, s1, r1
+
+
 def _suspects(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> list:
     """At a step's first infeasible acceleration: the caps whose check does not pass with room to spare.  The
     braking distance grows with the speed and the acceleration, so every other cap passes at any smaller
@@ -717,7 +730,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
     n_seq, last_leg = len(seqs), len(leg_caps) - 1
     stop_s = s_points[run.stop_index + 1]
     stop_tol = stop_s + 1e-6
-    jerk, tau, brake = nav.jerk, fit.speed_tau_s, braking_distance
+    jerk, tau, brake, check = nav.jerk, fit.speed_tau_s, braking_distance, _check
     accel_straight, accel_spline = nav.accel, nav.accel * fit.spline_accel_factor
     grow = jerk_dt(jerk, dt)
     jdt = jerk * dt
@@ -758,14 +771,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
         a_next = lo if lo > want else want
         if hi < a_next:
             a_next = hi
-        # Axis._feasible(a_next)
-        v1 = v + 0.5 * (a + a_next) * dt
-        if v1 < 0.0:
-            ok = True
-        else:
-            s1 = s + 0.5 * (v + v1) * dt
-            r1 = brake(v1, a_next, 0.0, accel, jerk)
-            ok = s1 + r1 <= stop_tol and (not step_caps or _caps_pass(v1, s1, a_next, r1, step_caps, accel, jerk))
+        ok, v1, s1, r1 = check(v, a, s, a_next, dt, stop_tol, step_caps, accel, jerk)
         if not ok:
             stop_room = s1 + r1 <= stop_tol - _ROOM_M
             suspects = _suspects(v1, s1, a_next, r1, step_caps, accel, jerk)
@@ -774,13 +780,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
             for k in range(11):             # lo, then ten halvings of [good, bad]
                 if k:
                     x = 0.5 * (good + bad)
-                v1 = v + 0.5 * (a + x) * dt
-                if v1 < 0.0 or (stop_room and not suspects):
-                    ok = True
-                else:
-                    s1 = s + 0.5 * (v + v1) * dt
-                    r1 = brake(v1, x, 0.0, accel, jerk)
-                    ok = s1 + r1 <= stop_tol and (not suspects or _caps_pass(v1, s1, x, r1, suspects, accel, jerk))
+                ok = (stop_room and not suspects) or check(v, a, s, x, dt, stop_tol, suspects, accel, jerk)[0]
                 if not k:
                     if not ok:
                         break

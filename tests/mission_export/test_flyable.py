@@ -134,3 +134,11 @@ def test_raised_speeds_never_cost_a_leg_the_data_it_had_to_spare():
             if scale > 1.0:
                 need = min(leg0["spare_bits"], FLOWN_DATA_SPARE * leg["q_bits"]) - DATA_TOLERANCE * leg["q_bits"]
                 assert leg["spare_bits"] >= need, (fu["id"], leg["from"], leg["spare_bits"], need)
+
+
+def test_flying_the_uavs_on_a_process_pool_gives_the_same_figures(plan, flyable):
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2) as pool:
+        pooled = attach_flyable(plan, executor=pool)
+    assert pooled.flyable == flyable.flyable
