@@ -258,7 +258,7 @@ def check_or_rebalance(plan, args, stream=None, executor=None):
         progress = _Progress("rebalance")
         try:
             result = rebalance(plan, workers=args.workers, executor=executor, progress=progress, kind=kind,
-                               refigure=lambda p: with_flyable(p, args, executor))  # flyable figures of the new routes
+                               refigure=lambda p: with_flyable(p, args, executor))  # the new routes' flyable figures
         finally:
             progress.close()
         plan = result.plan
@@ -278,9 +278,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from ..executors import open_executor
 
     scenario = with_battery(load_scenario(args.scenario), args)
-    # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
     figures = None if args.no_plots else BackgroundFigures()
     load_flyable()
+    # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
     with open_executor(workers=args.workers, dask_address=args.dask) as executor:
         plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
         plan = check_or_rebalance(plan, args, executor=executor)

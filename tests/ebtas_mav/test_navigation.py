@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
-from ebtas_mav.vehicle.navigation import (DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Axis, NavItem, Navigator,
-                                          braking_distance, fly_mission, leg_peak_speed)
+from ebtas_mav.vehicle.navigation import (DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Axis, NavItem,
+                                          Navigator, braking_distance, fly_mission, leg_peak_speed)
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
