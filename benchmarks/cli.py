@@ -18,9 +18,10 @@ every version shares are timed as stages (inclusive wall time, summed over calls
   the mock flights).
 
 Runs of the versions alternate (new, old, new, old, ...); printed per case: the median of each figure per
-version, the median of the per-run ratios against each old version, and the share of ``flyable`` in the
-command's wall time.  ``--check`` diffs each old version's ``plan.json`` against the new one's
-(``benchmarks/_plan_diff.py``: timings aside; ``identical`` means every number equal to the bit).
+version, the median of the per-run ratios against each old version, the CPU seconds of the whole process tree
+(user + system, pool workers included: less sensitive than wall time to other work on the machine), and the
+share of ``flyable`` in the command's wall time.  ``--check`` diffs each old version's ``plan.json`` against the
+new one's (``benchmarks/_plan_diff.py``: timings aside; ``identical`` means every number equal to the bit).
 
 The scenarios are written once by this checkout's ``ebtas scenario new`` (the same files for every version):
 ``fig10-dense`` is ``--preset paper-4uav-fig10 --layout dense`` (the 23-GBS fig10 of the second turn, the same
@@ -31,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -104,10 +106,13 @@ def _child(argv: list[str]) -> None:
 
 def _run(checkout: Path, argv: list[str]) -> dict:
     env = dict(os.environ, PYTHONPATH=str(checkout), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, __file__, "--child", "--", *argv], env=env, capture_output=True,
                          text=True, cwd=str(checkout))
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     last = [line for line in out.stdout.splitlines() if line.startswith("STAGES ")]
     if out.returncode != 0 or not last:
         raise SystemExit(f"{checkout}: ebtas {' '.join(argv)} failed ({out.returncode}):\n{out.stderr[-2000:]}")
@@ -115,7 +120,7 @@ def _run(checkout: Path, argv: list[str]) -> dict:
     stages = result["stages_s"]
     stages["rest"] = max(0.0, wall - sum(v for k, v in stages.items() if k not in ("plots", "rest"))
                           - (stages["plots"] if not _overlapped(checkout) else 0.0))
-    return {"wall_s": wall, "stages_s": stages}
+    return {"wall_s": wall, "cpu_s": cpu, "stages_s": stages}
 
 
 def _overlapped(checkout: Path) -> bool:
@@ -197,6 +202,11 @@ def main() -> None:
                     rs = [a / b for a, b in pairs if b > 0]
                     ratios.append(f"  {statistics.median(rs):9.3f}" if rs else f"  {'':9}")
                 say(f"  {label + ' s':<14}" + "".join(f"{row[v]:10.2f}" for v in versions) + "".join(ratios))
+            cpu = {v: statistics.median(r["cpu_s"] for r in results[v]) for v in versions}
+            cpu_ratios = "".join(
+                f"  {statistics.median(n['cpu_s'] / o['cpu_s'] for n, o in zip(results['new'], results[v])):9.3f}"
+                for v in olds)
+            say(f"  {'cpu s':<14}" + "".join(f"{cpu[v]:10.2f}" for v in versions) + cpu_ratios)
             share = {v: statistics.median(r["stages_s"]["flyable"] / r["wall_s"] for r in results[v])
                      for v in versions}
             say(f"  {'flyable share':<14}" + "".join(f"{100 * share[v]:9.1f}%" for v in versions))
