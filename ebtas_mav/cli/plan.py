@@ -95,7 +95,9 @@ class _Progress:
             self.bar.close()
 
 
-def _plan(scenario, strategy: str, args, executor=None):
+def _plan(scenario, strategy: str, args, executor=None, on_planned=None):
+    """Plan with ``strategy`` and attach the flyable figures; ``on_planned(plan)`` is called with the idealised
+    plan before its missions are flown (e.g. to draw its figures meanwhile)."""
     from ..planner import PlannerOptions, plan_fleet
 
     progress = _Progress(strategy)
@@ -105,16 +107,73 @@ def _plan(scenario, strategy: str, args, executor=None):
                                                  data_margin=args.data_margin), progress=progress)
     finally:
         progress.close()
-    return with_flyable(plan, args)
+    if on_planned is not None:
+        on_planned(plan)
+    return with_flyable(plan, args, executor)
 
 
-def with_flyable(plan, args):
+def load_flyable() -> None:
+    """Import the flyable figures' code before the pool starts: workers forked afterwards have it already
+    (each would spend about half a second importing it for its first flight otherwise)."""
+    import mission_export.flyable  # noqa: F401
+
+
+def plan_figures(plan) -> dict[str, bytes]:
+    """``ebtas plan``'s figures of ``plan`` as PNG bytes by file name."""
+    import io
+
+    from ..plots import plot_plan_trajectories, plot_speed_rate
+
+    out = {}
+    for name, draw in (("trajectories.png", lambda f: plot_plan_trajectories({plan.strategy: plan}, f)),
+                       ("speed-rate.png", lambda f: plot_speed_rate(plan, f))):
+        buf = io.BytesIO()
+        draw(buf)
+        out[name] = buf.getvalue()
+    return out
+
+
+class BackgroundFigures:
+    """The figures of a plan drawn in a thread while its missions are flown on the pool (this process only waits
+    for the workers then), so that they cost the command next to nothing; :meth:`result` returns them for the
+    final plan, drawing them again if it is not the plan they were started with (``--rebalance`` moved points).
+    The figures depend only on the idealised plan, which the flyable figures do not change."""
+
+    def __init__(self):
+        self._plan = self._thread = self._error = None
+        self._png: dict[str, bytes] = {}
+
+    def start(self, plan) -> None:
+        import threading
+
+        self._plan = plan
+        self._thread = threading.Thread(target=self._draw, name="ebtas-figures", daemon=True)
+        self._thread.start()
+
+    def _draw(self) -> None:
+        try:
+            self._png = plan_figures(self._plan)
+        except BaseException as exc:  # raised again in result()
+            self._error = exc
+
+    def result(self, plan) -> dict[str, bytes]:
+        if self._thread is not None:
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
+        if self._plan is None or plan.uavs is not self._plan.uavs:
+            return plan_figures(plan)
+        return self._png
+
+
+def with_flyable(plan, args, executor=None):
     """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), exported
-    the way ``args.waypoints`` says."""
+    the way ``args.waypoints`` says; the UAVs are flown on ``executor`` (the planner's pool) where given."""
     from mission_export.export import ExportOptions
     from mission_export.flyable import attach_flyable
 
-    return attach_flyable(plan, ExportOptions(waypoint_kind=getattr(args, "waypoints", "spline")))
+    return attach_flyable(plan, ExportOptions(waypoint_kind=getattr(args, "waypoints", "spline")),
+                          executor=executor)
 
 
 def plan_summary_rows(plan) -> list[list]:
@@ -157,8 +216,12 @@ def write_summary(plan, out, stream=None) -> None:
 
 
 def _atomic_write(path: Path, text: str) -> None:
+    _atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
+    tmp.write_bytes(data)
     tmp.replace(path)
 
 
@@ -195,7 +258,7 @@ def check_or_rebalance(plan, args, stream=None, executor=None):
         progress = _Progress("rebalance")
         try:
             result = rebalance(plan, workers=args.workers, executor=executor, progress=progress, kind=kind,
-                               refigure=lambda p: with_flyable(p, args))  # flyable figures of the new routes
+                               refigure=lambda p: with_flyable(p, args, executor))  # the new routes' flyable figures
         finally:
             progress.close()
         plan = result.plan
@@ -206,23 +269,21 @@ def check_or_rebalance(plan, args, stream=None, executor=None):
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from contextlib import nullcontext
-
     from ..errors import ScenarioError
     from ..plan import save_plan
     from ..scenario import load_scenario
 
     if args.dask is not None and args.workers is not None:
         raise ScenarioError("--dask and --workers exclude each other (the cluster decides its workers)")
-    scenario = with_battery(load_scenario(args.scenario), args)
-    if args.dask is None:
-        cluster = nullcontext(None)  # plan_fleet and rebalance each use a pool of --workers
-    else:
-        from ..executors import open_executor
+    from ..executors import open_executor
 
-        cluster = open_executor(dask_address=args.dask)
-    with cluster as executor:
-        plan = check_or_rebalance(_plan(scenario, args.strategy, args, executor), args, executor=executor)
+    scenario = with_battery(load_scenario(args.scenario), args)
+    figures = None if args.no_plots else BackgroundFigures()
+    load_flyable()
+    # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
+    with open_executor(workers=args.workers, dask_address=args.dask) as executor:
+        plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
+        plan = check_or_rebalance(plan, args, executor=executor)
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     write_summary(plan, args.out / "summary.txt")
@@ -231,11 +292,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         from mission_export.export import export_plan
 
         written += export_plan(plan, args.out)
-    if not args.no_plots:
-        from ..plots import plot_plan_trajectories, plot_speed_rate
-
-        written.append(plot_plan_trajectories({plan.strategy: plan}, args.out / "trajectories.png"))
-        written.append(plot_speed_rate(plan, args.out / "speed-rate.png"))
+    if figures is not None:
+        for name, png in figures.result(plan).items():
+            _atomic_write_bytes(args.out / name, png)
+            written.append(args.out / name)
     print(f"wrote {', '.join(str(p.name) for p in written)} in {args.out}")
     return 0
 
@@ -278,8 +338,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..plots import plot_distances, plot_plan_trajectories
     from ..scenario import load_scenario
 
+    from ..executors import open_executor
+
     scenario = load_scenario(args.scenario)
-    plans = {name: _plan(scenario, name, args) for name in COMPARE_STRATEGIES}
+    load_flyable()
+    with open_executor(workers=args.workers) as executor:  # one pool for every strategy's legs and flights
+        plans = {name: _plan(scenario, name, args, executor) for name in COMPARE_STRATEGIES}
     args.out.mkdir(parents=True, exist_ok=True)
     comp = comparison_dict(plans, args.figures)
     _atomic_write(args.out / "comparison.json", json.dumps(comp, indent=2) + "\n")
@@ -307,14 +371,18 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--q-mbit: expected comma-separated numbers, got {args.q_mbit!r}") from None
     if any(q < 0 for q in qs):
         raise ScenarioError(f"--q-mbit: values must be >= 0, got {args.q_mbit!r}")
+    from ..executors import open_executor
+
     results = {name: [] for name in COMPARE_STRATEGIES}
-    for q in qs:
-        points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
-        sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
-        for name in COMPARE_STRATEGIES:
-            s = comparison_dict({name: _plan(sc, name, args)}, args.figures)["strategies"][name]
-            results[name].append({"q_mbit": q, "total_energy_j": s["total_energy_j"], "avg_time_s": s["avg_time_s"],
-                                  "objective": s["objective"]})
+    load_flyable()
+    with open_executor(workers=args.workers) as executor:
+        for q in qs:
+            points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
+            sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
+            for name in COMPARE_STRATEGIES:
+                s = comparison_dict({name: _plan(sc, name, args, executor)}, args.figures)["strategies"][name]
+                results[name].append({"q_mbit": q, "total_energy_j": s["total_energy_j"],
+                                      "avg_time_s": s["avg_time_s"], "objective": s["objective"]})
     args.out.mkdir(parents=True, exist_ok=True)
     _atomic_write(args.out / "sweep-q.json", json.dumps(results, indent=2) + "\n")
     plot_q_sweep(results, args.out / "sweep-q.png")

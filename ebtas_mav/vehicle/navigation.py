@@ -57,6 +57,9 @@ WAYPOINT_COMMANDS = frozenset({NAV_WAYPOINT, NAV_SPLINE_WAYPOINT})
 LAND_ALT_LOW_M = 10.0
 #: Along-track distance [m] below which a stop target counts as arrived.
 ARRIVE_M = 1e-3
+#: Room [m] far above the rounding of a braking distance: a check passed with it still passes at a smaller
+#: acceleration, whatever the rounding (``_fly_run``).
+_ROOM_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -105,13 +108,14 @@ def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: fl
     drop = v - v_target
     if b * b / (2.0 * jerk) >= drop:  # ramping back to zero at once already gets there
         disc = b * b - 2.0 * jerk * drop
-        tau = (b - math.sqrt(max(disc, 0.0))) / jerk
+        tau = (b - math.sqrt(0.0 if 0.0 > disc else disc)) / jerk  # max(disc, 0.0), without the call
         return d0 + v * tau - 0.5 * b * tau * tau + jerk * tau ** 3 / 6.0
     a_p = math.sqrt(0.5 * (2.0 * jerk * drop + b * b))
     t2 = 0.0
     if a_p > accel:
-        a_p = max(accel, b)
-        t2 = max(0.0, (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p)
+        a_p = b if b > accel else accel                                   # max(accel, b)
+        t2 = (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p
+        t2 = t2 if t2 > 0.0 else 0.0                                      # max(0.0, t2)
     t1 = (a_p - b) / jerk
     d1 = v * t1 - 0.5 * b * t1 * t1 - jerk * t1 ** 3 / 6.0
     v1 = v - (a_p * a_p - b * b) / (2.0 * jerk)
@@ -557,6 +561,7 @@ class Navigator:
                 k += 1
             s_points.append(s[k])
         caps = []
+        hold = self.profile.hold_speed_mps
         for i in range(1, len(xy) - 1):
             if ds[i - 1] <= 0 or ds[i] <= 0:
                 continue
@@ -564,7 +569,7 @@ class Navigator:
             curvature = turn / (0.5 * (ds[i - 1] + ds[i]))
             if curvature > 0:
                 v = math.sqrt(self.lateral_accel / curvature)
-                if v < self.profile.hold_speed_mps:
+                if v < hold:
                     caps.append((float(s[i]), v))
         return xy, s, np.asarray(s_points), caps
 
@@ -668,6 +673,160 @@ def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
+def _caps_pass(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> bool:
+    """The caps part of ``Axis._feasible``: every cap ``(s, v)`` within ``reach`` of ``s1`` can still be met."""
+    for s_cap, v_cap in caps:
+        gap = s_cap - s1
+        if gap > reach:
+            break
+        if v1 > v_cap and braking_distance(v1, a_next, v_cap, accel, jerk) > (0.0 if 0.0 > gap else gap) + 1e-6:
+            return False
+    return True
+
+
+def _check(v: float, a: float, s: float, x: float, dt: float, stop_tol: float, caps, accel: float,
+           jerk: float) -> tuple[bool, float, float, float]:
+    """``Axis._feasible(x)`` from the state ``(s, v, a)``: whether the step's acceleration ``x`` keeps the stop
+    (at ``stop_tol``, its tolerance included) and every cap of ``caps`` reachable; with the step's end speed,
+    position and full-stop braking distance (``v1``, ``s1``, ``r1``; zeros where the step would stop)."""
+    v1 = v + 0.5 * (a + x) * dt
+    if v1 < 0.0:
+        return True, 0.0, 0.0, 0.0
+    s1 = s + 0.5 * (v + v1) * dt
+    r1 = braking_distance(v1, x, 0.0, accel, jerk)
+    return s1 + r1 <= stop_tol and (not caps or _caps_pass(v1, s1, x, r1, caps, accel, jerk)), v1, s1, r1
+
+
+def _suspects(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> list:
+    """At a step's first infeasible acceleration: the caps whose check does not pass with room to spare.  The
+    braking distance grows with the speed and the acceleration, so every other cap passes at any smaller
+    acceleration of the step: the bisection below it need only look at these (``_fly_run``)."""
+    out = []
+    for cap in caps:
+        gap = cap[0] - s1
+        if gap > reach + _ROOM_M:
+            break
+        if v1 > cap[1] and braking_distance(v1, a_next, cap[1], accel, jerk) > ((0.0 if 0.0 > gap else gap)
+                                                                               + 1e-6 - _ROOM_M):
+            out.append(cap)
+    return out
+
+
+def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
+             max_time_s: float) -> int:
+    """Steps ``nav`` through its current horizontal run as ``n``-th and later steps of :func:`fly_mission` would
+    (the same arithmetic in the same order, so the track is the same to the last bit), without the per-step
+    overhead of :meth:`Navigator.step`: the run's state lives in local variables, the position is interpolated
+    only where a sample is taken or the run hands back, and the bisection for a feasible acceleration looks only
+    at the caps that could fail it.  Returns the step count; hands back to :meth:`Navigator.step` where a step
+    would do anything but move along the run (its end, a pending item, the time limit).
+
+    ``max(x, y)`` is written ``y if y > x else x`` and ``min(x, y)`` ``y if y < x else x``: the same values
+    (the builtins keep the first of equals), without a call."""
+    run, ax, fit = nav._run, nav._axis, nav.fit
+    seqs, holds, s_points = run.seqs, run.holds, run.s_points_list
+    leg_caps, spline_legs = run.leg_caps.tolist(), run.spline_legs.tolist()
+    caps, caps_s = run.caps, run.caps_s
+    n_seq, last_leg = len(seqs), len(leg_caps) - 1
+    stop_s = s_points[run.stop_index + 1]
+    stop_tol = stop_s + 1e-6
+    jerk, tau, brake, check = nav.jerk, fit.speed_tau_s, braking_distance, _check
+    accel_straight, accel_spline = nav.accel, nav.accel * fit.spline_accel_factor
+    grow = jerk_dt(jerk, dt)
+    jdt = jerk * dt
+    half_dt, quarter_dt2 = -0.5 * dt, 0.25 * dt * dt
+    left, right = bisect.bisect_left, bisect.bisect_right
+    s, v, a, time = ax.s, ax.v, ax.a, nav.time
+    next_wp = nav._next_wp
+
+    def leg_state():
+        leg = nav._leg if nav._leg < last_leg else last_leg
+        cap = leg_caps[leg]
+        return (cap if cap < nav.cruise else nav.cruise), (accel_spline if spline_legs[leg] else accel_straight)
+
+    v_cruise, accel = leg_state()
+    next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
+    pending = nav._pending
+    moved = False
+    while next_wp < n_seq and not pending and time < max_time_s:
+        time += dt
+        # Navigator._step_run: the caps within reach of this step and a full stop
+        av = abs(a)
+        reach = s + (v + av * dt) * dt + brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, accel, jerk) + 1.0
+        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, reach)]
+        # Axis.step
+        lo = a - jdt
+        if lo < -accel:
+            lo = -accel
+        hi = a + jdt
+        if hi > accel:
+            hi = accel
+        sign = 1.0 if v_cruise >= v else -1.0
+        gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
+        disc = quarter_dt2 + 2.0 * gap / jerk
+        want = sign * jerk * (half_dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
+        if tau > 0.0 and sign * want > 0:
+            lag = abs(v_cruise - v) / tau
+            want = sign * (lag if lag < sign * want else sign * want)
+        a_next = lo if lo > want else want
+        if hi < a_next:
+            a_next = hi
+        ok, v1, s1, r1 = check(v, a, s, a_next, dt, stop_tol, step_caps, accel, jerk)
+        if not ok:
+            stop_room = s1 + r1 <= stop_tol - _ROOM_M
+            suspects = _suspects(v1, s1, a_next, r1, step_caps, accel, jerk)
+            good, bad = lo, a_next
+            x = lo
+            for k in range(11):             # lo, then ten halvings of [good, bad]
+                if k:
+                    x = 0.5 * (good + bad)
+                ok = (stop_room and not suspects) or check(v, a, s, x, dt, stop_tol, suspects, accel, jerk)[0]
+                if not k:
+                    if not ok:
+                        break
+                elif ok:
+                    good = x
+                else:
+                    bad = x
+            a_next = good
+        v_next = v + 0.5 * (a + a_next) * dt
+        if v_next < 0.0:
+            v_next, a_next = 0.0, 0.0
+        s += 0.5 * (v + v_next) * dt
+        v, a = v_next, a_next
+        if s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05):
+            s, v, a = stop_s, 0.0, 0.0
+        moved = True
+        n += 1
+        if s >= next_s:  # passed waypoints
+            settled = False
+            while next_wp < n_seq and s >= s_points[next_wp + 1] - ARRIVE_M:
+                j = next_wp
+                if holds[j] >= 0:  # the stop
+                    settled = v <= 0.0
+                    break
+                reached.setdefault(seqs[j], time)
+                nav._advance_leg(j)
+                next_wp = j + 1
+                v_cruise, accel = leg_state()
+            next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
+            if settled:
+                ax.s, ax.v, ax.a, nav.time = s, v, a, time
+                nav._set_position(s, 0.0)
+                nav._stop_reached_at = time + fit.stop_settle_s
+                nav.phase = "settle"
+                if n % every == 0:
+                    rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+                return n
+        if n % every == 0:
+            nav._set_position(s, v)
+            rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+    ax.s, ax.v, ax.a, nav.time = s, v, a, time
+    if moved:
+        nav._set_position(s, v)
+    return n
+
+
 def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
                 start: tuple[float, float, float] = (0.0, 0.0, 0.0), vertical_speed: float = 0.0,
                 fit: Fit = DEFAULT_FIT, dt: float = 0.05, sample_s: float = 0.1, max_time_s: float = 36_000.0,
@@ -682,6 +841,9 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
     reached: dict[int, float] = {}
     n = 0
     while not nav.done and nav.time < max_time_s:
+        if nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending:
+            n = _fly_run(nav, dt, every, n, rows, reached, max_time_s)
+            continue
         for seq in nav.step(dt):
             reached.setdefault(seq, nav.time)
         n += 1
