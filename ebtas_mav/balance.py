@@ -219,9 +219,9 @@ def plot_balance(sweep: BalanceSweep, path: str | Path, paper: dict | None = Non
     (EBTAS's points joined in lambda order and labelled with lambda), the Pareto front (energy, spread) drawn,
     and the paper's Table I/II points when ``paper`` (``{strategy: {"time_s": ..., "total_energy_j": ...}}``)
     is given."""
-    from .plots import _colour, _pyplot
+    from .plots import colour as colour_of, pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.8))
     front = pareto_front(sweep.points)
     for ax, xkey, xlabel in ((axes[0], "spread_s", "spread of completion times max T_i - min T_i [s]"),
@@ -230,7 +230,7 @@ def plot_balance(sweep: BalanceSweep, path: str | Path, paper: dict | None = Non
             pts = [p for p in sweep.points if p.strategy == strategy]
             xs = [getattr(p, xkey) for p in pts]
             ys = [p.total_energy_j / 1e3 for p in pts]
-            colour = _colour(i)
+            colour = colour_of(i)
             if any(p.planned_with_lambda for p in pts):
                 ax.plot(xs, ys, "-o", color=colour, label=f"{strategy} (planned per lambda)", zorder=3)
                 labels: dict[tuple, list[str]] = {}   # one label per distinct point: "λ=0, 1" for equal plans

@@ -54,6 +54,7 @@ def vertical_energy_j(scenario) -> float:
     eq. 7 at zero horizontal speed plus ``W v_up`` while climbing (the mock's meter), nothing recovered
     descending.  Acceleration phases are neglected (a second or two at each end)."""
     from .physics.propulsion import hover_power
+    from .vehicle.navigation import LAND_ALT_LOW_M
 
     p, v = scenario.params, scenario.vehicle
     h = float(p.h_uav_m)
@@ -62,10 +63,6 @@ def vertical_energy_j(scenario) -> float:
     climb = (hover + p.uav_weight_newtons * v.climb_mps) * h / v.climb_mps
     descent = hover * ((h - low) / v.descent_mps + low / v.land_mps)
     return float(climb + descent)
-
-
-#: ArduCopter's LAND_ALT_LOW: below it the landing descends at LAND_SPEED [m].
-LAND_ALT_LOW_M = 10.0
 
 
 @dataclass(frozen=True)

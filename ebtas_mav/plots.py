@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no screen needed), imported only when a figure is drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -52,7 +53,7 @@ def draw_scenario_map(ax, scenario, heat: bool = True, labels: bool = True) -> N
 
 def plot_scenario(scenario, path: str | Path) -> Path:
     """Paper Fig. 4: cruise points labelled with Q [Mbit], GBSs and the best-GBS rate heat map."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     draw_scenario_map(ax, scenario)
     ax.set_title(f"{scenario.name}: {scenario.n_points} cruise points (Q in Mbit), {len(scenario.gbs)} GBSs")
@@ -67,7 +68,8 @@ def plot_scenario(scenario, path: str | Path) -> Path:
 UAV_COLOURS = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:olive", "tab:cyan"]
 
 
-def _colour(i: int) -> str:
+def colour(i: int) -> str:
+    """The colour of UAV (or strategy) ``i`` in every figure."""
     return UAV_COLOURS[i % len(UAV_COLOURS)]
 
 
@@ -103,9 +105,9 @@ def plot_plan_trajectories(plans: dict, path: str | Path) -> Path:
         for i, u in enumerate(plan.uavs):
             uav = plan.scenario.uav(u.id)
             straight = np.array([plan.scenario.node_xy(uav, nid) for nid in u.route])
-            ax.plot(straight[:, 0], straight[:, 1], ls=":", lw=0.8, c=_colour(i), alpha=0.7)
+            ax.plot(straight[:, 0], straight[:, 1], ls=":", lw=0.8, c=colour(i), alpha=0.7)
             track = np.vstack([s.waypoints for s in u.segments]) if u.segments else straight
-            ax.plot(track[:, 0], track[:, 1], lw=1.6, c=_colour(i),
+            ax.plot(track[:, 0], track[:, 1], lw=1.6, c=colour(i),
                     label=f"UAV {u.id}: T={u.time_s:.0f} s, E={u.energy_j / 1e3:.1f} kJ")
         ax.set_title(f"{name}: total {plan.total_energy_j / 1e3:.1f} kJ, avg T {plan.avg_time_s:.0f} s", fontsize=10)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2, fontsize=7, framealpha=0.85)
@@ -144,8 +146,8 @@ def plot_speed_rate(plan, path: str | Path) -> Path:
         edges, speed, rate = speed_rate_series(u)
         if len(speed):
             x = np.repeat(edges, 2)[1:-1]
-            axes[i, 0].plot(x, np.repeat(speed, 2), color=_colour(i))
-            axes[i, 1].fill_between(x, np.repeat(rate, 2), color=_colour(i), alpha=0.6, lw=0)
+            axes[i, 0].plot(x, np.repeat(speed, 2), color=colour(i))
+            axes[i, 1].fill_between(x, np.repeat(rate, 2), color=colour(i), alpha=0.6, lw=0)
         axes[i, 0].axhline(plan.params.v_max_mps, color="k", lw=0.6, ls="--")
         axes[i, 0].set_ylabel(f"UAV {u.id}\nspeed [m/s]")
         axes[i, 1].set_ylabel("offload rate [Mbit/s]")
@@ -164,7 +166,7 @@ def plot_speed_rate(plan, path: str | Path) -> Path:
 
 def plot_distances(plans: dict, path: str | Path) -> Path:
     """Straight-line versus flown distance per strategy and UAV (paper Fig. 12)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     names = list(plans)
     n_uav = max(len(p.uavs) for p in plans.values())
@@ -173,8 +175,8 @@ def plot_distances(plans: dict, path: str | Path) -> Path:
         x = np.arange(len(names)) + (j - (n_uav - 1) / 2) * width
         straight = [plans[n].uavs[j].straight_distance_m / 1e3 if j < len(plans[n].uavs) else 0 for n in names]
         flown = [plans[n].uavs[j].distance_m / 1e3 if j < len(plans[n].uavs) else 0 for n in names]
-        ax.bar(x, flown, width * 0.9, color=_colour(j), alpha=0.45, label=f"UAV {plans[names[0]].uavs[j].id} flown")
-        ax.bar(x, straight, width * 0.5, color=_colour(j), label=f"UAV {plans[names[0]].uavs[j].id} straight")
+        ax.bar(x, flown, width * 0.9, color=colour(j), alpha=0.45, label=f"UAV {plans[names[0]].uavs[j].id} flown")
+        ax.bar(x, straight, width * 0.5, color=colour(j), label=f"UAV {plans[names[0]].uavs[j].id} straight")
     ax.set_xticks(np.arange(len(names)), names)
     ax.set_ylabel("distance [km]")
     ax.legend(fontsize=7, ncol=2)
@@ -188,12 +190,12 @@ def plot_distances(plans: dict, path: str | Path) -> Path:
 
 def plot_q_sweep(results: dict, path: str | Path) -> Path:
     """Total energy and average completion time versus a uniform Q per strategy (paper Fig. 6)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     for i, (name, rows) in enumerate(results.items()):
         q = [r["q_mbit"] for r in rows]
-        a.plot(q, [r["total_energy_j"] / 1e3 for r in rows], "o-", c=_colour(i), label=name)
-        b.plot(q, [r["avg_time_s"] for r in rows], "o-", c=_colour(i), label=name)
+        a.plot(q, [r["total_energy_j"] / 1e3 for r in rows], "o-", c=colour(i), label=name)
+        b.plot(q, [r["avg_time_s"] for r in rows], "o-", c=colour(i), label=name)
     a.set_xlabel("Q per point [Mbit]")
     a.set_ylabel("total energy [kJ]")
     b.set_xlabel("Q per point [Mbit]")

@@ -46,13 +46,12 @@ from typing import Sequence
 
 import numpy as np
 
+from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
+                       NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT, WAYPOINT_COMMANDS)
 from .profile import VehicleProfile
 
-NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
-NAV_SPLINE_WAYPOINT, NAV_DELAY, DO_CHANGE_SPEED = 82, 93, 178
-NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, NAV_SPLINE_WAYPOINT,
-                          NAV_DELAY})
-WAYPOINT_COMMANDS = frozenset({NAV_WAYPOINT, NAV_SPLINE_WAYPOINT})
+NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF,
+                          NAV_SPLINE_WAYPOINT, NAV_DELAY})
 #: Altitude [m] below which ArduCopter lands at LAND_SPEED instead of WPNAV_SPEED_DN (LAND_ALT_LOW default).
 LAND_ALT_LOW_M = 10.0
 #: Along-track distance [m] below which a stop target counts as arrived.
@@ -371,7 +370,7 @@ class Navigator:
             self._wait_until = self.time + max(0.0, it.param1)
             self.phase = "delay"
             return []
-        if it.command in (NAV_LAND, NAV_RTL):
+        if it.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
             xy = (it.east, it.north) if it.command == NAV_LAND else self.home
             if xy[0] is not None and xy[1] is not None and math.hypot(xy[0] - self.east, xy[1] - self.north) > 0.5:
                 self._start_run(target=(float(xy[0]), float(xy[1])))
@@ -621,7 +620,7 @@ class Navigator:
         seq = run.seqs[j]
         hold = run.holds[j]
         self._advance_leg(j)
-        if self._item_by_seq(seq).command in (NAV_LAND, NAV_RTL):  # flew over to land: now descend
+        if self._item_by_seq(seq).command in (NAV_LAND, NAV_RETURN_TO_LAUNCH):  # flew over to land: now descend
             self.index = self._index_of(seq)
             self._run = None
             self.phase = "land"
