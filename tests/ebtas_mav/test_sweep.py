@@ -218,7 +218,6 @@ def test_unreachable_dask_scheduler_is_a_clear_error(tmp_path):
 
 
 def test_cli_sweep_on_an_unreachable_scheduler_fails_in_one_line_and_writes_no_table(tmp_path, capsys):
-
     import socket
 
     import dask
