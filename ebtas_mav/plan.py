@@ -296,3 +296,11 @@ def save_plan(plan: FleetPlan, path: str | Path) -> Path:
     tmp.write_text(json.dumps(plan.to_dict(), indent=1) + "\n", encoding="utf-8")
     tmp.replace(path)
     return path
+
+
+def flight_part(energy_j: float, breakdown: Mapping[str, float] | None) -> float:
+    """The propulsion part of a planned energy: flight + hover of its breakdown (all of it without one); the rest
+    is transmission and computing."""
+    if not breakdown:
+        return float(energy_j)
+    return float(breakdown.get("flight", 0.0) + breakdown.get("hover", 0.0))

@@ -1,4 +1,4 @@
-"""Plans the vehicle flies as planned: a plan's figures from the flight the vehicle will really fly (issue 15).
+"""Plans the vehicle flies as planned: a plan's figures from the flight the vehicle will really fly.
 
 The planner optimises each leg for the paper's point mass (the *idealised* optimum).  :func:`attach_flyable`
 exports the plan's missions (:func:`~mission_export.export.build_missions`), flies each with the navigation model
@@ -6,10 +6,11 @@ exports the plan's missions (:func:`~mission_export.export.build_missions`), fli
 beside the idealised ones:
 
 * per leg: the flown time between the two route nodes, found on the predicted track exactly as the flight report
-  finds them on a flown one (``report.node_times``: the top of the climb, then each node's first pass within
+  finds them on a flown one (:func:`ebtas_mav.vehicle.track.node_times`: the top of the climb, then each node's first pass within
   the reach radius), the energy (flight power, eq. 7 plus climb, integrated over the
   flown speeds, plus the leg's planned transmission and computing energy), and the bits any scheduler could
-  process along the flown positions before the next point (the report's LP, ``achievable_bits``);
+  process along the flown positions before the next point (the report's LP,
+  :func:`ebtas_mav.vehicle.track.achievable_bits`);
 * per UAV: ``T_i`` and ``E_i`` as flown, and the fleet's P0 (``p0_objective``) from them.
 
 ``plan.flyable`` holds them (``plan.json`` key ``"flyable"``); ``FleetPlan.figures(kind)`` gives per-UAV
@@ -24,14 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from ebtas_mav.physics.propulsion import flight_power
-from ebtas_mav.plan import FleetPlan, p0_objective
+from ebtas_mav.plan import FleetPlan, flight_part, p0_objective
 from ebtas_mav.vehicle import VehicleProfile
-from ebtas_mav.vehicle.navigation import FlownTrack
+from ebtas_mav.vehicle.track import Track, achievable_bits, flight_energy_j, node_times
 
 from .export import ExportOptions, Mission, build_missions, commanded_plan, plan_vehicle
 from .flown import predict_flight
-from .report import Tolerances, achievable_bits, flight_part, node_times
 
 #: A mission item counts as a route node's when it lies this close to the node [m].
 NODE_MATCH_M = 0.5
@@ -54,36 +53,17 @@ MAX_SPEED_SCALE = 2.0
 SPEED_MATCH_TOLERANCE = 0.02
 
 
-class _PredictedLog:
-    """A predicted track in the shape the report reads a flight log (``t_s``, ``xy``, ``speed_mps``, ``up_m``,
-    ``position_at``), in the scenario's east/north frame, so that node times and the data LP are defined once
-    (``report.node_times``, ``report.achievable_bits``) for the plan and for the flight."""
-
-    def __init__(self, track: FlownTrack, offset: np.ndarray):
-        self.t_s = track.t
-        self.east_m, self.north_m = track.east + offset[0], track.north + offset[1]
-        self.up_m, self.speed_mps = track.up, track.speed
-
-    @property
-    def xy(self) -> np.ndarray:
-        return np.column_stack([self.east_m, self.north_m])
-
-    def position_at(self, t):
-        return np.stack([np.interp(t, self.t_s, self.east_m), np.interp(t, self.t_s, self.north_m)], axis=-1)
-
-
 def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> dict[str, Any]:
     """The flown figures of one UAV's mission (see the module docstring)."""
     uav_plan = plan.uav(mission.uav_id)
     uav = plan.scenario.uav(mission.uav_id)
     track = predict_flight(mission.items, profile, dt=dt)
-    predicted = _PredictedLog(track, np.asarray(uav.start, float))
-    times = node_times(predicted, plan, uav_plan, Tolerances())
+    predicted = Track.from_flight(track, np.asarray(uav.start, float))
+    times = node_times(predicted, plan, uav_plan)
     if any(t is None for t in times):
         missing = uav_plan.route[times.index(None)]
         raise ValueError(f"UAV {mission.uav_id!r}: the flown mission does not reach route node {missing!r}")
-    power = flight_power(track.speed, track.climb, plan.params)
-    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(track.t))])
+    cumulative = flight_energy_j(predicted, plan.params)
     energy_at = lambda t: float(np.interp(t, track.t, cumulative))  # noqa: E731
     legs = []
     for seg, t0, t1 in zip(uav_plan.segments, times[:-1], times[1:]):

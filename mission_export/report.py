@@ -47,9 +47,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ebtas_mav.params import SystemParams
-from ebtas_mav.physics.channel import best_gbs_rate, rate_per_gbs
-from ebtas_mav.physics.propulsion import flight_power
-from ebtas_mav.plan import FleetPlan, UavPlan
+from ebtas_mav.physics.channel import rate_per_gbs
+from ebtas_mav.plan import FleetPlan, UavPlan, flight_part
+from ebtas_mav.vehicle.track import (achievable_bits, altitude_time, flight_energy_j, node_times,
+                                     processing_capacity_bits)
 
 from .telemetry import FlightLog, Series, TelemetryError, read_flight_log
 
@@ -58,8 +59,6 @@ REPORT_FILE = "report.json"
 PLOT_FILE = "report.png"
 #: MAV_LANDED_STATE_ON_GROUND
 ON_GROUND = 1
-#: Below this height above home the vehicle counts as on the ground (draws no propulsion power) [m].
-GROUND_M = 0.2
 
 #: NAMED_VALUE_FLOAT streams only the mock sends: energy meter, data model (sitl_mock.energy.NAMED_VALUES).
 MOCK_ENERGY_STREAMS = ("E_total", "E_mission", "E_flight", "E_msn_fly", "T_mission")
@@ -224,85 +223,6 @@ class FlightReport:
 
 
 # ------------------------------------------------------------------------------------------- geometry
-def _closest_on_segments(xy: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each track segment i -> i+1: (closest distance to ``target``, parameter u in [0, 1])."""
-    a, b = xy[:-1], xy[1:]
-    ab = b - a
-    den = np.einsum("ij,ij->i", ab, ab)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.where(den > 0, np.einsum("ij,ij->i", target - a, ab) / np.where(den > 0, den, 1.0), 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    d = np.linalg.norm(a + u[:, None] * ab - target, axis=1)
-    return d, u
-
-
-def arrival_time(log: FlightLog, target: np.ndarray, after_s: float, reach_m: float,
-                 closing_mps: float = 0.2) -> float | None:
-    """Time of the first pass within ``reach_m`` of ``target`` after ``after_s``, at its closest approach.
-
-    Between two samples ``a``, ``b`` (``dt`` apart) the track is the straight chord, and the pass ends where the
-    chord's distance stops falling faster than ``closing_mps`` (a rate, so that it means the same at 4 Hz and at
-    a real autopilot's 40 Hz; a vehicle settling over a point creeps closer for seconds after it arrived).  A corner can hide between samples (a lost
-    ``GLOBAL_POSITION_INT``), so a segment also counts when the vehicle *could* have flown through the target in
-    ``dt``: ``|a - p| + |p - b| <= max(v_a, v_b) dt + reach_m`` (an ellipse with foci a and b); the arrival is
-    then interpolated by distance along ``a -> p -> b``.
-    """
-    t, xy = log.t_s, log.xy
-    if len(t) < 2:
-        return None
-    p = np.asarray(target, float)
-    d, u = _closest_on_segments(xy, p)
-    da = np.linalg.norm(xy[:-1] - p, axis=1)
-    db = np.linalg.norm(xy[1:] - p, axis=1)
-    dt = np.diff(t)
-    v = np.maximum(log.speed_mps[:-1], log.speed_mps[1:]) if len(log.speed_mps) == len(t) else np.zeros(len(dt))
-    near = d <= reach_m
-    could = da + db <= v * dt + reach_m
-    candidates = np.nonzero((near | could) & (t[1:] >= after_s))[0]
-    if len(candidates) == 0:
-        return None
-    s = int(candidates[0])
-    while s + 1 < len(d) and near[s + 1] and d[s + 1] < d[s] - closing_mps * dt[s + 1]:
-        s += 1
-    if near[s]:
-        when = t[s] + u[s] * dt[s]
-    else:
-        when = t[s] + da[s] / max(da[s] + db[s], 1e-9) * dt[s]
-    return float(max(when, after_s))
-
-
-def node_times(log, plan: FleetPlan, uav_plan: UavPlan, tol: "Tolerances") -> list[float | None]:
-    """When a track reaches each node of the UAV's route: the start when the climb reaches the flight altitude
-    (less ``tol.altitude_tol_m``), then each node's first pass within ``tol.reach_m`` after the previous one
-    (:func:`arrival_time`); ``None`` from the first node not reached on.  ``log``: a :class:`FlightLog` or
-    anything with its ``t_s``, ``xy``, ``speed_mps`` and ``up_m`` (a predicted track, ``mission_export.flyable``)."""
-    uav = plan.scenario.uav(uav_plan.id)
-    t_alt = altitude_time(log, plan.params.h_uav_m - tol.altitude_tol_m)
-    times: list[float | None] = [t_alt]
-    after = t_alt
-    for node in uav_plan.route[1:]:
-        if after is None:
-            times.append(None)
-            continue
-        t = arrival_time(log, plan.scenario.node_xy(uav, node), after, tol.reach_m)
-        times.append(t)
-        after = t
-    return times
-
-
-def altitude_time(log: FlightLog, height_m: float) -> float | None:
-    """First time the height above home reaches ``height_m`` (interpolated between samples)."""
-    up = log.up_m
-    idx = np.nonzero(up >= height_m)[0]
-    if len(idx) == 0:
-        return None
-    i = int(idx[0])
-    if i == 0:
-        return float(log.t_s[0])
-    t0, t1, h0, h1 = log.t_s[i - 1], log.t_s[i], up[i - 1], up[i]
-    return float(t0 + (height_m - h0) / (h1 - h0) * (t1 - t0)) if h1 != h0 else float(t1)
-
-
 def _energy_between(energy: Series, t0: float | None, t1: float | None) -> float | None:
     if t0 is None or t1 is None or len(energy) == 0:
         return None
@@ -320,24 +240,10 @@ def has_mock_data(log: FlightLog) -> bool:
     return any(len(log.named.get(name, ())) for name in MOCK_DATA_STREAMS)
 
 
-def model_power_w(log: FlightLog, params: SystemParams) -> np.ndarray:
-    """Propulsion power at each track sample [W]: eq. 7 at the horizontal ground speed plus the climb term
-    ``W max(v_up, 0)`` (``params.uav_weight_newtons``; descending recovers nothing), 0 on the ground
-    (height <= ``GROUND_M``).  The same power the mock meters, without its transmission and computing terms."""
-    speed = np.asarray(log.speed_mps, float)
-    climb = np.asarray(log.vertical_speed_mps, float)
-    power = flight_power(speed, climb, params)
-    return np.where(log.up_m > GROUND_M, power, 0.0)
-
-
 def model_energy(log: FlightLog, params: SystemParams) -> Series:
-    """Cumulative propulsion-model energy along the flown track [J] (trapezoid rule over the track samples)."""
-    t = np.asarray(log.t_s, float)
-    if len(t) == 0:
-        return Series(t, t)
-    p = model_power_w(log, params)
-    e = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t))])
-    return Series(t, e)
+    """Cumulative propulsion-model energy along the flown track [J] (:func:`ebtas_mav.vehicle.track
+    .flight_energy_j`: eq. 7 at the flown ground speed plus climb)."""
+    return Series(np.asarray(log.t_s, float), flight_energy_j(log, params))
 
 
 def vehicle_battery(log: FlightLog) -> tuple[Series, str]:
@@ -376,14 +282,6 @@ def planned_figures(plan: FleetPlan, uav_plan: UavPlan) -> dict[str, Any]:
     return {"time_s": uav_plan.time_s, "energy_j": uav_plan.energy_j,
             "flight_energy_j": flight_part(uav_plan.energy_j, uav_plan.energy_breakdown_j), "legs": legs,
             "source": PLAN_IDEAL}
-
-
-def flight_part(energy_j: float, breakdown: Mapping[str, float] | None) -> float:
-    """The propulsion part of a planned energy: flight + hover of its breakdown (all of it without one); the rest
-    is transmission and computing."""
-    if not breakdown:
-        return float(energy_j)
-    return float(breakdown.get("flight", 0.0) + breakdown.get("hover", 0.0))
 
 
 def _landing_time(log: FlightLog, after_s: float, ground_m: float = 0.1) -> float | None:
@@ -447,88 +345,6 @@ def _rate_check(plan: FleetPlan, log: FlightLog, t0: float, t1: float) -> tuple[
     return float(np.median(err)), int(len(ts))
 
 
-def processing_capacity_bits(plan: FleetPlan, log: FlightLog, t0: float, t1: float, samples: int = 400) -> float:
-    """Most bits the flown track allowed between t0 and t1: ``int (f_U/C_U + R_best(q(t))) dt`` — the on-board
-    CPU cap plus everything the channel (eq. 3 at the flown positions, one GBS at a time) can carry; GBSs never
-    process more than they received (eq. 4)."""
-    if t1 <= t0:
-        return 0.0
-    p = plan.params
-    ts = np.linspace(t0, t1, samples)
-    r_best, _ = best_gbs_rate(log.position_at(ts), plan.scenario.gbs_xy, p)
-    rate = p.uav_bits_per_s_max + r_best
-    return float(np.trapezoid(rate, ts))
-
-
-def achievable_bits(plan: FleetPlan, log: FlightLog, t0: float, t1: float, q_bits: float,
-                    slot_s: float = 0.25, nearest_gbs: int = 4) -> float:
-    """The most of ``q_bits`` any scheduler could process between t0 and t1 along the *flown* track: a linear
-    program over slots of about ``slot_s`` with the model's constraints (MODEL.md, "Computing" and "Channel"):
-
-    * on board ``I[n] <= f_U / C_U * dt``;
-    * TDMA airtime ``sum_g a[n, g] <= dt``, received ``a[n, g] * R_g(q[n])`` (eq. 3 at the flown slot midpoint,
-      the ``nearest_gbs`` GBSs of that slot);
-    * each GBS processes ``O[n, g] <= f_g / C_U * dt`` and never more than it has received so far (causality,
-      eq. 4, as a fluid queue with backlog ``B[n, g] >= 0``: the continuous-time bound, so any vehicle's figure
-      must stay below it);
-    * nothing beyond the point's data: ``sum I + sum a R <= Q``.
-
-    It maximises ``sum I + sum O``.  Compared with the vehicle's own figure it tells a vehicle's scheduling policy
-    apart from a path or timing that made the data impossible.
-    """
-    from scipy.optimize import linprog
-    from scipy.sparse import coo_matrix
-
-    if t1 <= t0 or q_bits <= 0:
-        return 0.0
-    p = plan.params
-    n = max(1, int(np.ceil((t1 - t0) / slot_s)))
-    dt = (t1 - t0) / n
-    mid = t0 + (np.arange(n) + 0.5) * dt
-    rates = rate_per_gbs(log.position_at(mid), plan.scenario.gbs_xy, p)          # (n, M)
-    k = min(nearest_gbs, rates.shape[1])
-    idx = np.argsort(-rates, axis=1)[:, :k]                                      # the k best GBSs per slot
-    used = np.unique(idx)
-    g = len(used)
-    r = np.zeros((n, g))
-    pos = {int(gid): j for j, gid in enumerate(used)}
-    for i in range(n):
-        for gid in idx[i]:
-            r[i, pos[int(gid)]] = rates[i, gid]
-    scale = 1e6  # work in Mbit for a well-scaled LP
-    r_m, q_m = r / scale, q_bits / scale
-    cu, cg = p.uav_bits_per_s_max * dt / scale, p.gbs_bits_per_s_max * dt / scale
-    # variables: I (n) | a (n*g, airtime s) | O (n*g, processed at GBS) | B (n*g, GBS backlog after slot)
-    ng = n * g
-    nv = n + 3 * ng
-    a0, o0, b0 = n, n + ng, n + 2 * ng
-    slots = np.repeat(np.arange(n), g)
-    cols = np.tile(np.arange(g), n)
-    flat = slots * g + cols
-    # inequalities: TDMA per slot (n rows), the data there is (1 row)
-    ub_rows = np.concatenate([slots, np.full(n, n), np.full(ng, n)])
-    ub_cols = np.concatenate([a0 + flat, np.arange(n), a0 + flat])
-    ub_vals = np.concatenate([np.ones(ng), np.ones(n), r_m.reshape(-1)])
-    A_ub = coo_matrix((ub_vals, (ub_rows, ub_cols)), shape=(n + 1, nv)).tocsr()
-    b_ub = np.concatenate([np.full(n, dt), [q_m]])
-    # equalities, causality (eq. 4) as a fluid queue: B[i] = B[i-1] + a[i] r[i] - O[i] (B >= 0: a GBS never
-    # processes more than it has received; within a slot it may work on what arrives, as in continuous time)
-    prev = flat[slots > 0] - g
-    e_rows = np.concatenate([flat, flat, flat, flat[slots > 0]])
-    e_cols = np.concatenate([b0 + flat, o0 + flat, a0 + flat, b0 + prev])
-    e_vals = np.concatenate([np.ones(ng), np.ones(ng), -r_m.reshape(-1), -np.ones(prev.size)])
-    A_eq = coo_matrix((e_vals, (e_rows, e_cols)), shape=(ng, nv)).tocsr()
-    b_eq = np.zeros(ng)
-    c = np.zeros(nv)
-    c[:n] = -1.0
-    c[o0:b0] = -1.0
-    bounds = [(0.0, cu)] * n + [(0.0, dt)] * ng + [(0.0, cg)] * ng + [(0.0, None)] * ng
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status != 0:
-        return float("nan")
-    return float(min(q_bits, -res.fun * scale))
-
-
 # ------------------------------------------------------------------------------------------- per UAV
 def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: Tolerances,
                status: str | None = None, error: str | None = None) -> UavReport:
@@ -553,7 +369,7 @@ def uav_report(plan: FleetPlan, uav_plan: UavPlan, log: FlightLog | None, tol: T
     energy = log.energy if mock_energy else model     # the figure compared with the plan
     rep.energy_compared_j = rep.planned_energy_j if mock_energy else rep.planned_flight_energy_j
     rep.sources = _sources(planned["source"], log, mock_energy, mock_data, battery_from)
-    times = node_times(log, plan, uav_plan, tol)
+    times = node_times(log, plan, uav_plan, tol.reach_m, tol.altitude_tol_m)
     reached_nodes = sum(t is not None for t in times[1:])
     rep.points_reached = min(reached_nodes, len(uav_plan.points))
     _mission_figures(rep, log, times, energy, model, battery, scenario.vehicle)

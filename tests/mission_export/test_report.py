@@ -12,8 +12,8 @@ import pytest
 
 from ebtas_mav.physics.channel import best_gbs_rate
 from ebtas_mav.physics.propulsion import propulsion_power
-from mission_export.report import (FlightReport, Tolerances, altitude_time, arrival_time, format_report,
-                                   processing_capacity_bits, uav_report, write_report)
+from ebtas_mav.vehicle.track import altitude_time, arrival_time, processing_capacity_bits
+from mission_export.report import FlightReport, Tolerances, format_report, uav_report, write_report
 from mission_export.telemetry import FlightLog, Series
 from test_report_plans import small_scenario, straight_plan
 
@@ -182,7 +182,7 @@ def test_achievable_bits_of_a_hover_match_the_closed_form(plan, offset_m):
     """Hovering for T s: on board f_U/C_U all the time, the GBS min(R, f_g/C_U) (it processes what it receives,
     never more, eq. 4), so ``0.8 T + min(R, 8) T`` Mbit."""
     from ebtas_mav.physics.channel import rate_per_gbs
-    from mission_export.report import achievable_bits
+    from ebtas_mav.vehicle.track import achievable_bits
 
     p = plan.params
     g = plan.scenario.gbs_xy[0]
