@@ -1,8 +1,8 @@
-"""Batteries (issue 18): does every UAV of a plan fit its battery, and if not, which points move where.
+"""Batteries: does every UAV of a plan fit its battery, and if not, which points move where.
 
 What a UAV needs is its planned energy ``E_i`` from the start to the end point — by default the plan's flyable
-figure (the exported mission as the vehicle's navigation model flies it, ``FleetPlan.figures("flyable")``, issue
-15; on short legs about 20 % above the idealised optimum), else the idealised ``energy_j`` (every leg's flight,
+figure (the exported mission as the vehicle's navigation model flies it, ``FleetPlan.figures("flyable")``;
+on short legs about 20 % above the idealised optimum), else the idealised ``energy_j`` (every leg's flight,
 transmission, computing and hover energy) — plus the take-off climb and the landing, which the plan leaves out
 (it is flat at ``h_uav_m``) but every flight pays (:func:`vertical_energy_j`: 22.2 kJ for the default 100 m and
 the calibration vehicle's climb and descent rates, 6 % of the default 100 Wh battery).  It
@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import Executor
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 from .errors import EbtasError
@@ -105,7 +105,7 @@ class BatteryUse:
 
 def plan_figures(plan: FleetPlan, kind: str = "flyable") -> tuple[dict[str, tuple[float, float]], str]:
     """UAV id -> (T_i [s], E_i [J]) and what they are: ``"flyable"`` — as the vehicle flies the exported mission
-    (``FleetPlan.figures``, issue 15), where the plan has them — else the planner's idealised optimum."""
+    (``FleetPlan.figures``), where the plan has them — else the planner's idealised optimum."""
     if kind == "flyable" and getattr(plan, "flyable", None) and hasattr(plan, "figures"):
         return plan.figures("flyable"), "as flown by the vehicle"
     return {u.id: (float(u.time_s), float(u.energy_j)) for u in plan.uavs}, "idealised"
@@ -292,15 +292,10 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
         kind = "ideal"
     scenario = plan.scenario
     params = scenario.params
-    budget = scenario.vehicle.energy_budget_j - vertical_energy_j(scenario)  # what E_i may be
-    if budget <= 0:
-        raise BatteryError(f"battery: take-off and landing alone need {vertical_energy_j(scenario) / 1e3:.1f} kJ, more "
-                           f"than the {scenario.vehicle.energy_budget_j / 1e3:.1f} kJ the battery allows "
-                           f"({scenario.vehicle.battery_wh:g} Wh less the {100 * scenario.vehicle.reserve_fraction:g} "
-                           "% reserve); no assignment can fit; raise --battery-wh")
+    budget = _mission_budget_j(scenario)
     margin = float(plan.info.get("data_margin", 0.0)) if isinstance(plan.info, dict) else 0.0
     # figures derived from the old routes (the flyable figures of mission_export.flyable) no longer hold
-    stale = {"flyable": None} if "flyable" in {f.name for f in fields(FleetPlan)} else {}
+    stale = {"flyable": None}
     own = executor is None
     if own:
         executor = default_executor(workers)
@@ -321,42 +316,7 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
                 break
             if len(moves) >= limit:
                 raise _cannot_fit(figures, budget, moves, "move limit reached")
-            # anchored estimates: the figures of the current route plus the estimate's change, scaled by how
-            # the figures compare with the idealised plan of that route
-            base = {uid: est.route(uavs[uid], plans[uid].route) for uid in order}
-            scale = {uid: (figures[uid][1] / plans[uid].energy_j if plans[uid].energy_j > 0 else 1.0,
-                           figures[uid][0] / plans[uid].time_s if plans[uid].time_s > 0 else 1.0) for uid in order}
-            excess_now = sum(max(0.0, figures[uid][1] - budget) for uid in order)
-            p0_now = p0_objective([figures[u][0] for u in order], [figures[u][1] for u in order], params)
-            best = fallback = None
-            for src, dst, give, take in _candidates(plans, over, order, scenario.c_max):
-                src_pts = [q for q in plans[src].points if q != give] + ([take] if take else [])
-                dst_pts = [q for q in plans[dst].points if q != take] + [give]
-                key = tuple(sorted((uid, tuple(sorted(src_pts if uid == src else dst_pts if uid == dst
-                                                       else plans[uid].points))) for uid in order))
-                if key in seen:
-                    continue
-                routes = {uid: plans[uid].route for uid in order}
-                routes[src], routes[dst] = est.order(uavs[src], src_pts), est.order(uavs[dst], dst_pts)
-                energies = {uid: figures[uid][1] for uid in order}
-                times = {uid: figures[uid][0] for uid in order}
-                for uid in (src, dst):
-                    e, t = est.route(uavs[uid], routes[uid])
-                    energies[uid] = figures[uid][1] + (e - base[uid][0]) * scale[uid][0]
-                    times[uid] = figures[uid][0] + (t - base[uid][1]) * scale[uid][1]
-                excess = sum(max(0.0, e - budget) for e in energies.values())
-                removed = excess_now - excess
-                p0 = p0_objective([times[u] for u in order], [energies[u] for u in order], params)
-                step = (Move(give, src, dst),) + ((Move(take, dst, src),) if take else ())
-                candidate = (step, routes, key, (src, dst))
-                if removed <= 0:  # not closer to fitting by the estimate: only if nothing else is
-                    if fallback is None or (excess, p0) < fallback[0]:
-                        fallback = ((excess, p0), *candidate)
-                    continue
-                score = (p0 - p0_now) / removed  # P0 paid per joule of excess removed
-                if best is None or score < best[0]:
-                    best = (score, *candidate)
-            best = best or fallback  # the estimate can be wrong by more than the excess: keep searching
+            best = _best_move(plans, over, order, uavs, scenario, est, figures, budget, seen)
             if best is None:
                 raise _cannot_fit(figures, budget, moves, "every move and swap of points has been tried")
             _, step, routes, key, changed = best
@@ -378,6 +338,62 @@ def rebalance(plan: FleetPlan, workers: int | None = None, executor: Executor | 
     info = dict(current.info) if isinstance(current.info, dict) else {}
     info["rebalance"] = result.to_dict()
     return replace(result, plan=replace(current, info=info))
+
+
+def _mission_budget_j(scenario) -> float:
+    """What a UAV's planned E_i may be: the battery less its reserve, less take-off and landing; a
+    :class:`BatteryError` when take-off and landing alone do not fit."""
+    budget = scenario.vehicle.energy_budget_j - vertical_energy_j(scenario)
+    if budget <= 0:
+        raise BatteryError(f"battery: take-off and landing alone need {vertical_energy_j(scenario) / 1e3:.1f} kJ, more "
+                           f"than the {scenario.vehicle.energy_budget_j / 1e3:.1f} kJ the battery allows "
+                           f"({scenario.vehicle.battery_wh:g} Wh less the {100 * scenario.vehicle.reserve_fraction:g} "
+                           "% reserve); no assignment can fit; raise --battery-wh")
+    return budget
+
+
+def _best_move(plans: dict, over: list[str], order: list[str], uavs: dict, scenario, est, figures: dict,
+               budget: float, seen: set) -> tuple | None:
+    """The move or swap not tried yet with the least estimated P0 paid per joule of excess removed (else the one
+    that leaves the least excess: the estimate can be wrong by more than the excess, so the search goes on);
+    ``(score, moves, routes, key, changed UAVs)`` or None when every one has been tried."""
+    params = scenario.params
+    # anchored estimates: the figures of the current route plus the estimate's change, scaled by how
+    # the figures compare with the idealised plan of that route
+    base = {uid: est.route(uavs[uid], plans[uid].route) for uid in order}
+    scale = {uid: (figures[uid][1] / plans[uid].energy_j if plans[uid].energy_j > 0 else 1.0,
+                   figures[uid][0] / plans[uid].time_s if plans[uid].time_s > 0 else 1.0) for uid in order}
+    excess_now = sum(max(0.0, figures[uid][1] - budget) for uid in order)
+    p0_now = p0_objective([figures[u][0] for u in order], [figures[u][1] for u in order], params)
+    best = fallback = None
+    for src, dst, give, take in _candidates(plans, over, order, scenario.c_max):
+        src_pts = [q for q in plans[src].points if q != give] + ([take] if take else [])
+        dst_pts = [q for q in plans[dst].points if q != take] + [give]
+        key = tuple(sorted((uid, tuple(sorted(src_pts if uid == src else dst_pts if uid == dst
+                                               else plans[uid].points))) for uid in order))
+        if key in seen:
+            continue
+        routes = {uid: plans[uid].route for uid in order}
+        routes[src], routes[dst] = est.order(uavs[src], src_pts), est.order(uavs[dst], dst_pts)
+        energies = {uid: figures[uid][1] for uid in order}
+        times = {uid: figures[uid][0] for uid in order}
+        for uid in (src, dst):
+            e, t = est.route(uavs[uid], routes[uid])
+            energies[uid] = figures[uid][1] + (e - base[uid][0]) * scale[uid][0]
+            times[uid] = figures[uid][0] + (t - base[uid][1]) * scale[uid][1]
+        excess = sum(max(0.0, e - budget) for e in energies.values())
+        removed = excess_now - excess
+        p0 = p0_objective([times[u] for u in order], [energies[u] for u in order], params)
+        step = (Move(give, src, dst),) + ((Move(take, dst, src),) if take else ())
+        candidate = (step, routes, key, (src, dst))
+        if removed <= 0:  # not closer to fitting by the estimate: only if nothing else is
+            if fallback is None or (excess, p0) < fallback[0]:
+                fallback = ((excess, p0), *candidate)
+            continue
+        score = (p0 - p0_now) / removed  # P0 paid per joule of excess removed
+        if best is None or score < best[0]:
+            best = (score, *candidate)
+    return best or fallback
 
 
 def _total(plan: FleetPlan, kind: str) -> float:

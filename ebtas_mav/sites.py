@@ -472,23 +472,8 @@ def build_site_scenario(points: Sequence[SitePoint], stations: Sequence[tuple[Ce
     sc = Scenario(name=name, cruise_points=cruise, gbs=gbs, uavs=uavs, origin=origin, description=description,
                   vehicle=vehicle or VehicleProfile())
     if no_fly:
-        if not supports_no_fly():
-            raise SiteError("--no-fly: no-fly zones are not supported yet (the scenario has no no_fly field)")
         sc = dataclasses.replace(sc, no_fly=tuple(no_fly))
     return scenario_from_dict(sc.to_dict(), f"<import {name}>")  # every scenario check (ids, separations, ...)
-
-
-def supports_no_fly() -> bool:
-    """Whether scenarios carry no-fly zones yet (a ``no_fly`` field and :func:`ebtas_mav.nofly.load_no_fly_geojson`)."""
-    from .scenario import Scenario
-
-    if "no_fly" not in {f.name for f in dataclasses.fields(Scenario)}:
-        return False
-    try:
-        from .nofly import load_no_fly_geojson  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def parse_lat_lon(text: str, what: str) -> tuple[float, float]:

@@ -133,14 +133,10 @@ def _with_sized_battery(scenario):
 def cmd_import(args: argparse.Namespace) -> int:
     from ..scenario import Origin, save_scenario
     from ..geodesy import geodetic_to_horizontal
-    from ..sites import (build_site_scenario, parse_lat_lon, read_cell_sites, read_points,
-                         select_cell_sites, supports_no_fly)
+    from ..sites import build_site_scenario, parse_lat_lon, read_cell_sites, read_points, select_cell_sites
 
     if args.output.suffix.lower() not in (".toml", ".json"):
         raise ScenarioError(f"{args.output}: the output must end in .toml or .json")
-    if args.no_fly is not None and not supports_no_fly():
-        raise ScenarioError(f"--no-fly {args.no_fly}: no-fly zones are not supported yet (issue 18 part 2); "
-                            "import without --no-fly")
     for flag, value in (("--gbs-max-m", args.gbs_max_m), ("--gbs-merge-m", args.gbs_merge_m)):
         if not value >= 0:
             raise ScenarioError(f"{flag} must be >= 0, got {value!r}")

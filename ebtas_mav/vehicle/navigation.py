@@ -1,4 +1,4 @@
-"""How an ArduCopter-like autopilot flies a mission: the track and its timing (issue 14; DESIGN.md, "The vehicle").
+"""How an ArduCopter-like autopilot flies a mission: the track and its timing (DESIGN.md, "The vehicle").
 
 Pure numpy, no MAVLink.  :class:`Navigator` steps the flight in fixed steps of simulated time (the mock vehicle
 calls it every tick); :func:`fly_mission` runs it to the end and returns the :class:`FlownTrack`.  The model was

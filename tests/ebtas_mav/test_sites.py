@@ -16,7 +16,7 @@ import pytest
 
 from ebtas_mav.cli import main
 from ebtas_mav.scenario import load_scenario
-from ebtas_mav.sites import SiteError, read_cell_sites, read_points, supports_no_fly
+from ebtas_mav.sites import SiteError, read_cell_sites, read_points
 
 ROOT = Path(__file__).resolve().parents[2]
 SITE = ROOT / "examples" / "site"
@@ -189,8 +189,7 @@ def test_example_site_imports_as_committed():
         e, n, u = pymap3d.geodetic2enu(q.lat, q.lon, 488.0, 47.3977, 8.5456, 488.0, ell=WGS84)
         assert math.hypot(p.east_m - e, p.north_m - n) < 0.01 and p.q_mbit == q.q_mbit
     assert len(sc.gbs) == 4 and len(read_cell_sites(SITE / "cells.csv")) == 8
-    if supports_no_fly():
-        assert [z.id for z in sc.no_fly] == ["Z1"]
+    assert [z.id for z in sc.no_fly] == ["Z1"]
 
 
 # ------------------------------------------------------------------------------------------- bad input
@@ -317,9 +316,6 @@ def test_no_fly_file_goes_into_the_scenario_or_is_refused(capsys, tmp_path):
         "geometry": {"type": "Polygon", "coordinates": [[[lon, lat] for lat, lon in zone + zone[:1]]]}}]}))
     out = tmp_path / "s.toml"
     code, stdout, err = run(capsys, *import_args(points, cells, out, "--no-fly", nf))
-    if not supports_no_fly():
-        assert code == 2 and "not supported yet" in err
-        return
     assert code == 0, err
     sc = load_scenario(out)
     assert [z.id for z in sc.no_fly] == ["Z"] and sc.no_fly[0].margin_m == 10.0
