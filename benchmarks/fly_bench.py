@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "mission_export"))
 
 from mission_export.export import build_missions  # noqa: E402
 from mission_export.gcs.flight import FlightOptions, fly_fleet  # noqa: E402
@@ -24,7 +22,7 @@ from mission_export.gcs.vehicle import VehicleLink  # noqa: E402
 from mission_export.gcs.mavsdk_client import MavsdkVehicle  # noqa: E402
 from mission_export.report import build_report  # noqa: E402
 from sitl_mock.fleet import MockFleet  # noqa: E402
-from test_report_plans import small_scenario, straight_plan  # noqa: E402
+from ebtas_mav.handmade import small_scenario, straight_plan  # noqa: E402
 
 
 def upload_time(client: str, items, scenario, loss: float, seed: int) -> float:

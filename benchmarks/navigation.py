@@ -12,86 +12,16 @@ error of the speed trace (model vs track on the track's clock).  ``--mock`` flie
 from __future__ import annotations
 
 import argparse
-import json
-import sys
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit
+from mission_export.recorded_flights import Flight, compare, load_flights, model_flight, model_time
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from ebtas_mav.vehicle import VehicleProfile  # noqa: E402
-from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, fly_mission  # noqa: E402
-from mission_export.flown import nav_items  # noqa: E402
-from mission_export.qgc_wpl import read_waypoints  # noqa: E402
-
 DEFAULT_SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
-#: The parameters of the calibration flights (README of ardupilot-sitl): ANGLE_MAX 60 deg, WPNAV_SPEED 20 m/s.
-CALIBRATION_PROFILE = VehicleProfile(wpnav_speed_cms=2000.0, angle_max_cdeg=6000.0)
-
-
-@dataclass
-class Flight:
-    name: str
-    items: list
-    reached: dict[int, float]
-    track: np.ndarray   # structured: t_s, east_m, north_m, up_m, speed_mps
-
-
-def load_flights(shared: Path) -> list[Flight]:
-    meta = json.loads((shared / "flights.json").read_text())
-    out = []
-    for f in meta:
-        name = f["mission"]
-        items = read_waypoints(shared / "missions" / f"{name}.waypoints")
-        track = np.genfromtxt(shared / "tracks" / f"{name}.csv", delimiter=",", names=True)
-        out.append(Flight(name, items, {int(k): float(v) for k, v in f["reached_s"].items()}, track))
-    return out
-
-
-def model_flight(flight: Flight, fit: Fit = DEFAULT_FIT, profile: VehicleProfile = CALIBRATION_PROFILE,
-                 dt: float = 0.05):
-    """Fly the flight's mission with the model from the recorded state at AUTO (altitude and climb rate)."""
-    nav, _ = nav_items(flight.items)
-    tr = flight.track
-    up0 = float(tr["up_m"][0])
-    climb0 = float((tr["up_m"][5] - tr["up_m"][0]) / (tr["t_s"][5] - tr["t_s"][0]))
-    t0 = float(tr["t_s"][0])
-    track = fly_mission(nav, profile, start=(0.0, 0.0, up0), vertical_speed=climb0, fit=fit, dt=dt)
-    track.reached = {k: v + t0 for k, v in track.reached.items()}
-    track.t = track.t + t0
-    return track
-
-
-def model_time(flight: Flight, reached_model: dict[int, float], seq: int) -> float | None:
-    """The model's reach time of ``seq``; a DO item (which the SITL sometimes names for the nav item before it)
-    takes the time of that nav item."""
-    if seq in reached_model:
-        return reached_model[seq]
-    earlier = [it.seq for it in flight.items if it.seq < seq and it.seq in reached_model]
-    return reached_model[max(earlier)] if earlier else None
-
-
-def compare(flight: Flight, reached_model: dict[int, float], t_model=None, v_model=None) -> dict:
-    errs = {}
-    for seq, t in flight.reached.items():
-        mt = model_time(flight, reached_model, seq)
-        if mt is not None:
-            errs[seq] = (mt - t) / t
-        else:
-            errs[seq] = float("nan")
-    last = max(flight.reached)
-    row = {"flight": flight.name, "sitl_s": flight.reached[last], "model_s": reached_model.get(last, float("nan")),
-           "worst_pct": 100 * max(errs.values(), key=lambda e: abs(e) if np.isfinite(e) else 1e9),
-           "last_pct": 100 * errs[last], "n": len(errs)}
-    if t_model is not None:
-        tt = flight.track["t_s"]
-        sel = tt <= min(t_model[-1], tt[-1])
-        v = np.interp(tt[sel], t_model, v_model)
-        row["speed_rms"] = float(np.sqrt(np.mean((v - flight.track["speed_mps"][sel]) ** 2)))
-    return row
 
 
 def table(rows: list[dict], extra: list[str] = ()) -> str:
@@ -172,7 +102,7 @@ def main(argv=None) -> int:
         rows.append(compare(f, tr.reached, tr.t, tr.speed))
     extra = []
     if args.mock:
-        from benchmarks._mock_flights import mock_reach_times
+        from sitl_mock.replay import mock_reach_times
         for f, r in zip(flights, rows):
             reached = mock_reach_times(f)
             r["mock_last_%"] = 100 * (reached.get(max(f.reached), float("nan")) - f.reached[max(f.reached)]) / f.reached[max(f.reached)]

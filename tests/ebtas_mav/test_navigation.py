@@ -115,7 +115,6 @@ def test_hold_is_reported_after_the_hold_and_landing_descends_at_the_profile_rat
     assert track.landed_s - track.reached[4] == pytest.approx(descent, rel=0.02)
 
 
-sys.path.insert(0, str(ROOT))
 
 
 #: The recorded flights the navigation model was fitted to: all but the spline-* series recorded since, whose
@@ -127,7 +126,7 @@ def _fitted(name: str) -> bool:
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 def test_model_reach_times_match_every_calibration_flight_within_3_percent():
-    from benchmarks.navigation import compare, load_flights, model_flight
+    from mission_export.recorded_flights import compare, load_flights, model_flight
 
     rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED) if _fitted(f.name)]
     assert len(rows) == 23 and sum("spline" in r["flight"] for r in rows) == 2
@@ -159,7 +158,8 @@ def _assert_same_flight(track, reference):
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 def test_fly_mission_flies_every_calibration_mission_exactly_as_the_per_tick_navigator():
-    from benchmarks.navigation import CALIBRATION_PROFILE, load_flights
+    from ebtas_mav.vehicle import CALIBRATION_VEHICLE as CALIBRATION_PROFILE
+    from mission_export.recorded_flights import load_flights
     from mission_export.flown import nav_items
 
     for flight in load_flights(SHARED):

@@ -27,7 +27,7 @@ from mission_export.gcs.vehicle import VehicleLink
 from mission_export.report import build_report
 from mission_export.telemetry import link_loss, read_flight_log
 from sitl_mock.fleet import MockFleet
-from test_report_plans import small_scenario, straight_plan
+from ebtas_mav.handmade import small_scenario, straight_plan
 
 pytestmark = pytest.mark.timeout(120)
 SPEEDUP = 100.0

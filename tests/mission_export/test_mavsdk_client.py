@@ -12,7 +12,7 @@ from mission_export.gcs.mission import MissionUploadError, WireItem
 from mission_export.gcs.mavsdk_client import MavsdkVehicle, vehicle_endpoint
 from sitl_mock.fleet import MockFleet
 from test_link import MavsdkAutopilot, free_udp_port, mission, received_items, wait_for
-from test_report_plans import small_scenario, straight_plan
+from ebtas_mav.handmade import small_scenario, straight_plan
 
 pytestmark = pytest.mark.timeout(60)
 

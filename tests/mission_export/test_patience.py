@@ -20,7 +20,7 @@ from mission_export.gcs.vehicle import VehicleLink
 from mission_export.gcs.patience import Patience
 from sitl_mock import MockVehicle, VehicleConfig
 from sitl_mock.fleet import MockFleet
-from test_report_plans import small_scenario, straight_plan
+from ebtas_mav.handmade import small_scenario, straight_plan
 
 STALL_S = 2.0
 

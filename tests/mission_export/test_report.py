@@ -15,7 +15,7 @@ from ebtas_mav.physics.propulsion import propulsion_power
 from ebtas_mav.vehicle.track import altitude_time, arrival_time, processing_capacity_bits
 from mission_export.report import FlightReport, Tolerances, format_report, uav_report, write_report
 from mission_export.telemetry import FlightLog, Series
-from test_report_plans import small_scenario, straight_plan
+from ebtas_mav.handmade import small_scenario, straight_plan
 
 H = 100.0
 

@@ -9,7 +9,7 @@ import pytest
 
 from mission_export.report import FlightReport, Tolerances, format_report, uav_report
 from test_report import synthetic_log
-from test_report_plans import small_scenario, straight_plan
+from ebtas_mav.handmade import small_scenario, straight_plan
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from pymavlink import mavutil  # noqa: E402
 from ebtas_mav.geodesy import horizontal_to_geodetic  # noqa: E402
 from mission_export.gcs.tlog import TlogRecorder, TlogRelay  # noqa: E402
 from mission_export.telemetry import link_loss, read_flight_log  # noqa: E402
-from test_report_plans import ORIGIN  # noqa: E402
+from ebtas_mav.handmade import ORIGIN  # noqa: E402
 
 mavlink = mavutil.mavlink
 MAVLOGDUMP = Path(sys.executable).with_name("mavlogdump.py")

@@ -20,7 +20,7 @@ from mission_export.gcs.vehicle import VehicleLink
 from mission_export.gcs.mavsdk_client import MavsdkVehicle
 from mission_export.telemetry import link_loss
 from sitl_mock import MockVehicle, VehicleConfig
-from test_report_plans import small_scenario, straight_plan
+from ebtas_mav.handmade import small_scenario, straight_plan
 
 pytestmark = pytest.mark.timeout(120)
 ROOT = Path(__file__).resolve().parents[2]

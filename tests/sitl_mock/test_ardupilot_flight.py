@@ -1,6 +1,5 @@
 """The mock's ArduPilot flavour flies with the navigation model: its reach times against the recorded ArduCopter
 SITL flights, and ArduCopter's progress messages over a real loopback link (issue 14)."""
-import sys
 import time
 from pathlib import Path
 
@@ -11,15 +10,14 @@ from test_flight_energy import _xy
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
-sys.path.insert(0, str(ROOT))
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 @pytest.mark.parametrize("name", ["straight-v18", "corner-90deg-v15", "arc-R200-seg50-v14", "speed-steps",
                                   "hold-5s", "zigzag-60m-30deg-v12", "arc-R200-seg25-v14-spline"])
 def test_mock_reach_times_match_the_sitl_within_3_percent(name):
-    from benchmarks._mock_flights import mock_reach_times
-    from benchmarks.navigation import compare, load_flights
+    from mission_export.recorded_flights import compare, load_flights
+    from sitl_mock.replay import mock_reach_times
 
     flight = next(f for f in load_flights(SHARED) if f.name == name)
     row = compare(flight, mock_reach_times(flight))

@@ -1,4 +1,5 @@
-"""Fly a calibration mission on a mock vehicle (ArduPilot flavour) and read its reach times (benchmarks, tests).
+"""Fly a recorded flight's mission on a mock vehicle (ArduPilot flavour) and read its reach times: the mock
+checked against the real autopilot (``benchmarks/navigation.py --mock``, the tests).
 
 The vehicle is driven in-process, step by step on its own simulated clock (no wall-clock wait), through the same
 code the MAVLink loop runs: the stored mission, arming, a GUIDED take-off to the altitude the SITL flights
@@ -9,21 +10,23 @@ from __future__ import annotations
 
 import re
 
-from ebtas_mav.vehicle import VehicleProfile
-from sitl_mock.config import VehicleConfig
-from sitl_mock.mission_service import StoredItem
-from sitl_mock.vehicle import MockVehicle
+from ebtas_mav.vehicle import CALIBRATION_VEHICLE, VehicleProfile
+
+from .config import VehicleConfig
+from .mission_service import StoredItem
+from .vehicle import MockVehicle
 
 REACHED = re.compile(r"Reached command #(\d+)")
 
 
 def mock_reach_times(flight, profile: VehicleProfile | None = None, nav_model: str = "ardupilot",
                      max_s: float = 2000.0) -> dict[int, float]:
-    """seq -> seconds since AUTO for ``flight`` (a :class:`benchmarks.navigation.Flight`) flown on the mock."""
-    from benchmarks.navigation import CALIBRATION_PROFILE
-
+    """seq -> seconds since AUTO for ``flight`` flown on the mock: anything with ``items`` (the mission, item 0
+    home, x/y in degrees), ``track`` (``t_s``, ``up_m`` columns: the recorded state at AUTO) and ``reached``
+    (seq -> recorded time), e.g. :class:`mission_export.recorded_flights.Flight`.  ``profile``: default the
+    calibration vehicle the recordings were flown with."""
     home = flight.items[0]
-    v = MockVehicle(VehicleConfig(port=0, home=(home.x, home.y, home.z), profile=profile or CALIBRATION_PROFILE,
+    v = MockVehicle(VehicleConfig(port=0, home=(home.x, home.y, home.z), profile=profile or CALIBRATION_VEHICLE,
                                   nav_model=nav_model))
     try:
         v.missions.lists[0] = tuple(
