@@ -14,7 +14,6 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
 
 from mission_export.export import build_missions  # noqa: E402
 from mission_export.gcs.flight import FlightOptions, fly_fleet  # noqa: E402
