@@ -12,7 +12,6 @@ import argparse
 import statistics
 import tempfile
 import time
-from pathlib import Path
 
 
 from mission_export.export import build_missions  # noqa: E402

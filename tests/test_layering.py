@@ -173,3 +173,26 @@ def test_no_test_is_skipped_for_a_module_the_project_installs():
                 if re.search(r"\b(yet|not built|until|wired|wiring)\b", text):
                     bad.append(f"{path.relative_to(ROOT)}: {text[:80]}")
     assert bad == []
+
+
+def test_no_service_of_the_mock_imports_the_vehicle():
+    """The mock's vehicle composes its services; no service imports it (they see it through sitl_mock.services)."""
+    for name in ("commands", "telemetry", "mission_service", "param_service", "link", "energy", "data_model",
+                 "services", "clock"):
+        targets = {t for t, _ in _imports(f"sitl_mock.{name}")}
+        assert "sitl_mock.vehicle" not in targets, name
+
+
+def test_the_vehicle_satisfies_the_service_protocols():
+    from sitl_mock.config import VehicleConfig
+    from sitl_mock.services import CommandTarget, TelemetrySource
+    from sitl_mock.vehicle import MockVehicle
+
+    v = MockVehicle(VehicleConfig(port=0))
+    try:
+        for protocol in (CommandTarget, TelemetrySource):
+            members = [m for m in vars(protocol) if not m.startswith("_")] + list(protocol.__annotations__)
+            missing = [m for m in members if not hasattr(v, m)]
+            assert not missing, (protocol.__name__, missing)
+    finally:
+        v.link.close()

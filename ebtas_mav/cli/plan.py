@@ -156,9 +156,14 @@ class BackgroundFigures:
         except BaseException as exc:  # raised again in result()
             self._error = exc
 
-    def result(self, plan) -> dict[str, bytes]:
+    def wait(self) -> None:
+        """Let a drawing under way finish: a daemon thread still inside matplotlib when the interpreter exits
+        (an error ended the command) can abort the process instead of its one-line error and exit status."""
         if self._thread is not None:
             self._thread.join()
+
+    def result(self, plan) -> dict[str, bytes]:
+        self.wait()
         if self._error is not None:
             raise self._error
         if self._plan is None or plan.uavs is not self._plan.uavs:
@@ -281,9 +286,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     figures = None if args.no_plots else BackgroundFigures()
     load_flyable()
     # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
-    with open_executor(workers=args.workers, dask_address=args.dask) as executor:
-        plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
-        plan = check_or_rebalance(plan, args, executor=executor)
+    try:
+        with open_executor(workers=args.workers, dask_address=args.dask) as executor:
+            plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
+            plan = check_or_rebalance(plan, args, executor=executor)
+    except BaseException:
+        if figures is not None:
+            figures.wait()
+        raise
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     write_summary(plan, args.out / "summary.txt")

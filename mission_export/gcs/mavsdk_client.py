@@ -40,7 +40,7 @@ from .connection import (AddressError, STARTUP_RETRY_S, VehicleAddress, VehicleI
                                            VehicleLinkError, mavlink, parse_address, result_name)
 from .commands import VehicleCommandError
 from .patience import PATIENCE, Patience
-from .tlog import RecordingRelay, TlogRelay
+from .tlog import RecordingRelay, TlogRelay, udp_socket
 
 #: Wall seconds to wait for a vehicle's TCP server to accept the connection.
 TCP_CONNECT_TIMEOUT_S = 3.0
@@ -79,7 +79,7 @@ class StreamRelay(RecordingRelay):
             self._vehicle_sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._vehicle_addr: tuple[str, int] | None = None
         elif address.kind == "udpin":
-            self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._vehicle_sock = udp_socket()
             try:
                 self._vehicle_sock.bind((address.host, address.port))
             except OSError as exc:

@@ -23,6 +23,8 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 
+from .connection import UDP_RECEIVE_BUFFER  # noqa: E402
+
 mavlink = mavutil.mavlink
 
 
@@ -66,6 +68,15 @@ class TlogRecorder:
         self.close()
 
 
+def udp_socket() -> socket.socket:
+    """A UDP socket with room for a second or two of a fast vehicle's telemetry while this process is busy (the
+    ~200 KB default dropped frames of a mock at 100x beside MAVSDK's threads); the kernel caps it at
+    net.core.rmem_max."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER)
+    return sock
+
+
 RELAY_SYSTEM_ID = 255
 RELAY_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1
 
@@ -92,7 +103,7 @@ class RecordingRelay:
 
     def _start(self, on_message: list[Callable[[Any], None]] | None) -> None:
         self.listeners = list(on_message or [])
-        self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._client_sock = udp_socket()
         self._client_sock.bind(("127.0.0.1", 0))
         self.port = self._client_sock.getsockname()[1]
         self._client_addr: tuple[str, int] | None = None
@@ -171,7 +182,7 @@ class TlogRelay(RecordingRelay):
                  name: str = ""):
         self.vehicle = vehicle
         self.name = name or f"{vehicle[0]}:{vehicle[1]}"
-        self._vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._vehicle_sock = udp_socket()
         self._vehicle_sock.bind(("127.0.0.1", 0))
         self._start(on_message)
 

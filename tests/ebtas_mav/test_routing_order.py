@@ -89,6 +89,8 @@ def test_routes_json_uses_scenario_ids():
 
 
 def test_route_command(tmp_path, capsys):
+    from ebtas_mav import assignment
+
     s = scenario(12, uavs=2, seed=3)
     path = save_scenario(s, tmp_path / "s.toml")
     assert main(["route", str(path), "--strategy", "region", "--json"]) == 0
