@@ -28,7 +28,6 @@ keeps the tlog.  Other kinds (serial, ``tcpin:``) are refused at once with :clas
 from __future__ import annotations
 
 import ctypes
-import select
 import socket
 import threading
 import time
@@ -109,33 +108,24 @@ class StreamRelay(RecordingRelay):
         except OSError:
             pass
 
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            socks = [self._client_sock] + ([] if self.vehicle_closed else [self._vehicle_sock])
-            try:
-                ready, _, _ = select.select(socks, [], [], 0.1)
-            except (OSError, ValueError):
-                return
-            for s in ready:
-                try:
-                    if s is self._client_sock:
-                        data, self._client_addr = s.recvfrom(65535)
-                        self._to_vehicle(data)
-                        continue
-                    if self.address.kind == "tcp":
-                        data = s.recv(65535)
-                        if not data:  # the vehicle closed the connection: it counts as silent from now on
-                            self.vehicle_closed = True
-                            continue
-                    else:
-                        data, self._vehicle_addr = s.recvfrom(65535)
-                except (BlockingIOError, InterruptedError):
-                    continue
-                except OSError:
-                    if s is self._vehicle_sock and self.address.kind == "tcp":
-                        self.vehicle_closed = True
-                    continue
-                self._from_vehicle(data)
+    def _vehicle_sockets(self) -> list[socket.socket]:
+        return [] if self.vehicle_closed else [self._vehicle_sock]
+
+    def _from_vehicle_socket(self, sock: socket.socket) -> bytes | None:
+        try:
+            if self.address.kind == "tcp":
+                data = sock.recv(65535)
+                if not data:  # the vehicle closed the connection: it counts as silent from now on
+                    self.vehicle_closed = True
+                return data
+            data, self._vehicle_addr = sock.recvfrom(65535)
+            return data
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError:
+            if self.address.kind == "tcp":
+                self.vehicle_closed = True
+            return None
 
 
 def make_relay(address: str, on_message: list[Callable[[Any], None]], name: str) -> Any:

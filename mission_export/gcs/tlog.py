@@ -99,7 +99,8 @@ class RecordingRelay:
     """The client side of a recording relay (shared by :class:`TlogRelay` and the MAVSDK client's TCP / udpin
     relay): a UDP socket on 127.0.0.1 the client sends to (:attr:`client_url`), a pymavlink parser that hands
     every frame from the vehicle to the listeners, the relay's own messages to the vehicle, and the thread.
-    Subclasses open the vehicle side, then call :meth:`_start`, and define ``_loop`` and ``_to_vehicle``."""
+    Subclasses open the vehicle side, then call :meth:`_start`, and define ``_vehicle_sockets``,
+    ``_from_vehicle_socket`` and ``_to_vehicle``."""
 
     def _start(self, on_message: list[Callable[[Any], None]] | None) -> None:
         self.listeners = list(on_message or [])
@@ -116,7 +117,31 @@ class RecordingRelay:
         self._thread = threading.Thread(target=self._loop, name=f"relay-{self.name}", daemon=True)
         self._thread.start()
 
-    def _loop(self) -> None:  # pragma: no cover - defined by every subclass
+    def _loop(self) -> None:
+        """Client datagrams go to the vehicle, whatever the vehicle side yields goes to the listeners and on."""
+        while not self._stop.is_set():
+            socks = [self._client_sock, *self._vehicle_sockets()]
+            try:
+                ready, _, _ = select.select(socks, [], [], 0.1)
+            except (OSError, ValueError):
+                return
+            for s in ready:
+                if s is self._client_sock:
+                    try:
+                        data, self._client_addr = s.recvfrom(65535)
+                    except OSError:
+                        continue
+                    self._to_vehicle(data)
+                    continue
+                data = self._from_vehicle_socket(s)
+                if data:
+                    self._from_vehicle(data)
+
+    def _vehicle_sockets(self) -> list[socket.socket]:  # pragma: no cover - defined by every subclass
+        raise NotImplementedError
+
+    def _from_vehicle_socket(self, sock: socket.socket) -> bytes | None:  # pragma: no cover - every subclass
+        """Read what the vehicle sent on ``sock`` (None: nothing usable now)."""
         raise NotImplementedError
 
     def _to_vehicle(self, data: bytes) -> None:  # pragma: no cover - defined by every subclass
@@ -192,20 +217,11 @@ class TlogRelay(RecordingRelay):
         except OSError:
             pass
 
-    def _loop(self) -> None:
-        socks = [self._client_sock, self._vehicle_sock]
-        while not self._stop.is_set():
-            try:
-                ready, _, _ = select.select(socks, [], [], 0.1)
-            except (OSError, ValueError):
-                return
-            for s in ready:
-                try:
-                    data, addr = s.recvfrom(65535)
-                except OSError:  # ECONNREFUSED from a vehicle that went away, or closed
-                    continue
-                if s is self._client_sock:
-                    self._client_addr = addr
-                    self._to_vehicle(data)
-                else:
-                    self._from_vehicle(data)
+    def _vehicle_sockets(self) -> list[socket.socket]:
+        return [self._vehicle_sock]
+
+    def _from_vehicle_socket(self, sock: socket.socket) -> bytes | None:
+        try:
+            return sock.recvfrom(65535)[0]
+        except OSError:  # ECONNREFUSED from a vehicle that went away, or closed
+            return None
