@@ -123,7 +123,8 @@ def test_both_clients_wait_out_a_stalled_vehicle_in_upload_and_download_and_fly(
             assert in_download.at is not None and download_s >= STALL_S
             # the client resent its request during the stall: the vehicle answered more requests than items
             assert vehicle.missions.stats["items_sent"] - duplicates_before > len(items)
-            assert vehicle.missions.stats["re_requests"] >= 1 or vehicle.missions.stats["uploads_accepted"] == 1
+            if client == "pymavlink":  # it resent the item during the upload's stall too (MAVSDK waits for the
+                assert vehicle.missions.stats["re_requests"] >= 1  # vehicle's next request, resending nothing)
             session.start_mission()
             assert monitor.finished.wait(60), f"mission not finished: last item {monitor.last_reached}"
         assert monitor.last_reached == len(items) - 1
