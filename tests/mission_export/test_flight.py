@@ -26,7 +26,7 @@ from mission_export.gcs.mission import MissionUploadError
 from mission_export.gcs.vehicle import VehicleLink
 from mission_export.report import build_report
 from mission_export.telemetry import link_loss, read_flight_log
-from sitl_mock.fleet import MockFleet
+from sitl_mock.fleet import MockFleet, MockFleetProcess
 from ebtas_mav.handmade import small_scenario, straight_plan
 
 pytestmark = pytest.mark.timeout(120)
@@ -39,8 +39,12 @@ def fly(plan, out_dir: Path, client: str = "pymavlink", loss: float = 0.0, kill:
         kill_at_seq: int = 4, link_timeout_s: float = 5.0, autopilot: str = "ardupilot",
         nav_model: str = "point-mass"):
     missions = {k: m.items for k, m in build_missions(plan).items()}
-    with MockFleet(len(plan.uavs), base_port=0, scenario=plan.scenario, speedup=SPEEDUP, loss=loss,
-                   autopilot=autopilot, nav_model=nav_model, mission_refuse_until_s=REFUSE_S) as fleet:
+    config = dict(scenario=plan.scenario, speedup=SPEEDUP, loss=loss, autopilot=autopilot, nav_model=nav_model,
+                  mission_refuse_until_s=REFUSE_S)
+    # the vehicles in a process of their own, as ebtas fly runs them; in this one only where the test stops one
+    fleet_of = (lambda: MockFleet(len(plan.uavs), base_port=0, **config)) if kill is not None else \
+        (lambda: MockFleetProcess(len(plan.uavs), **config))
+    with fleet_of() as fleet:
         ids = [u.id for u in plan.scenario.uavs]
         addresses = dict(zip(ids, fleet.addresses))
         if kill is not None:
