@@ -76,10 +76,10 @@ def measure(scenario, workers: int) -> dict:
     f, e_ideal = plan.flyable, ideal.total_energy_j
     return {"scenario": scenario.name, "K": scenario.n_points, "N": scenario.n_uavs,
             "leg_err_max": max(leg_err), "mission_err_max": max(mission_err), "energy_err_max": max(energy_err),
-            "late_legs": late, "legs_ok_planned": f["legs_ok"],
-            "energy_added": f["total_energy_j"] / e_ideal - 1, "time_added": f["avg_time_s"] / ideal.avg_time_s - 1,
-            "energy_added_waypoints": plain.flyable["total_energy_j"] / e_ideal - 1,
-            "time_added_waypoints": plain.flyable["avg_time_s"] / ideal.avg_time_s - 1,
+            "late_legs": late, "legs_ok_planned": f.legs_ok,
+            "energy_added": f.total_energy_j / e_ideal - 1, "time_added": f.avg_time_s / ideal.avg_time_s - 1,
+            "energy_added_waypoints": plain.flyable.total_energy_j / e_ideal - 1,
+            "time_added_waypoints": plain.flyable.avg_time_s / ideal.avg_time_s - 1,
             "plan_s": t_plan, "flyable_s": t_flyable, "plan_ratio": (t_plan + t_flyable) / t_plan}
 
 
@@ -88,7 +88,7 @@ def ranking(scenario, workers: int) -> dict:
     for name in ("region", "shortest", "ebtas"):
         p = attach_flyable(plan_fleet(scenario, name, seed=0, workers=workers))
         out[name] = {"ideal_p0": p.objective, "flyable_p0": p.objective_of("flyable"),
-                     "ideal_e": p.total_energy_j, "flyable_e": p.flyable["total_energy_j"]}
+                     "ideal_e": p.total_energy_j, "flyable_e": p.flyable.total_energy_j}
     order = lambda key: " < ".join(sorted(out, key=lambda n: out[n][key]))  # noqa: E731
     return {"scenario": scenario.name, "by_ideal_p0": order("ideal_p0"), "by_flyable_p0": order("flyable_p0"),
             "by_ideal_e": order("ideal_e"), "by_flyable_e": order("flyable_e"), **{

@@ -107,6 +107,75 @@ class UavPlan:
 
 
 @dataclass(frozen=True)
+class FlownLeg:
+    """One leg as the vehicle flies the exported mission (``mission_export.flyable``): the flown time between
+    its two route nodes, the energy (flight along the flown speeds plus the leg's planned transmission and
+    computing), and the bits any scheduler could process along the flown positions before the next point."""
+
+    from_id: str
+    to_id: str
+    duration_s: float
+    energy_j: float
+    processable_bits: float
+    q_bits: float
+    spare_bits: float          #: processable beyond ``q_bits`` (the check ran up to ``(1 + spare) q_bits``)
+    ok: bool                   #: the leg's data is processable on the flown track
+    #: the numeric fields, in the order ``plan.json`` writes them
+    NUMBERS = ("duration_s", "energy_j", "processable_bits", "q_bits", "spare_bits")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"from": self.from_id, "to": self.to_id, **{k: getattr(self, k) for k in self.NUMBERS},
+                "ok": self.ok}
+
+
+@dataclass(frozen=True)
+class FlownUav:
+    """One UAV's flyable figures: ``T_i`` (top of climb to the end node, as flown), ``E_i`` (the legs' sum)."""
+
+    id: str
+    time_s: float
+    energy_j: float
+    legs: tuple[FlownLeg, ...]
+    items: int                 #: mission items flown
+    flight_s: float            #: top of climb to the last item reached
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "time_s": self.time_s, "energy_j": self.energy_j,
+                "legs": [l.to_dict() for l in self.legs], "items": self.items, "flight_s": self.flight_s}
+
+
+@dataclass(frozen=True)
+class FlyableFigures:
+    """The figures of the flight the vehicle really flies: the exported missions flown by the navigation
+    model of the plan's vehicle (``plan.json`` key ``"flyable"``)."""
+
+    model: str                                  #: the navigation model that flew them
+    vehicle: dict[str, Any]                     #: the vehicle profile flown (``VehicleProfile.to_dict()``)
+    waypoints: str                              #: the exporter's waypoint kind
+    objective: float                            #: P0 of the flown times and energies
+    total_energy_j: float
+    avg_time_s: float
+    uavs: tuple[FlownUav, ...]
+    legs_ok: bool                               #: every leg's data is processable on its flown track
+    speed_iterations: int                       #: rounds of the plan <-> model speed iteration run
+    #: per UAV, the factor each leg's commanded speeds are raised by (what the exported missions command)
+    speed_scales: dict[str, tuple[float, ...]] = field(default_factory=dict)
+
+    def uav(self, uav_id: str) -> FlownUav:
+        for u in self.uavs:
+            if u.id == uav_id:
+                return u
+        raise KeyError(uav_id)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model, "vehicle": self.vehicle, "waypoints": self.waypoints,
+                "objective": self.objective, "total_energy_j": self.total_energy_j, "avg_time_s": self.avg_time_s,
+                "uavs": [u.to_dict() for u in self.uavs], "legs_ok": self.legs_ok,
+                "speed_iterations": self.speed_iterations,
+                "speed_scales": {k: list(v) for k, v in self.speed_scales.items()}}
+
+
+@dataclass(frozen=True)
 class FleetPlan:
     """The whole plan: scenario, strategy, per-UAV plans and the P0 objective."""
 
@@ -118,7 +187,7 @@ class FleetPlan:
     version: int = PLAN_VERSION
     info: dict[str, Any] = field(default_factory=dict)
     #: the figures of the flight the vehicle really flies (mission_export.flyable.attach_flyable), or None
-    flyable: dict[str, Any] | None = None
+    flyable: FlyableFigures | None = None
 
     @property
     def origin(self) -> Origin:
@@ -142,21 +211,21 @@ class FleetPlan:
         if kind not in ("flyable", "ideal"):
             raise ValueError(f"figures: 'flyable' or 'ideal', got {kind!r}")
         if kind == "flyable" and self.flyable:
-            return {u["id"]: (float(u["time_s"]), float(u["energy_j"])) for u in self.flyable["uavs"]}
+            return {u.id: (u.time_s, u.energy_j) for u in self.flyable.uavs}
         return {u.id: (u.time_s, u.energy_j) for u in self.uavs}
 
-    def leg_figures(self, uav_id: str, kind: str = "flyable") -> list[dict[str, float]] | None:
-        """The flyable per-leg figures of one UAV (duration_s, energy_j, processable_bits), or None."""
+    def leg_figures(self, uav_id: str, kind: str = "flyable") -> tuple[FlownLeg, ...] | None:
+        """The flyable per-leg figures of one UAV, or None where the plan has none."""
         if kind == "flyable" and self.flyable:
-            for u in self.flyable["uavs"]:
-                if u["id"] == uav_id:
-                    return u["legs"]
+            for u in self.flyable.uavs:
+                if u.id == uav_id:
+                    return u.legs
         return None
 
     def objective_of(self, kind: str = "flyable") -> float:
         """P0 from :meth:`figures` of that kind."""
         if kind == "flyable" and self.flyable:
-            return float(self.flyable["objective"])
+            return self.flyable.objective
         return self.objective
 
     def uav(self, uav_id: str) -> UavPlan:
@@ -175,7 +244,7 @@ class FleetPlan:
             "objective": self.objective, "avg_time_s": self.avg_time_s, "total_energy_j": self.total_energy_j,
             "uavs": [u.to_dict() for u in self.uavs],
             "info": self.info,
-            **({"flyable": self.flyable} if self.flyable else {}),
+            **({"flyable": self.flyable.to_dict()} if self.flyable else {}),
         }
 
 
@@ -272,7 +341,29 @@ def plan_from_dict(data: Mapping[str, Any], source: str = "<plan>") -> FleetPlan
             bits_onboard=float(u.get("bits_onboard", 0.0)), bits_offloaded=float(u.get("bits_offloaded", 0.0))))
     return FleetPlan(strategy=str(r.get(data, "strategy", "")), seed=int(data.get("seed", 0)), scenario=scenario,
                      uavs=tuple(uavs), objective=r.num(data, "objective", ""), version=PLAN_VERSION,
-                     info=dict(data.get("info", {})), flyable=data.get("flyable") or None)
+                     info=dict(data.get("info", {})),
+                     flyable=_flyable_from_dict(r, data["flyable"]) if data.get("flyable") else None)
+
+
+def _flyable_from_dict(r: _Reader, f: Mapping[str, Any]) -> FlyableFigures:
+    uavs = []
+    for i, u in enumerate(r.get(f, "uavs", "flyable")):
+        w = f"flyable.uavs[{i}]"
+        legs = tuple(FlownLeg(
+            from_id=str(r.get(l, "from", f"{w}.legs[{j}]")), to_id=str(r.get(l, "to", f"{w}.legs[{j}]")),
+            **{k: r.num(l, k, f"{w}.legs[{j}]") for k in FlownLeg.NUMBERS}, ok=bool(r.get(l, "ok", f"{w}.legs[{j}]")))
+            for j, l in enumerate(r.get(u, "legs", w)))
+        uavs.append(FlownUav(id=str(r.get(u, "id", w)), time_s=r.num(u, "time_s", w), energy_j=r.num(u, "energy_j", w),
+                             legs=legs, items=int(r.num(u, "items", w)), flight_s=r.num(u, "flight_s", w)))
+    scales = r.get(f, "speed_scales", "flyable") if "speed_scales" in f else {}
+    return FlyableFigures(
+        model=str(r.get(f, "model", "flyable")), vehicle=dict(r.get(f, "vehicle", "flyable")),
+        waypoints=str(r.get(f, "waypoints", "flyable")), objective=r.num(f, "objective", "flyable"),
+        total_energy_j=r.num(f, "total_energy_j", "flyable"), avg_time_s=r.num(f, "avg_time_s", "flyable"),
+        uavs=tuple(uavs), legs_ok=bool(r.get(f, "legs_ok", "flyable")),
+        speed_iterations=int(r.num(f, "speed_iterations", "flyable")),
+        speed_scales={str(k): tuple(float(x) for x in r.array(scales, k, "flyable.speed_scales", 1))
+                      for k in scales})
 
 
 def load_plan(path: str | Path) -> FleetPlan:

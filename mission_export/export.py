@@ -216,9 +216,9 @@ def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list
 
 def plan_export_options(plan) -> ExportOptions:
     """The export options a plan's flyable figures were made with (its ``waypoint_kind``), else the defaults."""
-    flyable = getattr(plan, "flyable", None)
-    if flyable and flyable.get("waypoints") in WAYPOINT_KINDS:
-        return ExportOptions(waypoint_kind=flyable["waypoints"])
+    flyable = plan.flyable
+    if flyable and flyable.waypoints in WAYPOINT_KINDS:
+        return ExportOptions(waypoint_kind=flyable.waypoints)
     return ExportOptions()
 
 
@@ -242,10 +242,9 @@ def commanded_plan(plan, scales: Mapping[str, Sequence[float]] | None):
 
 def build_missions(plan, options: ExportOptions | None = None) -> dict[str, Mission]:
     """One :class:`Mission` per UAV of ``plan`` (an :class:`ebtas_mav.plan.FleetPlan`), keyed by UAV id; a plan
-    with flyable figures commands the speeds they were flown with (``flyable['speed_scales']``)."""
+    with flyable figures commands the speeds they were flown with (``FlyableFigures.speed_scales``)."""
     options = options or plan_export_options(plan)
-    flyable = getattr(plan, "flyable", None) or {}
-    source = commanded_plan(plan, flyable.get("speed_scales"))
+    source = commanded_plan(plan, plan.flyable.speed_scales if plan.flyable else None)
     return {u.id: _mission_for(source, u, options) for u in source.uavs}
 
 

@@ -18,14 +18,12 @@ beside the idealised ones:
 """
 from __future__ import annotations
 
-import copy
 from concurrent.futures import Executor
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
-from ebtas_mav.plan import FleetPlan, flight_part, p0_objective
+from ebtas_mav.plan import FleetPlan, FlownLeg, FlownUav, FlyableFigures, flight_part, p0_objective
 from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.track import Track, achievable_bits, flight_energy_j, node_times
 
@@ -53,7 +51,7 @@ MAX_SPEED_SCALE = 2.0
 SPEED_MATCH_TOLERANCE = 0.02
 
 
-def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> dict[str, Any]:
+def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> FlownUav:
     """The flown figures of one UAV's mission (see the module docstring)."""
     uav_plan = plan.uav(mission.uav_id)
     uav = plan.scenario.uav(mission.uav_id)
@@ -72,15 +70,15 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
         reach = (achievable_bits(plan, predicted, t0, t1, seg.q_bits * (1 + FLOWN_DATA_SPARE), slot_s=LP_SLOT_S)
                  if seg.q_bits > 0 else 0.0)
         processable = min(reach, seg.q_bits)
-        legs.append({"from": seg.from_id, "to": seg.to_id, "duration_s": t1 - t0, "energy_j": flown_energy,
-                     "processable_bits": processable, "q_bits": seg.q_bits, "spare_bits": reach - processable,
-                     "ok": processable >= seg.q_bits * (1 - DATA_TOLERANCE)})
-    return {"id": mission.uav_id, "time_s": times[-1] - times[0], "energy_j": float(sum(l["energy_j"] for l in legs)),
-            "legs": legs, "items": len(mission.items),
-            "flight_s": (max(track.reached.values()) - times[0]) if track.reached else 0.0}
+        legs.append(FlownLeg(seg.from_id, seg.to_id, duration_s=t1 - t0, energy_j=flown_energy,
+                             processable_bits=processable, q_bits=seg.q_bits, spare_bits=reach - processable,
+                             ok=processable >= seg.q_bits * (1 - DATA_TOLERANCE)))
+    return FlownUav(mission.uav_id, time_s=times[-1] - times[0], energy_j=float(sum(l.energy_j for l in legs)),
+                    legs=tuple(legs), items=len(mission.items),
+                    flight_s=(max(track.reached.values()) - times[0]) if track.reached else 0.0)
 
 
-def _fly_uav(plan: FleetPlan, scales: np.ndarray, options: ExportOptions, profile: VehicleProfile) -> dict:
+def _fly_uav(plan: FleetPlan, scales: np.ndarray, options: ExportOptions, profile: VehicleProfile) -> FlownUav:
     """One UAV's flyable figures at commanded speeds ``scales`` (one factor per leg): its mission exported and
     flown.  ``plan`` need hold only that UAV, so that a worker is sent no more than it flies."""
     uav_id = plan.uavs[0].id
@@ -88,14 +86,16 @@ def _fly_uav(plan: FleetPlan, scales: np.ndarray, options: ExportOptions, profil
     return flyable_uav(plan, mission, profile)
 
 
-def _flyable_dict(plan: FleetPlan, uavs: list[dict], profile: VehicleProfile, options: ExportOptions,
-                  iterations: int) -> dict[str, Any]:
-    times = [u["time_s"] for u in uavs]
-    energies = [u["energy_j"] for u in uavs]
-    return {"model": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)", "vehicle": profile.to_dict(),
-            "waypoints": options.waypoint_kind, "objective": p0_objective(times, energies, plan.params),
-            "total_energy_j": float(sum(energies)), "avg_time_s": float(np.mean(times)), "uavs": uavs,
-            "legs_ok": all(l["ok"] for u in uavs for l in u["legs"]), "speed_iterations": iterations}
+def _flyable_figures(plan: FleetPlan, uavs: list[FlownUav], profile: VehicleProfile, options: ExportOptions,
+                     iterations: int, scales: dict[str, np.ndarray]) -> FlyableFigures:
+    times = [u.time_s for u in uavs]
+    energies = [u.energy_j for u in uavs]
+    return FlyableFigures(
+        model="ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)", vehicle=profile.to_dict(),
+        waypoints=options.waypoint_kind, objective=p0_objective(times, energies, plan.params),
+        total_energy_j=float(sum(energies)), avg_time_s=float(np.mean(times)), uavs=tuple(uavs),
+        legs_ok=all(l.ok for u in uavs for l in u.legs), speed_iterations=iterations,
+        speed_scales={k: tuple(v.tolist()) for k, v in scales.items()})
 
 
 def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterations: int = SPEED_ITERATIONS,
@@ -107,7 +107,7 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     flown again; a leg whose raised speeds cost it the data it had to spare (:data:`FLOWN_DATA_SPARE`) flies
     at its commanded speeds again (the round is flown once more so); the round with the lowest flown P0 whose
     every leg still processes its data is kept, and
-    ``plan.flyable['speed_scales']`` says what the missions command: ``build_missions`` and ``ebtas export``
+    ``plan.flyable.speed_scales`` says what the missions command: ``build_missions`` and ``ebtas export``
     write those missions for the plan.
 
     ``executor`` (e.g. the planner's process pool): where the UAVs are flown, one job per UAV and round; the
@@ -119,9 +119,9 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
 
     alone = {u.id: replace(plan, uavs=(u,)) for u in plan.uavs}
-    flights: dict[tuple, dict[str, Any]] = {}   # (UAV, its commanded speeds) -> its figures: a flight is pure
+    flights: dict[tuple, FlownUav] = {}   # (UAV, its commanded speeds) -> its figures: a flight is pure
 
-    def fly(round_: int) -> dict[str, Any]:
+    def fly(round_: int) -> FlyableFigures:
         keys = {u.id: (u.id, tuple(scales[u.id].tolist())) for u in plan.uavs}
         todo = [u for u in plan.uavs if keys[u.id] not in flights]
         if executor is None:
@@ -130,17 +130,14 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
             jobs = [executor.submit(_fly_uav, alone[u.id], scales[u.id], options, profile) for u in todo]
             done = [job.result() for job in jobs]
         flights.update((keys[u.id], figures) for u, figures in zip(todo, done))
-        uavs = [copy.deepcopy(flights[keys[u.id]]) for u in plan.uavs]
-        flyable = _flyable_dict(plan, uavs, profile, options, round_)
-        flyable["speed_scales"] = {k: v.tolist() for k, v in scales.items()}
-        return flyable
+        return _flyable_figures(plan, [flights[keys[u.id]] for u in plan.uavs], profile, options, round_, scales)
 
-    def short_of_spare(flyable: dict[str, Any], unraised: dict[str, Any]) -> dict[str, np.ndarray]:
+    def short_of_spare(flyable: FlyableFigures, unraised: FlyableFigures) -> dict[str, np.ndarray]:
         """Per UAV, the legs whose flown track lost the spare data it had at the commanded speeds."""
         out = {}
-        for u, u0 in zip(flyable["uavs"], unraised["uavs"]):
-            out[u["id"]] = np.array([l["spare_bits"] < min(l0["spare_bits"], FLOWN_DATA_SPARE * l["q_bits"])
-                                     - DATA_TOLERANCE * l["q_bits"] for l, l0 in zip(u["legs"], u0["legs"])])
+        for u, u0 in zip(flyable.uavs, unraised.uavs):
+            out[u.id] = np.array([l.spare_bits < min(l0.spare_bits, FLOWN_DATA_SPARE * l.q_bits)
+                                  - DATA_TOLERANCE * l.q_bits for l, l0 in zip(u.legs, u0.legs)])
         return out
 
     best = unraised = None
@@ -158,16 +155,16 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
                 flyable = fly(round_)
                 if any(v.any() for v in short_of_spare(flyable, unraised).values()):
                     break
-        if best is None or (flyable["legs_ok"] and (not best["legs_ok"] or flyable["objective"] < best["objective"])):
+        if best is None or (flyable.legs_ok and (not best.legs_ok or flyable.objective < best.objective)):
             best = flyable
         done = True
-        for u, fu in zip(plan.uavs, flyable["uavs"]):
-            flown = np.array([l["duration_s"] for l in fu["legs"]]) - np.array([s.hover_s for s in u.segments])
+        for u, fu in zip(plan.uavs, flyable.uavs):
+            flown = np.array([l.duration_s for l in fu.legs]) - np.array([s.hover_s for s in u.segments])
             planned = np.array([s.duration_s for s in u.segments])
             ratio = np.where(planned > 0, flown / np.where(planned > 0, planned, 1.0), 1.0)
             ratio[frozen[u.id]] = 1.0
             done &= bool(np.all(np.abs(ratio - 1.0) <= SPEED_MATCH_TOLERANCE))
             scales[u.id] = np.clip(scales[u.id] * ratio, 1.0, MAX_SPEED_SCALE)
-        if done or not flyable["legs_ok"]:
+        if done or not flyable.legs_ok:
             break
     return replace(plan, flyable=best)

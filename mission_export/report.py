@@ -272,8 +272,7 @@ def planned_figures(plan: FleetPlan, uav_plan: UavPlan) -> dict[str, Any]:
         legs = []
         for s, leg in zip(segments, flyable):
             other = s.energy_j - flight_part(s.energy_j, s.energy_breakdown_j)  # transmission + computing
-            legs.append({"time_s": float(leg["duration_s"]), "energy_j": float(leg["energy_j"]),
-                         "flight_energy_j": float(leg["energy_j"]) - other})
+            legs.append({"time_s": leg.duration_s, "energy_j": leg.energy_j, "flight_energy_j": leg.energy_j - other})
         time_s, energy_j = plan.figures("flyable")[uav_plan.id]
         return {"time_s": time_s, "energy_j": energy_j, "flight_energy_j": sum(l["flight_energy_j"] for l in legs),
                 "legs": legs, "source": PLAN_FLYABLE}

@@ -208,11 +208,11 @@ def write_summary(plan, out, stream=None) -> None:
         figures = plan.figures("flyable")
         print_table(["uav", "T_s flyable", "T_s ideal", "E_J flyable", "E_J ideal", "legs ok"],
                     [[u.id, figures[u.id][0], u.time_s, figures[u.id][1], u.energy_j,
-                      f"{sum(l['ok'] for l in fu['legs'])}/{len(fu['legs'])}"]
-                     for u, fu in zip(plan.uavs, f["uavs"])], out=buf)
-        print(f"flyable ({f['waypoints']} waypoints, as the vehicle flies them): average time {f['avg_time_s']:.1f} s, "
-              f"total energy {f['total_energy_j']:.1f} J, P0 objective {f['objective']:.1f} J "
-              f"({100 * (f['total_energy_j'] / plan.total_energy_j - 1):+.1f} % energy over the idealised)", file=buf)
+                      f"{sum(l.ok for l in fu.legs)}/{len(fu.legs)}"]
+                     for u, fu in zip(plan.uavs, f.uavs)], out=buf)
+        print(f"flyable ({f.waypoints} waypoints, as the vehicle flies them): average time {f.avg_time_s:.1f} s, "
+              f"total energy {f.total_energy_j:.1f} J, P0 objective {f.objective:.1f} J "
+              f"({100 * (f.total_energy_j / plan.total_energy_j - 1):+.1f} % energy over the idealised)", file=buf)
     for u in plan.uavs:
         print(f"  {u.id}: {' -> '.join(u.route)}", file=buf)
     text = buf.getvalue()

@@ -136,10 +136,10 @@ def test_cli_compare_and_sweep_q(small, tmp_path, capsys):
         # the table's figures are the plan file's flyable ones (the exported mission as the vehicle flies it),
         # each at least the idealised optimum's time
         plan = load_plan(out / f"plan-{name}.json")
-        flyable = {u["id"]: u for u in plan.flyable["uavs"]}
-        assert row["total_energy_j"] == pytest.approx(sum(u["energy_j"] for u in flyable.values()))
-        assert row["avg_time_s"] == pytest.approx(np.mean([u["time_s"] for u in flyable.values()]))
-        assert all(flyable[u.id]["time_s"] > u.time_s for u in plan.uavs)
+        flyable = {u.id: u for u in plan.flyable.uavs}
+        assert row["total_energy_j"] == pytest.approx(sum(u.energy_j for u in flyable.values()))
+        assert row["avg_time_s"] == pytest.approx(np.mean([u.time_s for u in flyable.values()]))
+        assert all(flyable[u.id].time_s > u.time_s for u in plan.uavs)
         assert [u["id"] for u in row["uavs"]] == [u.id for u in small.uavs]
     ideal = tmp_path / "ideal"
     assert main(["compare", str(scen), "--out", str(ideal), "--workers", "1", "--figures", "ideal"]) == 0

@@ -37,7 +37,7 @@ def test_flyable_figures_are_the_exported_mission_flown(flyable, tmp_path):
         items = read_waypoints(tmp_path / f"uav-{u.id}.waypoints")
         assert all(it.command != NAV_WAYPOINT for it in items[2:-1])  # the path is written as splines
         track = predict_flight(items, flyable.scenario.vehicle)
-        fu = next(f for f in flyable.flyable["uavs"] if f["id"] == u.id)
+        fu = flyable.flyable.uav(u.id)
         # the mission's time from the top of the climb to the end point, and its propulsion energy
         top = flyable.params.h_uav_m - 0.5
         t0 = track.t[np.argmax(track.up >= top)]
@@ -49,15 +49,15 @@ def test_flyable_figures_are_the_exported_mission_flown(flyable, tmp_path):
         while k + 1 < len(d) and d[k + 1] < d[k] - 0.2 * (track.t[k + 1] - track.t[k]):
             k += 1
         t1 = track.t[k]
-        assert fu["time_s"] == pytest.approx(t1 - t0, abs=0.15)
+        assert fu.time_s == pytest.approx(t1 - t0, abs=0.15)
         sel = (track.t >= t0) & (track.t <= t1)
         power = flight_power(track.speed[sel], track.climb[sel], flyable.params)
         e_flight = float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(track.t[sel])))
         # transmission and computing, as planned (a synthetic leg without a breakdown is all flight)
         other = sum(s.energy_j - s.energy_breakdown_j.get("flight", s.energy_j) - s.energy_breakdown_j.get("hover", 0)
                     for s in u.segments)
-        assert fu["energy_j"] == pytest.approx(e_flight + other, rel=5e-3)
-        assert sum(leg["duration_s"] for leg in fu["legs"]) == pytest.approx(fu["time_s"], abs=1e-6)
+        assert fu.energy_j == pytest.approx(e_flight + other, rel=5e-3)
+        assert sum(leg.duration_s for leg in fu.legs) == pytest.approx(fu.time_s, abs=1e-6)
 
 
 def test_plan_json_keeps_both_figures(flyable, tmp_path):
@@ -78,25 +78,25 @@ def test_a_leg_the_flown_track_cannot_carry_is_not_ok(plan):
     heavy = dataclasses.replace(plan, uavs=(dataclasses.replace(u, segments=u.segments[:k] + (seg,)
                                                                  + u.segments[k + 1:]),) + plan.uavs[1:])
     f = attach_flyable(heavy, iterations=0).flyable
-    legs = f["uavs"][0]["legs"]
-    assert not legs[k]["ok"] and legs[k]["processable_bits"] < seg.q_bits
-    assert not f["legs_ok"]
-    assert all(leg["ok"] for i, leg in enumerate(legs) if i != k and leg["q_bits"] > 0)
+    legs = f.uavs[0].legs
+    assert not legs[k].ok and legs[k].processable_bits < seg.q_bits
+    assert not f.legs_ok
+    assert all(leg.ok for i, leg in enumerate(legs) if i != k and leg.q_bits > 0)
 
 
 def test_speed_iteration_brings_the_flown_legs_towards_the_planned_times(plan, flyable):
     def mismatch(f):
         out = []
-        for u, fu in zip(plan.uavs, f["uavs"]):
-            for s, leg in zip(u.segments, fu["legs"]):
-                out.append(abs((leg["duration_s"] - s.hover_s) / s.duration_s - 1))
+        for u, fu in zip(plan.uavs, f.uavs):
+            for s, leg in zip(u.segments, fu.legs):
+                out.append(abs((leg.duration_s - s.hover_s) / s.duration_s - 1))
         return float(np.mean(out))
 
     plain = attach_flyable(plan, iterations=0).flyable
-    assert flyable.flyable["speed_iterations"] in (0, 1)
-    if flyable.flyable["speed_iterations"] == 1:
+    assert flyable.flyable.speed_iterations in (0, 1)
+    if flyable.flyable.speed_iterations == 1:
         assert mismatch(flyable.flyable) < mismatch(plain)
-        assert flyable.flyable["objective"] <= plain["objective"]
+        assert flyable.flyable.objective <= plain.objective
     # the missions written for the plan command the kept round's speeds
     scaled = build_missions(flyable)
     unscaled = build_missions(plan)
@@ -109,8 +109,8 @@ def test_speed_iteration_brings_the_flown_legs_towards_the_planned_times(plan, f
 def test_splines_fly_the_wavy_plan_faster_than_plain_waypoints(plan):
     spline = attach_flyable(plan, ExportOptions(waypoint_kind="spline"), iterations=0)
     plain = attach_flyable(plan, ExportOptions(waypoint_kind="waypoint"), iterations=0)
-    assert spline.flyable["avg_time_s"] < plain.flyable["avg_time_s"]
-    assert plain.flyable["waypoints"] == "waypoint"
+    assert spline.flyable.avg_time_s < plain.flyable.avg_time_s
+    assert plain.flyable.waypoints == "waypoint"
     with pytest.raises(Exception, match="waypoint_kind"):
         ExportOptions(waypoint_kind="bezier")
 
@@ -127,13 +127,13 @@ def test_raised_speeds_never_cost_a_leg_the_data_it_had_to_spare():
     scenario = load_scenario(Path(__file__).parents[2] / "examples" / "paper-2uav-fig7.toml")
     plan = plan_fleet(scenario, "ebtas", workers=1, options=PlannerOptions(outer_loop=False))
     raised, unraised = attach_flyable(plan), attach_flyable(plan, iterations=0)
-    assert any(s > 1.0 for v in raised.flyable["speed_scales"].values() for s in v)
-    for fu, f0 in zip(raised.flyable["uavs"], unraised.flyable["uavs"]):
-        for leg, leg0, scale in zip(fu["legs"], f0["legs"], raised.flyable["speed_scales"][fu["id"]]):
-            assert leg["ok"]
+    assert any(s > 1.0 for v in raised.flyable.speed_scales.values() for s in v)
+    for fu, f0 in zip(raised.flyable.uavs, unraised.flyable.uavs):
+        for leg, leg0, scale in zip(fu.legs, f0.legs, raised.flyable.speed_scales[fu.id]):
+            assert leg.ok
             if scale > 1.0:
-                need = min(leg0["spare_bits"], FLOWN_DATA_SPARE * leg["q_bits"]) - DATA_TOLERANCE * leg["q_bits"]
-                assert leg["spare_bits"] >= need, (fu["id"], leg["from"], leg["spare_bits"], need)
+                need = min(leg0.spare_bits, FLOWN_DATA_SPARE * leg.q_bits) - DATA_TOLERANCE * leg.q_bits
+                assert leg.spare_bits >= need, (fu.id, leg.from_id, leg.spare_bits, need)
 
 
 def test_flying_the_uavs_on_a_process_pool_gives_the_same_figures(plan, flyable):
