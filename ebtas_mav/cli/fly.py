@@ -121,7 +121,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     scenario = preset_scenario("paper-2uav-fig7")
     print(f"demo: planning {scenario.name} ({scenario.n_points} cruise points, {scenario.n_uavs} UAVs) with EBTAS",
           flush=True)
-    plan = with_flyable(plan_fleet(scenario, strategy="ebtas", seed=0, workers=args.workers), args)
+    plan = with_flyable(plan_fleet(scenario, strategy="ebtas", seed=0, workers=args.workers))
     args.out.mkdir(parents=True, exist_ok=True)
     save_plan(plan, args.out / "plan.json")
     export_plan(plan, args.out)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from .common import print_table, progress_enabled
@@ -71,6 +72,28 @@ def _common(p: argparse.ArgumentParser, strategy: bool = True) -> None:
                         "speed on them) or plain waypoints")
 
 
+@dataclass(frozen=True)
+class PlanRequest:
+    """How the planning commands plan (``ebtas plan``, ``compare``, ``sweep-q``, ``demo``): the planner's options,
+    how the missions write the path, which figures decide, and what to do with a plan over its battery."""
+
+    seed: int = 0
+    workers: int | None = None            #: leg-solving processes (None: CPU count) where no executor is given
+    outer_loop: bool = True               #: ebtas: the assignment/trajectory outer loop
+    data_margin: float = 0.05
+    waypoints: str = "spline"             #: the exporter's waypoint kind the flyable figures are flown with
+    figures: str = "flyable"              #: "flyable" or "ideal": the figures the battery check and tables use
+    rebalance: bool = False               #: move points off a UAV over its battery instead of refusing the plan
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "PlanRequest":
+        """The request of a command line (the options a command does not have keep their defaults)."""
+        fields = {"seed": "seed", "workers": "workers", "data_margin": "data_margin", "waypoints": "waypoints",
+                  "figures": "figures", "rebalance": "rebalance"}
+        given = {name: getattr(args, attr) for name, attr in fields.items() if getattr(args, attr, None) is not None}
+        return cls(outer_loop=not getattr(args, "no_outer_loop", False), **given)
+
+
 class _Progress:
     """Per-leg progress on a terminal (tqdm), silent in pipes and tests."""
 
@@ -95,21 +118,21 @@ class _Progress:
             self.bar.close()
 
 
-def _plan(scenario, strategy: str, args, executor=None, on_planned=None):
-    """Plan with ``strategy`` and attach the flyable figures; ``on_planned(plan)`` is called with the idealised
-    plan before its missions are flown (e.g. to draw its figures meanwhile)."""
+def plan_scenario(scenario, strategy: str, request: PlanRequest, executor=None, on_planned=None):
+    """Plan ``scenario`` with ``strategy`` and attach the flyable figures; ``on_planned(plan)`` is called with the
+    idealised plan before its missions are flown (e.g. to draw its figures meanwhile)."""
     from ..planner import PlannerOptions, plan_fleet
 
     progress = _Progress(strategy)
     try:
-        plan = plan_fleet(scenario, strategy, seed=args.seed, workers=args.workers, executor=executor,
-                          options=PlannerOptions(outer_loop=not args.no_outer_loop,
-                                                 data_margin=args.data_margin), progress=progress)
+        plan = plan_fleet(scenario, strategy, seed=request.seed, workers=request.workers, executor=executor,
+                          options=PlannerOptions(outer_loop=request.outer_loop, data_margin=request.data_margin),
+                          progress=progress)
     finally:
         progress.close()
     if on_planned is not None:
         on_planned(plan)
-    return with_flyable(plan, args, executor)
+    return with_flyable(plan, request.waypoints, executor)
 
 
 def load_flyable() -> None:
@@ -171,14 +194,14 @@ class BackgroundFigures:
         return self._png
 
 
-def with_flyable(plan, args, executor=None):
-    """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), exported
-    the way ``args.waypoints`` says; the UAVs are flown on ``executor`` (the planner's pool) where given."""
+def with_flyable(plan, waypoints: str = "spline", executor=None):
+    """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), its
+    missions written with ``waypoints`` ("spline" or "waypoint"); the UAVs are flown on ``executor`` (the
+    planner's pool) where given."""
     from mission_export.export import ExportOptions
     from mission_export.flyable import attach_flyable
 
-    return attach_flyable(plan, ExportOptions(waypoint_kind=getattr(args, "waypoints", "spline")),
-                          executor=executor)
+    return attach_flyable(plan, ExportOptions(waypoint_kind=waypoints), executor=executor)
 
 
 def plan_summary_rows(plan) -> list[list]:
@@ -230,15 +253,15 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp.replace(path)
 
 
-def with_battery(scenario, args):
-    """The scenario with ``--battery-wh`` / ``--reserve-fraction`` applied to its vehicle profile."""
+def with_battery(scenario, battery_wh: float | None = None, reserve_fraction: float | None = None):
+    """The scenario with ``battery_wh`` / ``reserve_fraction`` (``--battery-wh`` / ``--reserve-fraction``), where
+    given, applied to its vehicle profile."""
     import dataclasses
 
     from ..errors import ScenarioError
     from ..vehicle.profile import ProfileError
 
-    changes = {k: v for k, v in (("battery_wh", getattr(args, "battery_wh", None)),
-                                 ("reserve_fraction", getattr(args, "reserve_fraction", None))) if v is not None}
+    changes = {k: v for k, v in (("battery_wh", battery_wh), ("reserve_fraction", reserve_fraction)) if v is not None}
     if not changes:
         return scenario
     try:
@@ -248,22 +271,22 @@ def with_battery(scenario, args):
     return dataclasses.replace(scenario, vehicle=vehicle)
 
 
-def check_or_rebalance(plan, args, stream=None, executor=None):
+def check_or_rebalance(plan, request: PlanRequest, stream=None, executor=None):
     """Refuse a plan whose UAV needs more than its battery allows (BatteryError, exit 2), or with ``--rebalance``
     move points until every UAV fits and print what it cost; prints each UAV's share of its battery.  The figures
-    compared are those ``--figures`` names (flyable by default: as the vehicle flies the exported mission).
-    ``executor``: where the re-planned legs are solved (default: a pool of ``args.workers``)."""
+    compared are those ``request.figures`` names (flyable by default: as the vehicle flies the exported mission).
+    ``executor``: where the re-planned legs are solved (default: a pool of ``request.workers``)."""
     from ..battery import battery_summary, check_battery, over_budget, rebalance
 
     stream = stream or sys.stdout
-    kind = getattr(args, "figures", "flyable")
+    kind = request.figures
     if over_budget(plan, kind):
-        if not getattr(args, "rebalance", False):
+        if not request.rebalance:
             check_battery(plan, kind=kind)
         progress = _Progress("rebalance")
         try:
-            result = rebalance(plan, workers=args.workers, executor=executor, progress=progress, kind=kind,
-                               refigure=lambda p: with_flyable(p, args, executor))  # the new routes' flyable figures
+            result = rebalance(plan, workers=request.workers, executor=executor, progress=progress, kind=kind,
+                               refigure=lambda p: with_flyable(p, request.waypoints, executor))  # new routes' figures
         finally:
             progress.close()
         plan = result.plan
@@ -282,14 +305,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise ScenarioError("--dask and --workers exclude each other (the cluster decides its workers)")
     from ..executors import open_executor
 
-    scenario = with_battery(load_scenario(args.scenario), args)
+    scenario = with_battery(load_scenario(args.scenario), args.battery_wh, args.reserve_fraction)
     figures = None if args.no_plots else BackgroundFigures()
     load_flyable()
     # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
     try:
         with open_executor(workers=args.workers, dask_address=args.dask) as executor:
-            plan = _plan(scenario, args.strategy, args, executor, on_planned=figures and figures.start)
-            plan = check_or_rebalance(plan, args, executor=executor)
+            request = PlanRequest.from_args(args)
+            plan = plan_scenario(scenario, args.strategy, request, executor, on_planned=figures and figures.start)
+            plan = check_or_rebalance(plan, request, executor=executor)
     except BaseException:
         if figures is not None:
             figures.wait()
@@ -353,7 +377,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     load_flyable()
     with open_executor(workers=args.workers) as executor:  # one pool for every strategy's legs and flights
-        plans = {name: _plan(scenario, name, args, executor) for name in COMPARE_STRATEGIES}
+        request = PlanRequest.from_args(args)
+        plans = {name: plan_scenario(scenario, name, request, executor) for name in COMPARE_STRATEGIES}
     args.out.mkdir(parents=True, exist_ok=True)
     comp = comparison_dict(plans, args.figures)
     _atomic_write(args.out / "comparison.json", json.dumps(comp, indent=2) + "\n")
@@ -385,12 +410,14 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
 
     results = {name: [] for name in COMPARE_STRATEGIES}
     load_flyable()
+    request = PlanRequest.from_args(args)
     with open_executor(workers=args.workers) as executor:
         for q in qs:
             points = tuple(dataclasses.replace(p, q_mbit=q) for p in scenario.cruise_points)
             sc = dataclasses.replace(scenario, cruise_points=points, name=f"{scenario.name}-q{q:g}")
             for name in COMPARE_STRATEGIES:
-                s = comparison_dict({name: _plan(sc, name, args, executor)}, args.figures)["strategies"][name]
+                s = comparison_dict({name: plan_scenario(sc, name, request, executor)},
+                                    request.figures)["strategies"][name]
                 results[name].append({"q_mbit": q, "total_energy_j": s["total_energy_j"],
                                       "avg_time_s": s["avg_time_s"], "objective": s["objective"]})
     args.out.mkdir(parents=True, exist_ok=True)
