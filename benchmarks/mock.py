@@ -22,12 +22,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "sitl_mock"))
 
 import pymap3d  # noqa: E402
 
 from ebtas_mav.scenario import load_scenario  # noqa: E402
-from gcs import Gcs, M, free_port_block, item  # noqa: E402  (the tests' independent pymavlink client)
+from sitl_mock.probe import Gcs, M, free_port_block, item  # noqa: E402  (an independent pymavlink client)
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
 
 SCENARIO = ROOT / "examples" / "paper-4uav-fig11.toml"

@@ -196,3 +196,21 @@ def test_the_vehicle_satisfies_the_service_protocols():
             assert not missing, (protocol.__name__, missing)
     finally:
         v.link.close()
+
+
+def test_the_probe_ground_station_is_independent_of_the_mock():
+    """``sitl_mock.probe`` checks the mock from outside: it imports no other sitl_mock module nor our client."""
+    targets = {t.split(".")[0] if not t.startswith("sitl_mock") else t for t, _ in _imports("sitl_mock.probe")}
+    assert not {t for t in targets if t.startswith("sitl_mock") or t == "mission_export"}, targets
+
+
+def test_tests_and_benchmarks_do_not_import_each_other_through_sys_path():
+    """What tests and benchmarks share lives in the packages (``ebtas_mav.handmade``, ``sitl_mock.probe``,
+    ``mission_export.recorded_flights``): no test edits ``sys.path``, no benchmark puts ``tests/`` on it."""
+    bad = []
+    for tree, forbidden in (("tests", r"sys\.path\.\w+\("), ("benchmarks", r"sys\.path\.\w+\(.*tests")):
+        for path in (ROOT / tree).rglob("*.py"):
+            for k, line in enumerate(path.read_text().splitlines(), 1):
+                if re.search(forbidden, line) and path.name != "test_layering.py":
+                    bad.append(f"{path.relative_to(ROOT)}:{k}: {line.strip()}")
+    assert bad == []

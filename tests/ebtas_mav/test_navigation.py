@@ -1,7 +1,5 @@
 """The navigation model (ebtas_mav.vehicle.navigation): its kinematics against independent computations, its
-mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL (issue 14)."""
-import math
-import sys
+mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL."""
 from pathlib import Path
 
 import numpy as np
@@ -171,8 +169,7 @@ def test_fly_mission_flies_every_calibration_mission_exactly_as_the_per_tick_nav
 
 @pytest.mark.parametrize("kind", ["spline", "waypoint"])
 def test_fly_mission_flies_exported_plans_exactly_as_the_per_tick_navigator(kind):
-    sys.path.insert(0, str(ROOT / "tests" / "mission_export"))
-    from test_export_support import synthetic_plan
+    from ebtas_mav.handmade import synthetic_plan
 
     from mission_export.export import ExportOptions, build_missions
     from mission_export.flown import nav_items, predict_flight

@@ -18,7 +18,7 @@ from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_SPLINE_WAY
 from mission_export.qgc_wpl import read_waypoints
 from mission_export.timing import mission_timing
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 
 def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ import pytest
 
 from mission_export.export import build_missions, export_plan
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 import mavsdk  # noqa: E402
 

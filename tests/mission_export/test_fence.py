@@ -8,7 +8,6 @@ import numpy as np
 import pymap3d
 import pytest
 
-from ebtas_mav.nofly import NoFlyZone
 from ebtas_mav.scenario import scenario_from_dict
 from mission_export.gcs.fence import FENCE_POLYGON_VERTEX_EXCLUSION, fence_items, fence_polygons_from_items
 from mission_export.gcs.mission import MissionUploadError

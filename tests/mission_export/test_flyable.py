@@ -15,10 +15,10 @@ from ebtas_mav.plan import load_plan, save_plan
 from mission_export.export import ExportOptions, build_missions, export_plan
 from mission_export.flown import predict_flight
 from mission_export.flyable import attach_flyable
-from ebtas_mav.vehicle.commands import NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
+from ebtas_mav.vehicle.commands import NAV_WAYPOINT
 from mission_export.qgc_wpl import read_waypoints
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from ebtas_mav.geodesy import geodetic_to_horizontal
 from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, NAV_LAND,
                                         NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 
 @pytest.fixture(scope="module")

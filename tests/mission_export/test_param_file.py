@@ -15,7 +15,7 @@ from mission_export.export import build_missions, export_plan
 from mission_export.param_file import (ParamFileError, format_param_file, parse_param_file, read_param_file,
                                        write_param_file)
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 VALUES = {"WPNAV_SPEED": 2000.0, "WPNAV_ACCEL": 250.0, "WPNAV_JERK": 1.0, "ANGLE_MAX": 6000.0,
           "WPNAV_RADIUS": 200.0, "ODD_VALUE": 0.1 + 0.2, "NEG": -12.5, "TINY": 1e-7, "BIG": 123456789.0}

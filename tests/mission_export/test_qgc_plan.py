@@ -9,7 +9,7 @@ from mission_export.export import build_missions, export_plan
 from ebtas_mav.geodesy import geodetic_to_horizontal
 from mission_export.qgc_plan import parse_plan_document, read_plan_document, read_plan_file, write_plan_file
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 
 @pytest.fixture(scope="module")

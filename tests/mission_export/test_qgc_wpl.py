@@ -13,7 +13,7 @@ from mission_export.errors import MissionFileError
 from mission_export.export import build_missions
 from mission_export.qgc_wpl import format_float, parse_waypoints, read_waypoints, write_waypoints
 
-from test_export_support import synthetic_plan
+from ebtas_mav.handmade import synthetic_plan
 
 os.environ.setdefault("MAVLINK20", "1")
 

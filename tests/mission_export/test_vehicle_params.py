@@ -23,14 +23,14 @@ from mission_export.export import export_plan  # noqa: E402
 from mission_export.gcs.vehicle import VehicleLink  # noqa: E402
 from mission_export.param_file import read_param_file, write_param_file  # noqa: E402
 from mission_export.gcs.patience import Patience  # noqa: E402
-from mission_export.gcs.params import (PreflightError, VehicleParamError, ParamClient, preflight_check,  # noqa: E402
+from mission_export.gcs.params import (PreflightError, VehicleParamError, preflight_check,  # noqa: E402
                                        prepare_fleet, prepare_vehicle, read_parameters, set_parameters)
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
 from sitl_mock._mavlink import mavlink as M  # noqa: E402
 from sitl_mock.faults import FaultConfig  # noqa: E402
 from sitl_mock.link import Link  # noqa: E402
 from sitl_mock.param_service import ParamService  # noqa: E402
-from test_export_support import synthetic_plan  # noqa: E402
+from ebtas_mav.handmade import synthetic_plan  # noqa: E402
 
 NAMES = list(VehicleProfile().parameters())
 #: quick resends for a lossy link, and a short give-up for a vehicle that never answers

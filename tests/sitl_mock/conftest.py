@@ -1,15 +1,11 @@
 import os
-import sys
 
 import pytest
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path.insert(0, os.path.dirname(__file__))
-
-from gcs import Gcs  # noqa: E402
-
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
+from sitl_mock.probe import Gcs  # noqa: E402
 
 
 @pytest.fixture

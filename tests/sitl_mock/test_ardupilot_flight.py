@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs import M, item
+from sitl_mock.probe import M, item
 from test_flight_energy import _xy
 
 ROOT = Path(__file__).resolve().parents[2]

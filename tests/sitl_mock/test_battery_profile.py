@@ -5,7 +5,7 @@ import time
 import pytest
 
 from ebtas_mav.vehicle import VehicleProfile
-from gcs import M
+from sitl_mock.probe import M
 from sitl_mock.energy import Battery, profile_battery
 from test_flight_energy import straight_leg_mission
 

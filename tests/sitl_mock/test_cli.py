@@ -9,7 +9,7 @@ from pathlib import Path
 import pymap3d
 
 from ebtas_mav.scenario import load_scenario
-from gcs import Gcs, free_port_block
+from sitl_mock.probe import Gcs, free_port_block
 
 ROOT = Path(__file__).resolve().parents[2]
 

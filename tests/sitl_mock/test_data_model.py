@@ -8,7 +8,7 @@ import pytest
 from ebtas_mav.params import SystemParams
 from ebtas_mav.physics.channel import rate_per_gbs
 from ebtas_mav.scenario import scenario_from_dict
-from gcs import M, item
+from sitl_mock.probe import M, item
 from sitl_mock import DEFAULT_HOME
 from sitl_mock.data_model import DataModel
 

@@ -7,7 +7,7 @@ from scipy.integrate import quad
 
 from ebtas_mav.params import SystemParams
 from ebtas_mav.physics.propulsion import hover_power, min_energy_per_metre, propulsion_power
-from gcs import M, item
+from sitl_mock.probe import M, item
 from sitl_mock import DEFAULT_HOME
 
 HOME = DEFAULT_HOME

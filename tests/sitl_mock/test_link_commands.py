@@ -3,7 +3,7 @@ import socket
 import time
 
 
-from gcs import Gcs, M, item
+from sitl_mock.probe import Gcs, M, item
 from sitl_mock import DEFAULT_HOME, MockFleet, MockVehicle, VehicleConfig
 
 

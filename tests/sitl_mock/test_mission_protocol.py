@@ -3,7 +3,7 @@ import time
 
 import pytest
 
-from gcs import Gcs, M, item
+from sitl_mock.probe import Gcs, M, item
 from sitl_mock import MockVehicle, VehicleConfig
 
 LAT, LON = 473977420, 85455940

@@ -1,7 +1,7 @@
 """MAVLink 2 signing: with a key on the vehicle, unsigned or wrongly signed clients get nowhere."""
 import hashlib
 
-from gcs import Gcs, M, item
+from sitl_mock.probe import Gcs, M, item
 
 KEY = hashlib.sha256(b"ebtas test key").digest()
 WRONG = hashlib.sha256(b"not the key").digest()

@@ -1,5 +1,7 @@
-"""A small pymavlink ground station for the tests: raw mission protocol and commands, written from the spec,
-independent of the vehicle's code (it shares no module with sitl_mock)."""
+"""A small pymavlink ground station that probes a vehicle: the raw mission protocol and commands, written from
+the MAVLink specification, independent of the mock vehicle's code (it imports no other ``sitl_mock`` module,
+which ``tests/test_layering.py`` holds) and of the project's own client (``mission_export.gcs``).  The mock's
+tests and ``benchmarks/mock.py`` exercise the vehicle with it."""
 from __future__ import annotations
 
 import os
