@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import ExportError
 from ebtas_mav.geodesy import horizontal_to_geodetic
+from ebtas_mav.vehicle.items import commanded_speed
 from .items import ItemOptions, MissionItem, build_items
 from .timing import (SpeedOptions, TimedPath, command_speeds, mission_timing, simplify_path,
                      timed_path_from_plan)
@@ -172,8 +173,8 @@ def plan_vehicle(plan):
 
 
 def highest_commanded_speed(items) -> float | None:
-    """The highest DO_CHANGE_SPEED speed (param2, m/s) of a mission, or None without any."""
-    speeds = [float(it.param2) for it in items if int(it.command) == 178 and float(it.param2) > 0]
+    """The highest cruise speed a DO_CHANGE_SPEED of a mission sets [m/s], or None without any."""
+    speeds = [v for v in map(commanded_speed, items) if v is not None]
     return max(speeds) if speeds else None
 
 

@@ -10,9 +10,9 @@ from typing import Sequence
 
 from ebtas_mav.scenario import Origin
 from ebtas_mav.vehicle import VehicleProfile
-from ebtas_mav.vehicle.items import AMSL_FRAMES
+from ebtas_mav.vehicle.items import AMSL_FRAMES, NavItem
 from ebtas_mav.vehicle.items import nav_items as items_about
-from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, FlownTrack, NavItem, fly_mission
+from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, FlownTrack, fly_mission
 
 
 def nav_items(items: Sequence, home_index: int = 0) -> tuple[list[NavItem], Origin]:

@@ -37,9 +37,10 @@ from typing import Sequence
 import numpy as np
 
 from .errors import ExportError
-from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_INT, NAV_DELAY, NAV_LAND,
-                                        NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF,
-                                        NAV_WAYPOINT)
+from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF
+from ebtas_mav.vehicle.items import commanded_speed, hold_time_s, is_waypoint
+
+from .flown import nav_items
 from .items import MissionItem
 from .timed_path import TimedPath
 
@@ -332,26 +333,15 @@ class MissionTiming:
 
 
 def mission_timing(items: Sequence[MissionItem], default_speed_mps: float = 10.0) -> MissionTiming:
-    """Fly ``items`` kinematically: horizontal distance between successive positions (lat/lon converted to
-    east/north around home, item 0, with :mod:`.geodesy`) divided by the speed of the last DO_CHANGE_SPEED
-    (param 2; ``default_speed_mps`` — ArduCopter's WPNAV_SPEED default — before any), plus hold times
-    (NAV_WAYPOINT / LOITER_TIME / DELAY param 1).  The take-off climb and the landing descent are not counted;
-    the clock stops at NAV_LAND (after the flight over to its position) or at RTL (which returns home, not part
-    of the planned time)."""
-    from ebtas_mav.scenario import Origin
-
-    from ebtas_mav.geodesy import geodetic_to_horizontal
-
+    """Fly ``items`` (item 0 home) kinematically: the horizontal distance between successive positions (in
+    metres about home, :func:`~mission_export.flown.nav_items`) divided by the cruise speed the last
+    DO_CHANGE_SPEED set (:func:`ebtas_mav.vehicle.items.commanded_speed`; ``default_speed_mps`` — ArduCopter's
+    WPNAV_SPEED default — before any), plus the holds (:func:`~ebtas_mav.vehicle.items.hold_time_s`).  The
+    take-off climb and the landing descent are not counted; the clock stops at NAV_LAND (after the flight over to
+    its position) or at RTL (which returns home, not part of the planned time)."""
     if not items:
         raise ExportError("an empty mission has no timing")
-    home = items[0]
-    origin = Origin(home.x, home.y, home.z if home.frame in (FRAME_GLOBAL, FRAME_GLOBAL_INT) else 0.0)
-    positional = [it for it in items[1:] if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME,
-                                                             NAV_LAND, NAV_TAKEOFF) and not (it.x == 0 and it.y == 0)]
-    coords = {}
-    if positional:
-        xy = geodetic_to_horizontal([it.x for it in positional], [it.y for it in positional], origin)
-        coords = {it.seq: xy[k] for k, it in enumerate(positional)}
+    nav, _ = nav_items(items)
     here = np.zeros(2)
     speed = default_speed_mps
     speed_set = False
@@ -360,10 +350,11 @@ def mission_timing(items: Sequence[MissionItem], default_speed_mps: float = 10.0
     airborne = False
     profile: list[tuple[int, float]] = []
     steps: list[NavStep] = []
-    for it in items[1:]:
+    for it in nav:
         if it.command == DO_CHANGE_SPEED:
-            if it.param2 > 0:
-                speed = float(it.param2)
+            commanded = commanded_speed(it)
+            if commanded is not None:
+                speed = commanded
                 speed_set = True
                 profile.append((it.seq, speed))
             continue
@@ -373,19 +364,18 @@ def mission_timing(items: Sequence[MissionItem], default_speed_mps: float = 10.0
         if it.command == NAV_RETURN_TO_LAUNCH:
             break
         if it.command == NAV_DELAY and airborne:
-            h = max(float(it.param1), 0.0)
+            h = hold_time_s(it)
             clock += h
             holds += h
             continue
-        if it.command not in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME, NAV_LAND):
+        if not (is_waypoint(it) or it.command == NAV_LAND):
             continue
-        target = coords.get(it.seq, here)
+        target = np.array([it.east, it.north]) if it.east is not None else here
         d = float(np.linalg.norm(target - here)) if airborne else 0.0
         if d > 0 and not speed_set:
             used_default = True
         t = d / speed if d > 0 else 0.0
-        h = max(float(it.param1), 0.0) if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT,
-                                                         NAV_LOITER_TIME) and airborne else 0.0
+        h = hold_time_s(it) if airborne else 0.0
         clock += t
         length += d
         here = target

@@ -36,9 +36,9 @@ import numpy as np
 
 from ebtas_mav.geodesy import enu_to_geodetic, geodetic_to_horizontal, horizontal_to_geodetic
 from ebtas_mav.scenario import Origin
-from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, GLOBAL_FRAMES, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME,
-                                       NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT,
-                                       RELATIVE_ALT_FRAMES)
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, GLOBAL_FRAMES, NAV_DELAY, NAV_LAND, NAV_RETURN_TO_LAUNCH,
+                                       NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT, RELATIVE_ALT_FRAMES,
+                                       WAYPOINT_COMMANDS)
 
 from ._mavlink import mavlink
 from .commands import CommandService, ModeEncoding
@@ -54,8 +54,9 @@ from .param_service import ParamService
 from .telemetry import Telemetry
 
 from ebtas_mav.vehicle import VehicleProfile
-from ebtas_mav.vehicle.items import nav_items
-from ebtas_mav.vehicle.navigation import Navigator, NavItem
+from ebtas_mav.vehicle.items import (NavItem, acceptance_radius_m, commanded_speed, hold_time_s, is_stop, is_waypoint,
+                                     nav_items)
+from ebtas_mav.vehicle.navigation import Navigator
 
 M = mavlink
 #: Longest wall-clock wait of the loop between two looks at the socket [s].
@@ -588,14 +589,14 @@ class MockVehicle:
         self.send(M.MAVLink_mission_item_reached_message(reported))
         if item.command == NAV_TAKEOFF:
             self.energy.mission_open = True
-        if item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
+        if is_waypoint(item):
             self._leg_check(item)
 
     def _leg_check(self, item: StoredItem) -> None:
         """At a waypoint: the data model's capture / leg check; the last waypoint closes the mission window."""
         last = item.seq == self._last_waypoint_seq()
         if self.data is not None:
-            radius = float(item.param2) if item.param2 > 0 else self.initial_profile.radius_m
+            radius = acceptance_radius_m(item, self.initial_profile.radius_m)
             e, n = self.item_en(item)
             point = self.data.match_point(e, n, radius)
             if point is not None or last:
@@ -614,8 +615,9 @@ class MockVehicle:
             return self._hold_step()
         item = mission[self.current_seq]
         while item.command == DO_CHANGE_SPEED:  # DO items take no time: apply, then fly the next item this step
-            if item.param2 > 0:
-                self.cruise_speed = min(float(item.param2), self.limits.max_speed_mps)
+            speed = commanded_speed(item)
+            if speed is not None:
+                self.cruise_speed = min(speed, self.limits.max_speed_mps)
             self._item_done(item)
             if not self.mission_running or self.current_seq >= len(mission):
                 return self._hold_step()
@@ -636,7 +638,7 @@ class MockVehicle:
                 self._hold_up = target
                 self._item_done(item)
             return h, vz
-        if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
+        if is_waypoint(item):
             if ph["stage"] == "fly":
                 arrived, h, vz = self._fly_to(ph["e"], ph["n"], ph["up"], self.cruise_speed, ph["exit"],
                                               ph["radius"])
@@ -683,18 +685,16 @@ class MockVehicle:
         if cmd == NAV_TAKEOFF:
             up = self.item_up(item)
             return {"up": up if up > 0 else self.config.takeoff_alt_m}
-        if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
+        if is_waypoint(item):
             e, n = self.item_en(item)
-            hold = float(item.param1) if item.param1 > 0 else 0.0
-            radius = float(item.param2) if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT) and item.param2 > 0 else \
-                self.initial_profile.radius_m
-            next_speed = self._pass_through_speed(self.current_seq) if cmd in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT) and hold == 0 else None
-            return {"stage": "fly", "e": e, "n": n, "up": self.item_up(item), "hold": hold,
+            radius = acceptance_radius_m(item, self.initial_profile.radius_m)
+            next_speed = None if is_stop(item) else self._pass_through_speed(self.current_seq)
+            return {"stage": "fly", "e": e, "n": n, "up": self.item_up(item), "hold": hold_time_s(item),
                     "radius": radius if next_speed is not None else None, "accept_radius": radius,
                     "exit": min(next_speed, self.cruise_speed) if next_speed is not None else 0.0}
         if cmd == NAV_DELAY:
             self._hold_up = self.body.up
-            return {"until": self.sim_time + max(float(item.param1), 0.0)}
+            return {"until": self.sim_time + hold_time_s(item)}
         if cmd == NAV_LAND:
             has_xy = item.frame in GLOBAL_FRAMES and (item.x != 0 or item.y != 0)
             return {"xy": self.item_en(item) if has_xy else None}
@@ -707,10 +707,11 @@ class MockVehicle:
         speed = self.cruise_speed
         for item in self.missions.mission[seq + 1:]:
             if item.command == DO_CHANGE_SPEED:
-                if item.param2 > 0:
-                    speed = min(float(item.param2), self.limits.max_speed_mps)
+                commanded = commanded_speed(item)
+                if commanded is not None:
+                    speed = min(commanded, self.limits.max_speed_mps)
                 continue
-            if item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT):
+            if item.command in WAYPOINT_COMMANDS:
                 return speed
             return None
         return None
@@ -718,7 +719,7 @@ class MockVehicle:
     def _last_waypoint_seq(self) -> int | None:
         mission = self.missions.mission
         for item in reversed(mission[self._first_index():]):
-            if item.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_LOITER_TIME):
+            if is_waypoint(item):
                 return item.seq
         return None
 

@@ -47,7 +47,8 @@ from typing import Sequence
 import numpy as np
 
 from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
-                       NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT, WAYPOINT_COMMANDS)
+                       NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
+from .items import NavItem, commanded_speed, hold_time_s, is_stop, is_waypoint
 from .profile import VehicleProfile
 
 NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF,
@@ -213,22 +214,6 @@ class Axis:
 
 
 # ------------------------------------------------------------------------------------------------ missions
-@dataclass(frozen=True)
-class NavItem:
-    """One mission item in the local frame: east/north [m] about home, up [m] above home (``None`` where the
-    item has no position, e.g. DO_CHANGE_SPEED, or a LAND "here")."""
-
-    seq: int
-    command: int
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    east: float | None = None
-    north: float | None = None
-    up: float | None = None
-
-
 @dataclass
 class FlownTrack:
     """What :func:`fly_mission` returns: samples every ``sample_s`` and the time each nav item was reached."""
@@ -362,12 +347,12 @@ class Navigator:
             self._climb_to = max(target, self.up)
             self.phase = "takeoff"
             return []
-        if it.command in WAYPOINT_COMMANDS or it.command == NAV_LOITER_TIME:
+        if is_waypoint(it):
             self._start_run()
             self.phase = "run"
             return []
         if it.command == NAV_DELAY:
-            self._wait_until = self.time + max(0.0, it.param1)
+            self._wait_until = self.time + hold_time_s(it)
             self.phase = "delay"
             return []
         if it.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
@@ -383,8 +368,9 @@ class Navigator:
         return [it.seq]
 
     def _apply_speed(self, it: NavItem) -> None:
-        if int(it.param1) in (0, 1) and it.param2 > 0:
-            self.cruise = min(float(it.param2), self.profile.hold_speed_mps)
+        speed = commanded_speed(it)
+        if speed is not None:
+            self.cruise = min(speed, self.profile.hold_speed_mps)
 
     # ------------------------------------------------------------------ take-off, delay, land
     def _step_takeoff(self, dt: float) -> list[int]:
@@ -453,11 +439,12 @@ class Navigator:
             while k < len(self.items):
                 it = self.items[k]
                 if it.command == DO_CHANGE_SPEED:
-                    if int(it.param1) in (0, 1) and it.param2 > 0:
-                        pending_speed = min(float(it.param2), self.profile.hold_speed_mps)
+                    speed = commanded_speed(it)
+                    if speed is not None:
+                        pending_speed = min(speed, self.profile.hold_speed_mps)
                     k += 1
                     continue
-                if it.command not in WAYPOINT_COMMANDS and it.command != NAV_LOITER_TIME:
+                if not is_waypoint(it):
                     break
                 if it.east is None or it.north is None:
                     break
@@ -467,11 +454,10 @@ class Navigator:
                 kinds.append(it.command)
                 speeds.append(pending_speed)
                 pending_speed = None
-                hold = max(0.0, float(it.param1))
-                is_stop = it.command == NAV_LOITER_TIME or hold > 0
-                holds.append(hold if is_stop else -1.0)
+                stop = is_stop(it)
+                holds.append(hold_time_s(it) if stop else -1.0)
                 k += 1
-                if is_stop:
+                if stop:
                     break
             stop_index = len(seqs) - 1
             if holds and holds[-1] < 0:

@@ -7,7 +7,8 @@ import pytest
 
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
 from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
-from ebtas_mav.vehicle.navigation import Axis, NavItem, Navigator, braking_distance, fly_mission, leg_peak_speed
+from ebtas_mav.vehicle.items import NavItem
+from ebtas_mav.vehicle.navigation import Axis, Navigator, braking_distance, fly_mission, leg_peak_speed
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT.parent / "shared" / "ardupilot-sitl"

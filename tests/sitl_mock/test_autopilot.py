@@ -89,3 +89,20 @@ def test_px4_flies_item_zero_and_starts_on_mission_mode():
         assert v.reached == [0, 1, 2]
     finally:
         v.link.close()
+
+
+def test_point_mass_flies_items_by_their_one_meaning(vehicle):
+    """A climb-speed DO_CHANGE_SPEED (type 2) leaves the cruise speed alone, as in the timing and the navigation
+    model (ebtas_mav.vehicle.items; tests/ebtas_mav/test_item_semantics.py); a hold is param 1."""
+    v = vehicle
+    load(v, [(16, 0, 0, 488.0, 0, 0), (22, None, None, 30.0, 0, 0), (178, None, None, 0.0, 1, 8.0),
+             (16, 300.0, 0.0, 30.0, 5.0, 0), (178, None, None, 0.0, 2, 3.0), (16, 900.0, 0.0, 30.0, 0, 0),
+             (21, None, None, 0.0, 0, 0)])
+    assert v.arm() and v.set_mode("AUTO") and v.start_mission(None)
+    run_until(v, lambda: 3 in v.reached)
+    t_a = v.sim_time
+    run_until(v, lambda: v.body.east > 600.0)
+    assert v.cruise_speed == 8.0 and v.body.h_speed == pytest.approx(8.0, abs=1e-6)
+    run_until(v, lambda: 5 in v.reached)
+    # the 5 s hold, then 600 m at 8 m/s from a stop to a stop: v / a lost accelerating and braking
+    assert v.sim_time - t_a == pytest.approx(5.0 + 600.0 / 8.0 + 8.0 / v.limits.accel_mps2, abs=0.1)
