@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 
 from ebtas_mav.geodesy import horizontal_to_geodetic
+from ebtas_mav.vehicle.items import MissionFields
 from .timed_path import TimedPath
 
 from ebtas_mav.vehicle.commands import (CONDITION_DELAY, DO_CHANGE_SPEED, DO_JUMP, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT,
@@ -67,21 +68,10 @@ def command_name(command: int) -> str:
 
 
 @dataclass(frozen=True)
-class MissionItem:
-    """One MAVLink mission item (the fields of MISSION_ITEM_INT, with x/y as float64 degrees)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: float   #: latitude [deg] (0 for items without a position)
-    y: float   #: longitude [deg]
-    z: float   #: altitude [m] (AMSL in frame 0, above home in frame 3)
+class MissionItem(MissionFields):
+    """One MAVLink mission item (:class:`~ebtas_mav.vehicle.items.MissionFields`) with ``x``/``y`` the latitude and
+    longitude as float64 degrees (0 for items without a position) and ``z`` the altitude [m] (AMSL in frame 0,
+    above home in frame 3)."""
 
     @property
     def params(self) -> tuple[float, float, float, float]:

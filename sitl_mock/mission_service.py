@@ -50,6 +50,8 @@ from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLO
                                        NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_SPLINE_WAYPOINT,
                                        NAV_TAKEOFF, NAV_WAYPOINT)
 
+from ebtas_mav.vehicle.items import MissionFields
+
 from ._mavlink import mavlink
 
 #: Commands the vehicle can fly.
@@ -70,21 +72,10 @@ MAX_ITEMS = 10_000
 
 
 @dataclass(frozen=True)
-class StoredItem:
-    """One stored item, with the fields of ``MISSION_ITEM_INT`` (x, y are degrees * 1e7 for global frames)."""
+class StoredItem(MissionFields):
+    """One stored item: the fields of ``MISSION_ITEM_INT`` (:class:`~ebtas_mav.vehicle.items.MissionFields`; x, y
+    are the int32 degrees * 1e7 of global frames) and the list it belongs to."""
 
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
     mission_type: int = 0
 
     @property

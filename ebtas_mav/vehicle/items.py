@@ -37,6 +37,26 @@ CRUISE_SPEED_TYPES = (0, 1)
 
 
 @dataclass(frozen=True)
+class MissionFields:
+    """The fields of a MAVLink mission item (``MISSION_ITEM_INT``), whatever the unit of x/y: the exporter's and
+    the file readers' ``mission_export.items.MissionItem`` (degrees) and the mock's stored
+    ``sitl_mock.mission_service.StoredItem`` (degrees * 1e7) are these; the ground-station client uploads any."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: float
+    y: float
+    z: float
+
+
+@dataclass(frozen=True)
 class NavItem:
     """One mission item in the local frame: east/north [m] about home, up [m] above home (``None`` where the
     item has no position, e.g. DO_CHANGE_SPEED, or a LAND "here")."""

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, Sequence
 
 from ebtas_mav.errors import EbtasError
+from ebtas_mav.vehicle.items import MissionFields
 
 from .connection import Connection, mavlink, result_name
 from .patience import Silence
@@ -51,22 +52,9 @@ class MissionUploadError(EbtasError):
     exit_code = 4
 
 
-class MissionItemLike(Protocol):
-    """What an uploadable item provides (``mission_export.export.MissionItem`` does): x/y in degrees for global
-    frames, z in metres."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: float
-    y: float
-    z: float
+#: What an uploadable item provides: the MAVLink fields, x/y in degrees for global frames, z in metres
+#: (``mission_export.items.MissionItem``).
+MissionItemLike = MissionFields
 
 
 def encode_xy(frame: int, value: float) -> int:

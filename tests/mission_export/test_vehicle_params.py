@@ -36,8 +36,8 @@ NAMES = list(VehicleProfile().parameters())
 #: quick resends for a lossy link, and a short give-up for a vehicle that never answers
 FAST = Patience(first_s=0.2, next_s=0.2, max_wait_s=0.2)
 SHORT = Patience(first_s=0.2, next_s=0.2, max_wait_s=0.2, give_up_s=0.5, min_resends=2)
-AT_18 = [SimpleNamespace(command=22, param2=0.0), SimpleNamespace(command=178, param2=18.0),
-         SimpleNamespace(command=16, param2=2.0)]
+AT_18 = [SimpleNamespace(command=22, param1=0.0, param2=0.0), SimpleNamespace(command=178, param1=1.0, param2=18.0),
+         SimpleNamespace(command=16, param1=0.0, param2=2.0)]
 
 
 class ParamOnlyVehicle:
