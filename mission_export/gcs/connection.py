@@ -64,6 +64,38 @@ _PREFIXES = (("udpout://", "udpout"), ("udpout:", "udpout"), ("udp://", "udpout"
              ("tcp:", "tcp"), ("tcpin://", "tcpin"), ("tcpin:", "tcpin"))
 
 
+class Mailbox:
+    """What the reader thread hands to a protocol client: a queue that the client drains when an exchange begins
+    and takes the next wanted entry from, waiting at most so long."""
+
+    def __init__(self):
+        self._queue: "queue.Queue[Any]" = queue.Queue()
+
+    def put(self, entry: Any) -> None:
+        self._queue.put(entry)
+
+    def drain(self) -> None:
+        while True:
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                return
+
+    def take(self, accept: Callable[[Any], bool], timeout_s: float) -> Any | None:
+        """The next entry for which ``accept`` is true (the others are dropped), or None after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            try:
+                entry = self._queue.get(timeout=left)
+            except queue.Empty:
+                return None
+            if accept(entry):
+                return entry
+
+
 @dataclass(frozen=True)
 class VehicleAddress:
     """A parsed vehicle address: ``kind`` (a key of :data:`ADDRESS_FORMS`), host and port (or the device)."""
@@ -180,7 +212,7 @@ class Connection:
             # 0.4 % of a fast mock's stream on a loaded machine); the kernel caps it at net.core.rmem_max
             self._conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER)
         self._send_lock = threading.Lock()
-        self._mailbox: "queue.Queue[Any]" = queue.Queue()
+        self._mailbox = Mailbox()
         self.closing = threading.Event()  #: set when the connection closes (waits end early)
         self._heartbeat_seen = threading.Event()
         self.identity: VehicleIdentity | None = None
@@ -273,23 +305,9 @@ class Connection:
 
     def drain_mailbox(self) -> None:
         """Forget the protocol messages that arrived so far (a new exchange begins)."""
-        while True:
-            try:
-                self._mailbox.get_nowait()
-            except queue.Empty:
-                return
+        self._mailbox.drain()
 
     def await_message(self, accept: Callable[[Any], bool], timeout_s: float) -> Any | None:
         """The next mailbox message for which ``accept`` is true, or None after ``timeout_s``."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            try:
-                msg = self._mailbox.get(timeout=left)
-            except queue.Empty:
-                return None
-            if accept(msg):
-                return msg
+        return self._mailbox.take(accept, timeout_s)
 

@@ -28,7 +28,6 @@
 from __future__ import annotations
 
 import math
-import queue
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -43,7 +42,7 @@ from ebtas_mav.vehicle.profile import PARAMETER_TOLERANCE
 
 from mission_export.export import highest_commanded_speed
 from .vehicle import VehicleLink
-from .connection import mavlink
+from .connection import Mailbox, mavlink
 from .patience import Patience, Silence
 
 PREFLIGHT_HEARTBEAT_S = 15.0
@@ -84,7 +83,7 @@ class ParamClient:
     def __init__(self, link: VehicleLink, patience: Patience | None = None):
         self.link = link
         self.patience = patience or link.patience  #: how requests are resent and when they are given up
-        self._inbox: "queue.Queue[tuple[str, float]]" = queue.Queue()
+        self._inbox = Mailbox()   #: (name, value) of every PARAM_VALUE
         self.last_values: dict[str, float] = {}  #: every PARAM_VALUE seen, name -> value
         link.listeners.append(self._listen)
 
@@ -98,28 +97,16 @@ class ParamClient:
             self.last_values[name] = float(msg.param_value)
             self._inbox.put((name, float(msg.param_value)))
 
-    def _drain(self) -> None:
-        while True:
-            try:
-                self._inbox.get_nowait()
-            except queue.Empty:
-                return
-
     def _collect(self, wanted: set[str], into: dict[str, float], timeout_s: float) -> bool:
         """Move answers for ``wanted`` names into ``into`` until all came or ``timeout_s`` passed; True if any came."""
         deadline = time.monotonic() + timeout_s
         came = False
         while wanted - set(into):
-            left = deadline - time.monotonic()
-            if left <= 0:
+            answer = self._inbox.take(lambda a: a[0] in wanted and a[0] not in into, deadline - time.monotonic())
+            if answer is None:
                 break
-            try:
-                name, value = self._inbox.get(timeout=left)
-            except queue.Empty:
-                break
-            if name in wanted and name not in into:
-                into[name] = value
-                came = True
+            into[answer[0]] = answer[1]
+            came = True
         return came
 
     def _ask(self, names: list[str], send: Any, got: dict[str, float]) -> Silence:
@@ -142,7 +129,7 @@ class ParamClient:
         names = [_name(n) for n in names]
         ts, tc = self.link.target()
         got: dict[str, float] = {}
-        self._drain()
+        self._inbox.drain()
         silence = self._ask(names, lambda n: self.link.send("param_request_read_send", ts, tc, n.encode("ascii"), -1),
                             got)
         missing = [n for n in names if n not in got]
@@ -164,7 +151,7 @@ class ParamClient:
                 raise VehicleParamError(f"vehicle {self.name}: parameter {name}: cannot set {value!r}")
         ts, tc = self.link.target()
         for name, value in values.items():
-            self._drain()
+            self._inbox.drain()
             echo: dict[str, float] = {}
             silence = self._ask([name], lambda n, v=value: self.link.send("param_set_send", ts, tc, n.encode("ascii"),
                                                                           v, REAL32), echo)
