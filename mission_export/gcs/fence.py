@@ -5,8 +5,9 @@ vertex count, lat/lon in x/y (:func:`fence_items`); :meth:`FenceClient.upload` u
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Sequence
+
+from ebtas_mav.vehicle.items import MissionFields
 
 from .connection import mavlink, result_name
 from .mission import MissionClient, MissionUploadError, WireItem, decode_xy
@@ -48,28 +49,11 @@ class FenceClient:
 FENCE_POLYGON_VERTEX_EXCLUSION = 5002
 
 
-@dataclass(frozen=True)
-class FenceItem:
-    """One fence-list item (:data:`MissionItemLike`): a vertex of an exclusion polygon, lat/lon in degrees."""
-
-    seq: int
-    param1: float            #: the polygon's vertex count
-    x: float                 #: latitude [deg]
-    y: float                 #: longitude [deg]
-    command: int = FENCE_POLYGON_VERTEX_EXCLUSION
-    frame: int = mavlink.MAV_FRAME_GLOBAL
-    current: int = 0
-    autocontinue: int = 1
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    z: float = 0.0
-
-
-def fence_items(exclusion_polygons: Sequence[Sequence[tuple[float, float]]]) -> list[FenceItem]:
+def fence_items(exclusion_polygons: Sequence[Sequence[tuple[float, float]]]) -> list[MissionFields]:
     """The fence list for exclusion polygons ``[[(lat, lon), ...], ...]`` (e.g.
-    :func:`mission_export.qgc_plan.no_fly_fence_polygons`): every vertex in order, param1 = its polygon's count."""
-    items: list[FenceItem] = []
+    :func:`mission_export.qgc_plan.no_fly_fence_polygons`): every vertex in order, an exclusion vertex
+    (``FENCE_POLYGON_VERTEX_EXCLUSION``, frame GLOBAL, lat/lon in degrees) with param1 = its polygon's count."""
+    items: list[MissionFields] = []
     for k, poly in enumerate(exclusion_polygons):
         pts = list(poly)
         if len(pts) >= 2 and tuple(pts[0]) == tuple(pts[-1]):
@@ -77,7 +61,10 @@ def fence_items(exclusion_polygons: Sequence[Sequence[tuple[float, float]]]) -> 
         if len(pts) < 3:
             raise ValueError(f"fence polygon {k} has {len(pts)} vertices; at least 3 are needed")
         for lat, lon in pts:
-            items.append(FenceItem(len(items), float(len(pts)), float(lat), float(lon)))
+            items.append(MissionFields(seq=len(items), frame=mavlink.MAV_FRAME_GLOBAL,
+                                       command=FENCE_POLYGON_VERTEX_EXCLUSION, current=0, autocontinue=1,
+                                       param1=float(len(pts)), param2=0.0, param3=0.0, param4=0.0, x=float(lat),
+                                       y=float(lon), z=0.0))
     return items
 
 

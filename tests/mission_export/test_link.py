@@ -10,11 +10,12 @@ import select
 import socket
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from mission_export.items import MissionItem
 from mission_export.gcs.mission import MissionUploadError, WireItem, decode_xy, encode_xy
 from mission_export.gcs.vehicle import VehicleLink
 from mission_export.gcs.connection import VehicleLinkError, pymavlink_url, result_name
@@ -22,20 +23,13 @@ from mission_export.gcs.connection import VehicleLinkError, pymavlink_url, resul
 pytestmark = pytest.mark.timeout(60)
 
 
-@dataclass
-class Item:
-    seq: int
-    frame: int = 3
-    command: int = 16
-    current: int = 0
-    autocontinue: int = 1
-    param1: float = 0.0
-    param2: float = 2.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: float = 47.397742
-    y: float = 8.545594
-    z: float = 100.0
+#: A waypoint at home's position, 100 m up: what Item() changes from.
+WAYPOINT = dict(frame=3, command=16, current=0, autocontinue=1, param1=0.0, param2=2.0, param3=0.0, param4=0.0,
+                x=47.397742, y=8.545594, z=100.0)
+
+
+def Item(seq: int, **fields) -> MissionItem:  # noqa: N802 - reads as the record it makes
+    return MissionItem(seq=seq, **{**WAYPOINT, **fields})
 
 
 def mission(n: int, seed: int = 0) -> list[Item]:
@@ -45,9 +39,7 @@ def mission(n: int, seed: int = 0) -> list[Item]:
         items.append(Item(i, param1=float(rng.integers(0, 5)), x=47.397742 + rng.uniform(-0.01, 0.01),
                           y=8.545594 + rng.uniform(-0.01, 0.01), z=float(rng.uniform(50, 120))))
     items.insert(1, Item(1, command=178, frame=2, param1=1.0, param2=18.4, x=0.0, y=0.0, z=0.0))
-    for i, it in enumerate(items):
-        it.seq = i
-    return items
+    return [replace(it, seq=i) for i, it in enumerate(items)]
 
 
 def free_udp_port() -> int:
@@ -162,8 +154,8 @@ def test_verify_names_the_item_that_differs(autopilot):
     with VehicleLink(f"udp://127.0.0.1:{autopilot.port}", name="b") as link:
         link.wait_heartbeat(5)
         link.upload_mission(items)
-        changed = [Item(**{**it.__dict__}) for it in items]
-        changed[4].z += 1.0
+        changed = list(items)
+        changed[4] = replace(items[4], z=items[4].z + 1.0)
         with pytest.raises(MissionUploadError, match=r"vehicle b: item 4 .*differs.*z: "):
             link.verify_mission(changed)
 
