@@ -8,7 +8,6 @@ import math
 import os
 import subprocess
 import sys
-import threading
 import time
 from types import SimpleNamespace
 
@@ -27,9 +26,7 @@ from mission_export.gcs.params import (PreflightError, VehicleParamError, prefli
                                        prepare_fleet, prepare_vehicle, read_parameters, set_parameters)
 from sitl_mock import MockVehicle, VehicleConfig  # noqa: E402
 from sitl_mock._mavlink import mavlink as M  # noqa: E402
-from sitl_mock.faults import FaultConfig  # noqa: E402
-from sitl_mock.link import Link  # noqa: E402
-from sitl_mock.param_service import ParamService  # noqa: E402
+from sitl_mock.param_vehicle import ParamOnlyVehicle  # noqa: E402
 from ebtas_mav.handmade import synthetic_plan  # noqa: E402
 
 NAMES = list(VehicleProfile().parameters())
@@ -38,44 +35,6 @@ FAST = Patience(first_s=0.2, next_s=0.2, max_wait_s=0.2)
 SHORT = Patience(first_s=0.2, next_s=0.2, max_wait_s=0.2, give_up_s=0.5, min_resends=2)
 AT_18 = [SimpleNamespace(command=22, param1=0.0, param2=0.0), SimpleNamespace(command=178, param1=1.0, param2=18.0),
          SimpleNamespace(command=16, param1=0.0, param2=2.0)]
-
-
-class ParamOnlyVehicle:
-    """The mock's ParamService behind the mock's own UDP Link (with its fault injector) and a heartbeat."""
-
-    def __init__(self, profile=VehicleProfile(), loss: float = 0.0, serve: bool = True, seed: int = 3):
-        self.link = Link(9, "127.0.0.1", 0, faults=FaultConfig(loss=loss, seed=seed))
-        self.service = ParamService(self._send, profile)
-        self.serve = serve
-        self.requests = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    @property
-    def address(self) -> str:
-        return f"udp:127.0.0.1:{self.link.port}"
-
-    def _send(self, msg):
-        self.link.send(msg, time.monotonic(), 0.0)
-
-    def _run(self):
-        beat = 0.0
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now - beat > 0.3:
-                self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))
-                beat = now
-            for msg in self.link.receive(0.02, now, 0.0):
-                if msg.get_type().startswith("PARAM_"):
-                    self.requests += 1
-                    if self.serve:
-                        self.service.handle(msg)
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(2)
-        self.link.close()
 
 
 @pytest.fixture

@@ -6,17 +6,16 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-import threading
 import time
 
 import pytest
 from pymavlink import mavparm, mavutil
 
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
-from sitl_mock import MockVehicle, VehicleConfig
+
 from sitl_mock._mavlink import mavlink as M
-from sitl_mock.link import Link
 from sitl_mock.param_service import ParamService
+from sitl_mock.param_vehicle import ParamOnlyVehicle
 
 NAMES = list(VehicleProfile().parameters())
 
@@ -113,35 +112,6 @@ def test_px4_profile_serves_px4_names():
 
 
 # ------------------------------------------------------------------------------------------- over loopback
-class ParamOnlyVehicle:
-    """The service behind the mock's own UDP Link, with a heartbeat: the smallest vehicle a GCS can talk to."""
-
-    def __init__(self, profile: VehicleProfile, system_id: int = 7):
-        self.link = Link(system_id, "127.0.0.1", 0)
-        self.service = ParamService(self._send, profile, extra={"SYSID_THISMAV": system_id})
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _send(self, msg):
-        self.link.send(msg, time.monotonic(), 0.0)
-
-    def _run(self):
-        beat = 0.0
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now - beat > 0.5:
-                self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))
-                beat = now
-            for msg in self.link.receive(0.02, now, 0.0):
-                self.service.handle(msg)
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(2)
-        self.link.close()
-
-
 def _gcs(address: str):
     _, host, port = address.split(":")
     conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=255, source_component=190)
