@@ -1,4 +1,4 @@
-"""Task assignment figures (issue 3).  Run: ``OMP_NUM_THREADS=1 python benchmarks/assignment.py``.
+"""Task assignment figures.  Run: ``OMP_NUM_THREADS=1 python benchmarks/assignment.py``.
 
 1. The paper scenarios: P1 and volume imbalance ((max - min) group Q / total Q) of every strategy.
 2. EBTAS's P1 gap to the exhaustive optimum on random 2-UAV scenarios with K = 12..16 (``--seeds`` of them),

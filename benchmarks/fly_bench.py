@@ -1,4 +1,4 @@
-"""Figures of the fly/report path (issue 9), measured against the project's mock vehicles on loopback.
+"""Figures of the fly/report path, measured against the project's mock vehicles on loopback.
 
 1. Mission upload + download-verify wall time by client, mission size and injected loss (median of runs).
 2. A two-UAV flight of a hand-made straight-leg plan at speed-up 100: wall time, flown/planned mission time and

@@ -1,4 +1,4 @@
-"""Plans the vehicle flies as planned (issue 15): plan -> flyable figures -> fly on the mock -> compare, and what
+"""Plans the vehicle flies as planned: plan -> flyable figures -> fly on the mock -> compare, and what
 flyability costs.
 
 For ``paper-2uav-fig7``, ``paper-4uav-fig10`` and random scenarios (K = 20-40): plan with EBTAS, attach the

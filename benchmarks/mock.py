@@ -1,4 +1,4 @@
-"""Benchmark of the mock vehicle (issue 8): CPU per simulated minute and 300-item upload times.
+"""Benchmark of the mock vehicle: CPU per simulated minute and 300-item upload times.
 
 1. CPU cost: ``ebtas mock --vehicles 4 --speedup 50 --telemetry-hz 10 --scenario paper-4uav-fig11`` in a
    subprocess; a GCS here uploads a patrol mission to each vehicle (its cruise points in scenario order at

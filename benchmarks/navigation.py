@@ -1,4 +1,4 @@
-"""The navigation model against every flight recorded on ArduCopter 4.5.6 SITL (issue 14).
+"""The navigation model against every flight recorded on ArduCopter 4.5.6 SITL.
 
 For each calibration flight of ``ardupilot-sitl/`` (missions, tracks, reach times): fly the mission with
 :mod:`ebtas_mav.vehicle.navigation` from the recorded state at the switch to AUTO, and print per flight the

@@ -1,4 +1,4 @@
-"""What no-fly zones cost (issue 18): random small scenarios planned with 1-3 random zones and without them.
+"""What no-fly zones cost: random small scenarios planned with 1-3 random zones and without them.
 
     python benchmarks/nofly.py [--scenarios 10] [--points 8] [--uavs 2] [--map-m 1200] [--workers 2]
                                [--no-outer-loop]

@@ -1,4 +1,4 @@
-"""Planning time per stage, this checkout against an older one, measured in the same session (issue 17).
+"""Planning time per stage, this checkout against an older one, measured in the same session.
 
     python benchmarks/planning.py --old /path/to/old/checkout [--runs 3] [--workers 2] [--only fig10,40x4]
 

@@ -1,4 +1,4 @@
-"""Visit-order solver against its peers on paper-like hybrid time-energy weights (issue 4).
+"""Visit-order solver against its peers on paper-like hybrid time-energy weights.
 
     python benchmarks/routing.py [--seeds 5] [--sizes 10,20,50,200] [--ortools-limit 2]
 

@@ -1,4 +1,4 @@
-"""Benchmark of the leg optimiser (issue 5) over the legs of the paper's 4-UAV scenario.
+"""Benchmark of the leg optimiser over the legs of the paper's 4-UAV scenario.
 
 Legs: the region criterion's quadrants (MODEL.md, Section IV baselines), each UAV visiting its points in
 nearest-neighbour order from its start and then flying to its end — a fixed, reproducible set of paper-like legs

@@ -1,4 +1,4 @@
-"""Task assignment (issue 3): D/Q/R features, P1, EBTAS (Algorithm 1), baselines, exhaustive reference, CLI.
+"""Task assignment: D/Q/R features, P1, EBTAS (Algorithm 1), baselines, exhaustive reference, CLI.
 
 Every expectation comes from an independent computation: loops written from MODEL.md's words, the paper's
 matrix form of P1, hand arithmetic on a 4-point square, brute-force enumeration of partitions and of open paths.

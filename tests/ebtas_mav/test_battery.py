@@ -1,4 +1,4 @@
-"""Batteries (issue 18): the vehicle profile's battery, the refusal of a plan that does not fit, the rebalance.
+"""Batteries: the vehicle profile's battery, the refusal of a plan that does not fit, the rebalance.
 
 The figures are checked independently from plan.json: each UAV's need is the sum of its legs' energies as written
 there plus the take-off climb and the landing computed here from the profile's rates and eq. 7 at hover

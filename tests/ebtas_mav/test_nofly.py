@@ -1,4 +1,4 @@
-"""No-fly zones (issue 18): scenario tables, GeoJSON input, the visibility-graph detour, routing and assignment
+"""No-fly zones: scenario tables, GeoJSON input, the visibility-graph detour, routing and assignment
 seeing it, the leg optimiser keeping out, the evaluator checking it — each against an independent check."""
 from __future__ import annotations
 

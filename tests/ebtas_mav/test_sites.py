@@ -1,4 +1,4 @@
-"""Real sites (issue 18): ebtas scenario import from GeoJSON / CSV / KML points and OpenCelliD / GeoJSON cell sites.
+"""Real sites: ebtas scenario import from GeoJSON / CSV / KML points and OpenCelliD / GeoJSON cell sites.
 
 Positions are checked against pymap3d called here directly (not through ebtas_mav.sites), both ways: the imported
 east/north against ``geodetic2enu`` of the file's latitude/longitude, and the latitude/longitude an exported

@@ -1,4 +1,4 @@
-"""Leg trajectory optimisation (P3, issue 5): each test checks the optimiser against an independent answer —
+"""Leg trajectory optimisation (P3): each test checks the optimiser against an independent answer —
 the physics (8.74 J/m), the fine-grid evaluator, brute-force sampling of the surrogates, or a second solver."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The convexification test of issue 5: on a small discretisation (8 slots, one GBS) the SCA/BCD result must be
+"""The convexification test: on a small discretisation (8 slots, one GBS) the SCA/BCD result must be
 within 2 % of — or better than — the best a general nonlinear solver finds on the *same* discretised problem
 (scipy SLSQP on the exact, non-convex P3 with the true rate and the true propulsion power, several starts).
 

@@ -1,4 +1,4 @@
-"""No-fly zones on the mission side (issue 18): the .plan geofence, the MAVLink fence upload to the mock and the
+"""No-fly zones on the mission side: the .plan geofence, the MAVLink fence upload to the mock and the
 report's breach check."""
 from __future__ import annotations
 

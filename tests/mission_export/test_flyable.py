@@ -1,4 +1,4 @@
-"""Flyable plans (issue 15): the plan's figures are those of the exported mission as the vehicle flies it.
+"""Flyable plans: the plan's figures are those of the exported mission as the vehicle flies it.
 
 Each figure is checked against an independent computation: the exported .waypoints read back from disk and
 flown by the navigation model (``mission_export.flown.predict_flight``), the flight power integrated here.

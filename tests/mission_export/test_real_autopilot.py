@@ -1,4 +1,4 @@
-"""Both clients against what a real ArduCopter 4.5.6 does (../shared/ardupilot-sitl/README.md; issue 14): uploads
+"""Both clients against what a real ArduCopter 4.5.6 does (../shared/ardupilot-sitl/README.md): uploads
 refused with NO_SPACE right after boot, items stored in its own way and precision, progress reported with odd seqs.
 
 Vehicles: the project's mock in its ArduPilot flavour (real loopback MAVLink) and an independent scripted

@@ -1,4 +1,4 @@
-"""The flight report's reserve at landing (issue 18): the vehicle profile's battery less what the flight drew
+"""The flight report's reserve at landing: the vehicle profile's battery less what the flight drew
 from lift-off to touchdown, on synthetic flights whose energy is known by construction (test_report)."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Vehicle addresses (issue 19): both clients reach a vehicle over UDP (it listens, or it sends to us) and TCP (its
+"""Vehicle addresses: both clients reach a vehicle over UDP (it listens, or it sends to us) and TCP (its
 server, as ArduPilot SITL on 5760 + 10 * instance), with the tlog recorded; a kind a client cannot use is refused
 at once in one line naming the address and the kinds it takes (exit 2 on the command line)."""
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The mock's ArduPilot flavour flies with the navigation model: its reach times against the recorded ArduCopter
-SITL flights, and ArduCopter's progress messages over a real loopback link (issue 14)."""
+SITL flights, and ArduCopter's progress messages over a real loopback link."""
 import time
 from pathlib import Path
 

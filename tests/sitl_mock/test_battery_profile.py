@@ -1,4 +1,4 @@
-"""The mock's battery follows the vehicle profile (issue 18): SYS_STATUS and BATTERY_STATUS report the share of
+"""The mock's battery follows the vehicle profile: SYS_STATUS and BATTERY_STATUS report the share of
 ``battery_wh`` left, from the vehicle's own exact energy total (E_total), over real loopback sockets."""
 import time
 
