@@ -42,7 +42,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from ebtas_mav.sweep import SweepConfig, ScenarioSpec, StrategySpec, run_sweep  # noqa: E402
 
-#: (K, N) of the issue: K = 20 / N = 2, K = 40 / N = 4, K = 100 / N = 6.
+#: (K, N) measured: K = 20 / N = 2, K = 40 / N = 4, K = 100 / N = 6.
 SIZES = ((20, 2), (40, 4), (100, 6))
 REFERENCE = "ebtas"
 STRATEGIES = (
@@ -142,7 +142,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="2 seeds at K=20 and K=40, 1 seed at K=100")
     ap.add_argument("--seeds", type=int, default=30, help="seeds per size (default 30; --quick overrides)")
-    ap.add_argument("--sizes", default=None, help="comma-separated KxN, e.g. 20x2,40x4 (default: the issue's)")
+    ap.add_argument("--sizes", default=None, help="comma-separated KxN, e.g. 20x2,40x4 (default: those three)")
     ap.add_argument("--workers", type=int, default=2, help="cells in parallel (default 2)")
     from ebtas_mav.generate import DEFAULT_LAYOUT, LAYOUTS
 

@@ -77,7 +77,7 @@ LEG_DATA_BEST = "best schedule"
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Pass/fail limits of the report's checks (the issue's: 5 % time and energy)."""
+    """Pass/fail limits of the report's checks (a flight within 5 % of the plan's time and energy passes)."""
 
     time_rel: float = 0.05          #: |flown - planned| / planned mission time
     energy_rel: float = 0.05        #: |flown - planned| / planned mission energy

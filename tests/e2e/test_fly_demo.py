@@ -1,6 +1,6 @@
 """``ebtas demo`` and ``ebtas fly/report`` end to end, as a user runs them (subprocesses, real files).
 
-The issue's "done when": the demo finishes in under 2 minutes; every cruise point is reached; flown time and
+What the demo must do: the demo finishes in under 2 minutes; every cruise point is reached; flown time and
 energy are within 5 % of planned per UAV; every leg's data is processed before the next point; the same with
 ``--client mavsdk`` and with 10 % loss; ``mavloss.py`` on each tlog reports the injected loss.
 """

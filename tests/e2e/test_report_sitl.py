@@ -188,7 +188,7 @@ def test_times_are_as_flown(sitl):
         assert 0.0 <= reached[-1] - ends[-1] <= 2.5
 
 
-def test_mission_time_ratio_is_what_the_issue_measured(sitl):
+def test_mission_time_ratio_is_what_was_measured_on_the_sitl(sitl):
     plan, text, reports, _, ours = sitl
     ratios = {}
     for u in plan.uavs:
@@ -196,7 +196,7 @@ def test_mission_time_ratio_is_what_the_issue_measured(sitl):
         ratios[u.id] = (times[-1] - times[0]) / u.time_s
         assert reports[u.id]["flown_time_s"] / reports[u.id]["planned_time_s"] == pytest.approx(ratios[u.id],
                                                                                                abs=0.002)
-    assert ratios["a"] == pytest.approx(1.59, abs=0.006)   # the issue: +59 %
+    assert ratios["a"] == pytest.approx(1.59, abs=0.006)   # measured on the SITL: +59 %
     assert ratios["b"] == pytest.approx(1.64, abs=0.006)   # and +64 %
     # the printed table says the same: its dt and flown/plan columns of each UAV's row
     lines = text.stdout.splitlines()

@@ -23,7 +23,7 @@ GBS = np.array([[0.0, 134.0], [500.0, 134.0], [1000.0, 134.0], [250.0, 567.0], [
 
 
 def check_solved(seg: SegmentTrajectory, gbs: np.ndarray, params: SystemParams, start, end) -> None:
-    """Everything the issue asks of every solved leg, against the independent evaluator."""
+    """Everything a solved leg must hold, against the independent evaluator."""
     ev = evaluate_segment(seg, gbs, params, start_xy=start, end_xy=end)
     assert ev.ok, ev.violations
     assert ev.processed_bits >= seg.q_bits * (1 - 1e-4)

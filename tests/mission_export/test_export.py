@@ -1,4 +1,4 @@
-"""build_missions / export_plan end to end, with the issue's property tests on random plans, the CSV / GeoJSON
+"""build_missions / export_plan end to end, with property tests on random plans, the CSV / GeoJSON
 track files and the ``ebtas export`` / ``ebtas mission show`` commands."""
 import csv
 import json
@@ -56,7 +56,7 @@ def test_properties_on_a_plan_from_the_real_planner():
 
 
 def check_mission_properties(plan, missions, tolerance):
-    """The issue's properties: cruise points in plan order, speeds in (0, V_max], kinematic time within 2 % of
+    """The properties of an export: cruise points in plan order, speeds in (0, V_max], kinematic time within 2 % of
     the plan (overall and per leg), the mission path within ``tolerance`` of the optimised one."""
     v_max = plan.params.v_max_mps
     for u in plan.uavs:

@@ -150,7 +150,7 @@ def test_capacity_is_the_integral_of_onboard_plus_best_rate(plan):
     assert processing_capacity_bits(plan, log, t0, t1) == pytest.approx(expected, rel=1e-3)
 
 
-def test_report_json_has_the_issue_keys_and_the_table_prints(plan, tmp_path):
+def test_report_json_has_its_documented_keys_and_the_table_prints(plan, tmp_path):
     reps = [uav_report(plan, plan.uav(u), synthetic_log(plan, u), Tolerances(), status="completed")
             for u in ("a", "b")]
     report = FlightReport("hand-made", reps, Tolerances())
