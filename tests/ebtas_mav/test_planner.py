@@ -52,7 +52,9 @@ def test_totals_and_objective_are_sums_of_legs(small, small_plan):
 
 
 def test_every_leg_passes_the_independent_evaluator(small, small_plan):
-    """Re-solve each planned leg (same inputs) and check the evaluator accepts it and agrees on energy."""
+    """Every planned leg joins its two route nodes within V_max, and solved again from the same inputs (the
+    plan keeps no GBS-side processing, which the evaluator needs) passes the evaluator with the plan's energy."""
+    margin = small_plan.info["data_margin"]
     for u in small_plan.uavs:
         uav = small.uav(u.id)
         for s in u.segments:
@@ -60,16 +62,12 @@ def test_every_leg_passes_the_independent_evaluator(small, small_plan):
             np.testing.assert_allclose(s.waypoints[0], a, atol=1e-6)
             np.testing.assert_allclose(s.waypoints[-1], b, atol=1e-6)
             assert np.all(s.speeds <= small.params.v_max_mps * (1 + 1e-6))
-    seg_plan = max((s for u in small_plan.uavs for s in u.segments), key=lambda s: s.q_bits)
-    uav = small.uavs[0]
-    margin = small_plan.info["data_margin"]
-    seg = optimise_segment(small.node_xy(uav, seg_plan.from_id), small.node_xy(uav, seg_plan.to_id),
-                           seg_plan.q_bits * (1 + margin), small.gbs_xy, small.params, from_id=seg_plan.from_id,
-                           to_id=seg_plan.to_id)
-    ev = evaluate_segment(seg, small.gbs_xy, small.params)
-    assert ev.ok, ev
-    assert seg.processed_bits >= seg_plan.q_bits * (1 + margin) * (1 - 1e-4)
-    assert seg.energy_j == pytest.approx(seg_plan.energy_j - seg_plan.energy_breakdown_j["hover"], rel=1e-6)
+            seg = optimise_segment(a, b, s.q_bits * (1 + margin), small.gbs_xy, small.params, from_id=s.from_id,
+                                   to_id=s.to_id)
+            ev = evaluate_segment(seg, small.gbs_xy, small.params, start_xy=a, end_xy=b)
+            assert ev.ok, (u.id, s.from_id, s.to_id, ev)
+            assert seg.processed_bits >= s.q_bits * (1 + margin) * (1 - 1e-4)
+            assert seg.energy_j == pytest.approx(s.energy_j - s.energy_breakdown_j.get("hover", 0.0), rel=1e-6)
 
 
 def test_legs_never_solved_twice(small, small_plan):
