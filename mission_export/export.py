@@ -31,14 +31,19 @@ from .items import ItemOptions, MissionItem, build_items
 from .timing import (SpeedOptions, TimedPath, command_speeds, mission_timing, simplify_path,
                      timed_path_from_plan)
 
-FORMATS = ("waypoints", "plan", "geojson", "csv", "parm")
-#: What ``export_plan`` writes by default: each mission, the parameters it assumes, the QGC plan.
-DEFAULT_FORMATS = ("waypoints", "parm", "plan")
+FORMATS = ("waypoints", "plan", "geojson", "csv", "parm", "params")
+#: What ``export_plan`` writes by default: each mission, the parameters it assumes (:func:`with_parameter_file`),
+#: the QGC plan.
+DEFAULT_FORMATS = ("waypoints", "plan")
 END_ACTIONS = ("land", "rtl")
 TIGHTEN_FACTOR = 1.5
 MAX_TIGHTEN_STEPS = 40
 
 
+#: The autopilots a mission is written for.
+AUTOPILOTS = ("ardupilot", "px4")
+#: The parameter file of each autopilot: Mission Planner's ``.parm`` (ArduPilot), QGroundControl's ``.params``.
+PARAMETER_FILE_FORMATS = {"ardupilot": "parm", "px4": "params"}
 #: How the optimised path is written: spline waypoints (ArduCopter flies them at the commanded speed; plain
 #: waypoints are each flown as a rest-to-rest S-curve, slow where they are dense) or plain waypoints.
 WAYPOINT_KINDS = ("spline", "waypoint")
@@ -62,9 +67,11 @@ class ExportOptions:
     end_action: str = "land"              #: "land" or "rtl"
     item_budget: int = 700                #: warn above this many items (ArduPilot's limit on many boards)
     fit_budget: bool = False              #: tighten the simplification until the mission fits the budget
-    firmware: str = "ardupilot"           #: .plan firmwareType: "ardupilot" or "px4"
+    firmware: str | None = None           #: "ardupilot" or "px4" (None: the plan vehicle's autopilot)
     fence_margin_m: float | None = 100.0  #: inclusion geofence: the path's bounding box grown by this [m]; None: none
-    waypoint_kind: str = "spline"         #: path items: "spline" (NAV_SPLINE_WAYPOINT) or "waypoint" (NAV_WAYPOINT)
+    #: path items: "spline" (NAV_SPLINE_WAYPOINT) or "waypoint" (NAV_WAYPOINT); None: spline for ArduPilot,
+    #: waypoint for PX4 (which has no spline items)
+    waypoint_kind: str | None = None
 
     def __post_init__(self):
         positive = ("tolerance_m", "min_speed_mps", "cruise_acceptance_m", "shape_acceptance_m")
@@ -78,15 +85,25 @@ class ExportOptions:
                 raise ExportError(f"export option {name}: must be a number >= 0, got {v!r}")
         if self.end_action not in END_ACTIONS:
             raise ExportError(f"export option end_action: {self.end_action!r}, choose {' or '.join(END_ACTIONS)}")
-        if self.waypoint_kind not in WAYPOINT_KINDS:
+        if self.waypoint_kind is not None and self.waypoint_kind not in WAYPOINT_KINDS:
             raise ExportError(f"export option waypoint_kind: {self.waypoint_kind!r}, choose "
                               f"{' or '.join(WAYPOINT_KINDS)}")
-        if self.firmware not in ("ardupilot", "px4"):
+        if self.firmware is not None and self.firmware not in AUTOPILOTS:
             raise ExportError(f"export option firmware: {self.firmware!r}, choose ardupilot or px4")
+        if self.firmware == "px4" and self.waypoint_kind == "spline":
+            raise ExportError("export option waypoint_kind: 'spline' for a PX4 vehicle, which has no spline "
+                              "waypoints (PX4 refuses the whole mission); use 'waypoint'")
         if not isinstance(self.item_budget, int) or self.item_budget < 4:
             raise ExportError(f"export option item_budget: must be an integer >= 4, got {self.item_budget!r}")
         if self.fence_margin_m is not None and not (self.fence_margin_m >= 0):
             raise ExportError(f"export option fence_margin_m: must be >= 0 or None, got {self.fence_margin_m!r}")
+
+    def for_autopilot(self, autopilot: str) -> "ExportOptions":
+        """These options with what they leave open decided for a vehicle of ``autopilot`` ("ardupilot", "px4"):
+        the firmware, and the waypoint kind (spline for ArduPilot, plain waypoints for PX4)."""
+        firmware = self.firmware or autopilot
+        return replace(self, firmware=firmware,
+                       waypoint_kind=self.waypoint_kind or ("waypoint" if firmware == "px4" else "spline"))
 
     def speed_options(self, scale: float = 1.0) -> SpeedOptions:
         return SpeedOptions(self.speed_threshold_mps * scale, self.leg_time_tolerance, self.min_speed_mps,
@@ -195,13 +212,19 @@ def parameter_file_comments(mission: Mission) -> list[str]:
     return lines
 
 
-def write_parameter_file(mission: Mission, target: Path) -> Path:
+def write_parameter_file(mission: Mission, target: Path, fmt: str = "parm") -> Path:
+    """The parameters of the mission's vehicle profile, in its autopilot's names: ``fmt`` "parm" (Mission
+    Planner, ArduPilot only) or "params" (QGroundControl)."""
     from ebtas_mav.vehicle import VehicleProfile
 
-    from .param_file import write_param_file
+    from .param_file import write_param_file, write_qgc_params
 
     profile = mission.vehicle or VehicleProfile()
-    return write_param_file(profile.parameters(), target, parameter_file_comments(mission))
+    if fmt == "parm" and profile.autopilot != "ardupilot":
+        raise ExportError(f"UAV {mission.uav_id!r}: a .parm file is Mission Planner's, for ArduPilot; the "
+                          f"{profile.autopilot} vehicle's parameters are written as .params (QGroundControl)")
+    write = write_param_file if fmt == "parm" else write_qgc_params
+    return write(profile.parameters(), target, parameter_file_comments(mission))
 
 
 def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list[tuple[float, float]]:
@@ -215,12 +238,15 @@ def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list
     return [(float(a), float(b)) for a, b in zip(lat, lon)]
 
 
-def plan_export_options(plan) -> ExportOptions:
-    """The export options a plan's flyable figures were made with (its ``waypoint_kind``), else the defaults."""
+def plan_export_options(plan, options: ExportOptions | None = None) -> ExportOptions:
+    """``options`` (default: the defaults) with what they leave open decided for ``plan``: the waypoint kind its
+    flyable figures were made with, then the firmware and kind of its vehicle's autopilot
+    (:meth:`ExportOptions.for_autopilot`)."""
+    options = options or ExportOptions()
     flyable = plan.flyable
-    if flyable and flyable.waypoints in WAYPOINT_KINDS:
-        return ExportOptions(waypoint_kind=flyable.waypoints)
-    return ExportOptions()
+    if options.waypoint_kind is None and flyable and flyable.waypoints in WAYPOINT_KINDS:
+        options = replace(options, waypoint_kind=flyable.waypoints)
+    return options.for_autopilot(plan_vehicle(plan).autopilot)
 
 
 def commanded_plan(plan, scales: Mapping[str, Sequence[float]] | None):
@@ -244,7 +270,7 @@ def commanded_plan(plan, scales: Mapping[str, Sequence[float]] | None):
 def build_missions(plan, options: ExportOptions | None = None) -> dict[str, Mission]:
     """One :class:`Mission` per UAV of ``plan`` (an :class:`ebtas_mav.plan.FleetPlan`), keyed by UAV id; a plan
     with flyable figures commands the speeds they were flown with (``FlyableFigures.speed_scales``)."""
-    options = options or plan_export_options(plan)
+    options = plan_export_options(plan, options)
     source = commanded_plan(plan, plan.flyable.speed_scales if plan.flyable else None)
     return {u.id: _mission_for(source, u, options) for u in source.uavs}
 
@@ -271,26 +297,32 @@ def write_mission(mission: Mission, out_dir: Path, fmt: str, options: ExportOpti
         return write_track_geojson(mission.timed_path, mission.origin, mission.altitude_m, mission.uav_id, target)
     if fmt == "csv":
         return write_track_csv(mission.timed_path, mission.origin, mission.altitude_m, target)
-    if fmt == "parm":
-        return write_parameter_file(mission, target)
+    if fmt in ("parm", "params"):
+        return write_parameter_file(mission, target, fmt)
     raise ExportError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
 
 
-def with_parameter_file(formats: Sequence[str]) -> tuple[str, ...]:
-    """``formats`` plus ``"parm"`` right after ``"waypoints"`` (every ``.waypoints`` gets its ``.parm``)."""
+def with_parameter_file(formats: Sequence[str], autopilot: str = "ardupilot") -> tuple[str, ...]:
+    """``formats`` plus the autopilot's parameter file right after ``"waypoints"`` (every ``.waypoints`` gets the
+    parameters it is timed for: ``.parm`` for ArduPilot, ``.params`` for PX4; :data:`PARAMETER_FILE_FORMATS`)."""
     out = list(dict.fromkeys(formats))
-    if "waypoints" in out and "parm" not in out:
-        out.insert(out.index("waypoints") + 1, "parm")
+    fmt = PARAMETER_FILE_FORMATS[autopilot]
+    if "waypoints" in out and not {"parm", "params"} & set(out):
+        out.insert(out.index("waypoints") + 1, fmt)
     return tuple(out)
 
 
-def export_plan(plan, out_dir: str | Path, formats: Sequence[str] = DEFAULT_FORMATS,
+def export_plan(plan, out_dir: str | Path, formats: Sequence[str] | None = None,
                 options: ExportOptions | None = None) -> list[Path]:
     """Write every UAV's mission in each of ``formats`` to ``out_dir`` (created if needed) as
-    ``uav-<id>.<ext>``; each file is written atomically.  The default writes the ``.waypoints``, the ``.parm``
-    beside it (the parameters the plan assumes) and the ``.plan``.  Returns the paths in (UAV, format) order.
-    Without ``options``, those the plan's flyable figures were made with (:func:`plan_export_options`)."""
-    options = options or plan_export_options(plan)
+    ``uav-<id>.<ext>``; each file is written atomically.  The default writes the ``.waypoints``, the parameter
+    file beside it (the parameters the plan assumes: ``.parm`` for ArduPilot, ``.params`` for PX4) and the
+    ``.plan``.  Returns the paths in (UAV, format) order.  What ``options`` leave open is decided for the plan
+    (:func:`plan_export_options`)."""
+    autopilot = plan_vehicle(plan).autopilot
+    options = plan_export_options(plan, options)
+    if formats is None:
+        formats = with_parameter_file(DEFAULT_FORMATS, autopilot)
     unknown = [f for f in formats if f not in FORMATS]
     if unknown:
         raise ExportError(f"unknown export format {unknown[0]!r}; choose from {', '.join(FORMATS)}")

@@ -113,9 +113,9 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     ``executor`` (e.g. the planner's process pool): where the UAVs are flown, one job per UAV and round; the
     figures are the same as in this process (``None``).
     """
-    options = options or ExportOptions()
     plan = replace(plan, flyable=None)
     profile = plan_vehicle(plan) or VehicleProfile()
+    options = (options or ExportOptions()).for_autopilot(profile.autopilot)
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
 
     alone = {u.id: replace(plan, uavs=(u,)) for u in plan.uavs}

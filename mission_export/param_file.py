@@ -1,4 +1,5 @@
-"""Autopilot parameter files (``.parm``): our writer and a strict reader.
+"""Autopilot parameter files: Mission Planner's ``.parm`` (ArduPilot) and QGroundControl's ``.params`` (what QGC
+loads for PX4): our writers and a strict reader of both.
 
 Format (Mission Planner, ArduPilot's ``Tools/autotest/default_params/*.parm``): one parameter per line,
 ``NAME,VALUE``; ``#`` starts a comment (a whole line or the rest of one); blank lines are ignored.  The reader also
@@ -12,7 +13,11 @@ Names are ArduPilot/PX4 parameter names: at most 16 characters of ``A-Z``, ``0-9
 reading, as the autopilots match them), each at most once per file.  Values are decimal numbers (or ``0x`` hex
 integers), finite.  Anything else is a one-line :class:`ParamFileError` naming the file and the line.
 
-The writer prints each value as the shortest decimal that reads back to the same float (integers without a
+QGroundControl's file (:func:`format_qgc_params`) has ``#`` header lines, then one
+``VEHICLE_ID<TAB>COMPONENT_ID<TAB>NAME<TAB>VALUE<TAB>TYPE`` line per parameter, ``TYPE`` the ``MAV_PARAM_TYPE``
+(9: REAL32, 6: INT32), as its Parameters page saves and loads them.
+
+The writers print each value as the shortest decimal that reads back to the same float (integers without a
 point: ``ANGLE_MAX,6000``), so reading a file we wrote gives identical values; pymavlink's reader
 (``mavparm.MAVParmDict.load``) reads it too.
 """
@@ -78,6 +83,34 @@ def format_param_file(values: Mapping[str, float], comments: Iterable[str] = ())
 def write_param_file(values: Mapping[str, float], path: str | Path, comments: Iterable[str] = ()) -> Path:
     """Write ``values`` (name -> value) as a Mission Planner ``.parm`` file, atomically."""
     return atomic_write_text(Path(path), format_param_file(values, comments))
+
+
+#: MAV_PARAM_TYPE of a QGroundControl parameter line.
+MAV_PARAM_TYPE_INT32 = 6
+MAV_PARAM_TYPE_REAL32 = 9
+
+
+def format_qgc_params(values: Mapping[str, float], comments: Iterable[str] = (), types: Mapping[str, int] = {},
+                      vehicle_id: int = 1, component_id: int = 1) -> str:
+    """The text of a QGroundControl ``.params`` file: ``# comment`` lines, QGC's column header, then one line per
+    parameter (``types``: name -> MAV_PARAM_TYPE, default REAL32)."""
+    lines = [f"# {part}".rstrip() for comment in comments for part in (str(comment).splitlines() or [""])]
+    lines.append("# Vehicle-Id Component-Id Name Value Type")
+    for name, value in values.items():
+        problem = check_name(str(name))
+        if problem:
+            raise ParamFileError(f"cannot write {problem}")
+        try:
+            text = format_value(value)
+        except ValueError as exc:
+            raise ParamFileError(f"cannot write {name}: {exc}") from None
+        lines.append(f"{vehicle_id}\t{component_id}\t{name}\t{text}\t{types.get(name, MAV_PARAM_TYPE_REAL32)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_qgc_params(values: Mapping[str, float], path: str | Path, comments: Iterable[str] = ()) -> Path:
+    """Write ``values`` as a QGroundControl ``.params`` file, atomically."""
+    return atomic_write_text(Path(path), format_qgc_params(values, comments))
 
 
 def _number(raw: str) -> float:

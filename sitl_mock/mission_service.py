@@ -8,7 +8,8 @@
   ``MAV_MISSION_OPERATION_CANCELLED``.  The new mission replaces the old one only once every item has arrived
   (atomic replace): a failed, cancelled or abandoned upload leaves the previous mission in place.  A repeated last
   item after completion (the GCS missed our ACK) is answered with the ACK again.
-* Items are checked on arrival: an unsupported command gets ``MAV_MISSION_UNSUPPORTED``, a frame outside
+* Items are checked on arrival: an unsupported command gets ``MAV_MISSION_UNSUPPORTED`` (in the PX4 flavour also
+  a spline waypoint, which PX4 has no implementation of), a frame outside
   :data:`GLOBAL_FRAMES` / :data:`NON_POSITION_FRAMES` ``MAV_MISSION_UNSUPPORTED_FRAME``, a missing position on a
   navigation item ``MAV_MISSION_INVALID_PARAM5_X`` / ``..._Y``; the error ACK ends the upload.
 * Download: ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT``; each ``MISSION_REQUEST_INT`` (or legacy
@@ -113,8 +114,16 @@ class StoredItem(MissionFields):
             self.z, self.mission_type)
 
 
-def check_item(item: StoredItem) -> int:
-    """``MAV_MISSION_RESULT`` for one item: 0 if the vehicle can store and fly it, else the error code."""
+#: Mission commands PX4 1.15 has no implementation for: it refuses the item (and so the whole upload).
+PX4_UNSUPPORTED_COMMANDS = frozenset({NAV_SPLINE_WAYPOINT})
+
+
+def check_item(item: StoredItem, flavour: str = "ardupilot") -> int:
+    """``MAV_MISSION_RESULT`` for one item: 0 if the vehicle can store and fly it, else the error code.  The PX4
+    flavour refuses what PX4 has no implementation of (:data:`PX4_UNSUPPORTED_COMMANDS`: spline waypoints) with
+    ``MAV_MISSION_UNSUPPORTED``."""
+    if flavour == "px4" and item.mission_type == 0 and item.command in PX4_UNSUPPORTED_COMMANDS:
+        return mavlink.MAV_MISSION_UNSUPPORTED
     if item.mission_type == 1:           # the fence list: fence commands with a position (stored, not flown)
         if item.command not in FENCE_COMMANDS:
             return mavlink.MAV_MISSION_UNSUPPORTED
@@ -339,7 +348,7 @@ class MissionService:
             self._request(up, now)
             return
         item = StoredItem.from_message(msg)
-        result = check_item(item)
+        result = check_item(item, self.flavour)
         if result != mavlink.MAV_MISSION_ACCEPTED:
             self._upload = None
             self.stats["uploads_failed"] += 1

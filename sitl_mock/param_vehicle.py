@@ -18,7 +18,8 @@ HEARTBEAT_INTERVAL_S = 0.3
 
 
 class ParamOnlyVehicle:
-    """Serves the parameters of ``profile`` as system ``system_id`` on 127.0.0.1 (:attr:`address`).
+    """Serves the parameters of ``profile`` as system ``system_id`` on 127.0.0.1 (:attr:`address`), with the
+    heartbeat of the profile's autopilot (ArduPilot or PX4: a client names the parameters by it).
 
     ``loss``: the link drops that share of datagrams both ways (seeded by ``seed``); ``serve=False``: it counts
     the PARAM_ requests (:attr:`requests`) but answers none (a vehicle that never answers).
@@ -30,6 +31,7 @@ class ParamOnlyVehicle:
         self.service = ParamService(self._send, profile, extra={"SYSID_THISMAV": system_id})
         self.serve = serve
         self.requests = 0
+        self._autopilot = M.MAV_AUTOPILOT_PX4 if profile.autopilot == "px4" else M.MAV_AUTOPILOT_ARDUPILOTMEGA
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"param-vehicle-{system_id}", daemon=True)
         self._thread.start()
@@ -46,7 +48,7 @@ class ParamOnlyVehicle:
         while not self._stop.is_set():
             now = time.monotonic()
             if now - beat > HEARTBEAT_INTERVAL_S:
-                self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3))
+                self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, self._autopilot, 0, 0, 3, 3))
                 beat = now
             for msg in self.link.receive(0.02, now, 0.0):
                 if msg.get_type().startswith("PARAM_"):

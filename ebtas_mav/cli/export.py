@@ -18,13 +18,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a saved plan as MAVLink missions (.waypoints, .plan) and map files",
                        description="Export a plan.json as one mission per UAV: QGC WPL 110 (.waypoints), QGC "
                                    ".plan, and the timed path as GeoJSON / CSV.  Files are uav-<id>.<ext>.  Every "
-                                   ".waypoints comes with uav-<id>.parm: the autopilot parameters the plan assumes "
-                                   "(its vehicle profile: WPNAV_SPEED, ANGLE_MAX, ...; Mission Planner's NAME,VALUE "
-                                   "format), for `ebtas fly --set-params` or a ground station's parameter load.")
+                                   ".waypoints comes with the autopilot parameters the plan assumes (its vehicle "
+                                   "profile), in the autopilot's names: uav-<id>.parm for ArduPilot (WPNAV_SPEED, "
+                                   "ANGLE_MAX, ...; Mission Planner's NAME,VALUE format), uav-<id>.params for PX4 "
+                                   "(MPC_XY_VEL_MAX, ...; QGroundControl's format), for `ebtas fly --set-params` "
+                                   "or a ground station's parameter load.")
     p.add_argument("plan", type=Path, help="plan.json (or a folder holding one)")
     p.add_argument("--format", dest="formats", action="append", metavar="FMT",
-                   help="waypoints, plan, geojson, csv or parm; repeat or comma-separate (default: waypoints,plan; "
-                        "parm is added with waypoints)")
+                   help="waypoints, plan, geojson, csv, parm or params; repeat or comma-separate (default: waypoints,"
+                        "plan; the autopilot's parameter file is added with waypoints)")
     p.add_argument("--out", required=True, type=Path, help="output folder (created if needed)")
     add_export_options(p)
     p.set_defaults(func=cmd_export)
@@ -57,8 +59,9 @@ def add_export_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--fit-budget", action="store_true",
                    help="tighten the simplification until each mission has at most --item-budget items")
     g.add_argument("--item-budget", type=int, default=700, help="warn above this many items (default 700)")
-    g.add_argument("--firmware", choices=["ardupilot", "px4"], default="ardupilot",
-                   help=".plan firmware type (default ardupilot)")
+    g.add_argument("--firmware", choices=["ardupilot", "px4"], default=None,
+                   help="the autopilot the missions are written for (default: the plan vehicle's, "
+                        "[vehicle] autopilot)")
     g.add_argument("--fractional-holds", action="store_true",
                    help="keep hold times exact instead of whole seconds rounded up (PX4 accepts fractions)")
 
@@ -71,27 +74,28 @@ def export_options_from_args(args: argparse.Namespace):
                          firmware=args.firmware, whole_second_holds=not args.fractional_holds)
 
 
-def _formats(raw: list[str] | None) -> tuple[str, ...]:
-    """The formats asked for; a ``.waypoints`` always gets its ``.parm`` (the parameters it is timed for)."""
-    from mission_export.export import with_parameter_file
+def _formats(raw: list[str] | None, autopilot: str) -> tuple[str, ...]:
+    """The formats asked for; a ``.waypoints`` always gets its parameter file (the parameters it is timed for:
+    ``.parm`` for ArduPilot, ``.params`` for PX4)."""
+    from mission_export.export import DEFAULT_FORMATS, with_parameter_file
 
     if not raw:
-        return with_parameter_file(("waypoints", "plan"))
+        return with_parameter_file(DEFAULT_FORMATS, autopilot)
     out: list[str] = []
     for chunk in raw:
         out.extend(f.strip() for f in chunk.split(",") if f.strip())
-    return with_parameter_file(out)
+    return with_parameter_file(out, autopilot)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from mission_export.export import MissionBudgetWarning, build_missions, write_mission
+    from mission_export.export import MissionBudgetWarning, build_missions, plan_export_options, write_mission
     from mission_export.timing import mission_timing
 
     from ..plan import load_plan
 
     plan = load_plan(args.plan)
-    options = export_options_from_args(args)
-    formats = _formats(args.formats)
+    options = plan_export_options(plan, export_options_from_args(args))
+    formats = _formats(args.formats, options.firmware)
     from mission_export.export import FORMATS
     from mission_export.errors import ExportError
 

@@ -67,9 +67,9 @@ def _common(p: argparse.ArgumentParser, strategy: bool = True) -> None:
     p.add_argument("--figures", choices=("flyable", "ideal"), default="flyable",
                    help="the figures to report: flyable (default; as the vehicle flies the exported mission, "
                         "by the navigation model of the scenario's vehicle) or ideal (the point-mass optimum)")
-    p.add_argument("--waypoints", choices=("spline", "waypoint"), default="spline",
-                   help="how missions write the path: spline waypoints (default; ArduCopter holds the planned "
-                        "speed on them) or plain waypoints")
+    p.add_argument("--waypoints", choices=("spline", "waypoint"), default=None,
+                   help="how missions write the path: spline waypoints (the default for ArduPilot, which holds "
+                        "the planned speed on them) or plain waypoints (the default, and the only kind, for PX4)")
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class PlanRequest:
     workers: int | None = None            #: leg-solving processes (None: CPU count) where no executor is given
     outer_loop: bool = True               #: ebtas: the assignment/trajectory outer loop
     data_margin: float = 0.05
-    waypoints: str = "spline"             #: the exporter's waypoint kind the flyable figures are flown with
+    waypoints: str | None = None          #: the exporter's waypoint kind (None: the autopilot's, ExportOptions)
     figures: str = "flyable"              #: "flyable" or "ideal": the figures the battery check and tables use
     rebalance: bool = False               #: move points off a UAV over its battery instead of refusing the plan
 
@@ -194,10 +194,10 @@ class BackgroundFigures:
         return self._png
 
 
-def with_flyable(plan, waypoints: str = "spline", executor=None):
+def with_flyable(plan, waypoints: str | None = None, executor=None):
     """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), its
-    missions written with ``waypoints`` ("spline" or "waypoint"); the UAVs are flown on ``executor`` (the
-    planner's pool) where given."""
+    missions written with ``waypoints`` ("spline", "waypoint"; None: the default of the vehicle's autopilot);
+    the UAVs are flown on ``executor`` (the planner's pool) where given."""
     from mission_export.export import ExportOptions
     from mission_export.flyable import attach_flyable
 

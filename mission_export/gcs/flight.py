@@ -28,7 +28,7 @@ from typing import Any, Callable, Mapping, Sequence
 from ebtas_mav.errors import EbtasError
 
 from .connection import STARTUP_RETRY_S, mavlink, parse_address
-from .mission import MissionItemLike
+from .mission import MissionItemLike, mission_for_vehicle
 from .commands import VehicleCommandError
 from .vehicle import VehicleLink
 from mission_export.telemetry import REACHED_TEXT
@@ -239,7 +239,7 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
     vehicle's fence list and read back after the mission (pymavlink client; MAVSDK 4's mission_raw has no fence
     upload, so it flies without and the outcome says so)."""
     outcome = VehicleOutcome(uav_id=uav_id, address=address, tlog=Path(tlog), items_total=len(items))
-    report = (lambda phase, done=None: progress.update(uav_id, phase, done, len(items))) if progress else \
+    report = (lambda phase, done=None: progress.update(uav_id, phase, done, outcome.items_total)) if progress else \
         (lambda phase, done=None: None)
     monitor = MissionMonitor(len(items), on_change=lambda m: report("flying", m.last_reached + 1))
     recorder = TlogRecorder(tlog)
@@ -262,9 +262,11 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
                     session.set_message_interval(message_id, interval)
                 except VehicleCommandError:  # a vehicle that cannot stream faster: fly with its own rates
                     pass
+            flown = mission_for_vehicle(items, ident)   # PX4: seq 0 is a real item, home is not sent
+            monitor.items_total = outcome.items_total = len(flown)
             report("uploading")
-            session.upload_mission(items)
-            session.verify_mission(items)
+            session.upload_mission(flown)
+            session.verify_mission(flown)
             if fence:
                 if hasattr(session, "upload_fence"):
                     session.upload_fence(fence)
@@ -278,11 +280,11 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
             outcome.status = _watch(session, monitor, options, expected_mission_s)
             if outcome.status == STATUS_LOST:
                 outcome.error = (f"vehicle {uav_id}: no message for {options.link_timeout_s:g} s after item "
-                                 f"{monitor.last_reached} of {len(items) - 1}")
+                                 f"{monitor.last_reached} of {outcome.items_total - 1}")
             elif outcome.status == STATUS_TIMEOUT:
                 outcome.error = (f"vehicle {uav_id}: mission not finished within "
                                  f"{options.deadline_s(expected_mission_s):.0f} s of the vehicle's clock "
-                                 f"(item {monitor.last_reached} of {len(items) - 1})")
+                                 f"(item {monitor.last_reached} of {outcome.items_total - 1})")
         outcome.messages = session.messages_received  # after close: the reader thread has stopped
     except EbtasError as exc:
         outcome.status = STATUS_FAILED

@@ -23,6 +23,9 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from ebtas_mav.errors import EbtasError
+from ebtas_mav.vehicle.commands import (FRAME_GLOBAL, FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT,
+                                        FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT,
+                                        FRAME_GLOBAL_TERRAIN_ALT_INT, GLOBAL_FRAMES)
 from ebtas_mav.vehicle.items import MissionFields
 
 from .connection import Connection, mavlink, result_name
@@ -33,11 +36,9 @@ STARTUP_RETRY_INTERVAL_S = 0.5
 #: Results of MISSION_COUNT that a vehicle still starting up gives (retried within ``startup_retry_s``).
 TRANSIENT_COUNT_RESULTS = frozenset({mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_DENIED,
                                      mavlink.MAV_MISSION_ERROR})
-#: Frames whose x/y are latitude/longitude (degrees * 1e7 in MISSION_ITEM_INT).
-GLOBAL_FRAMES = frozenset({
-    mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+#: A global frame -> its MISSION_ITEM_INT variant (the frame PX4 stores and a ground station sends it as).
+INT_FRAMES = {FRAME_GLOBAL: FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT: FRAME_GLOBAL_RELATIVE_ALT_INT,
+              FRAME_GLOBAL_TERRAIN_ALT: FRAME_GLOBAL_TERRAIN_ALT_INT}
 #: Frames whose x/y are local metres (metres * 1e4 in MISSION_ITEM_INT).
 LOCAL_FRAMES = frozenset({mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_ENU,
                           mavlink.MAV_FRAME_LOCAL_OFFSET_NED, mavlink.MAV_FRAME_BODY_NED,
@@ -145,6 +146,22 @@ def compare_downloaded(name: str, identity, items: Sequence[MissionItemLike], th
             raise MissionUploadError(f"vehicle {name}: item {a.seq} ({result_name('MAV_CMD', a.command)}) "
                                      f"differs after upload: {'; '.join(diff)}")
     return theirs
+
+
+def mission_for_vehicle(items: Sequence[MissionItemLike], identity) -> list[MissionFields]:
+    """The mission as the vehicle numbers it (``identity`` from its heartbeat).
+
+    Our missions are written as the ``.waypoints`` file has them: item 0 is home.  ArduPilot takes them so (it
+    overwrites item 0 with its own home).  For PX4, seq 0 is a real mission item, so — as QGroundControl does —
+    the home row is dropped, the rest renumbered from 0, and global frames sent as their MISSION_ITEM_INT variants
+    (:data:`INT_FRAMES`), which is how PX4 stores them.  Anything but PX4 gets the items as they are.
+    """
+    if identity is None or not identity.is_px4:
+        return list(items)
+    return [MissionFields(seq=k, frame=INT_FRAMES.get(int(it.frame), int(it.frame)), command=int(it.command),
+                          current=1 if k == 0 else 0, autocontinue=int(it.autocontinue), param1=it.param1,
+                          param2=it.param2, param3=it.param3, param4=it.param4, x=it.x, y=it.y, z=it.z)
+            for k, it in enumerate(items[1:])]
 
 
 @dataclass(frozen=True)

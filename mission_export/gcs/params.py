@@ -256,12 +256,16 @@ def preflight_check(uav_id: str, values: Mapping[str, float], plan_profile: Vehi
 
 def _fleet_parameters(plan_profile: VehicleProfile, plandir: Path | None, uav_id: str,
                       is_px4: bool) -> dict[str, float]:
-    """What --set-params applies: ``PLANDIR/uav-<id>.parm`` if there, else the plan profile's parameters."""
-    from mission_export.export import mission_file_name
+    """What --set-params applies, always in the names of the vehicle's own autopilot (from its heartbeat): the
+    plan directory's parameter file of that autopilot (``uav-<id>.parm`` for ArduPilot, ``uav-<id>.params`` for
+    PX4) if there, else the plan profile's parameters in that autopilot's names.  Another autopilot's file is
+    never sent (PX4 does not know WPNAV_SPEED)."""
+    from mission_export.export import PARAMETER_FILE_FORMATS, mission_file_name
     from mission_export.param_file import read_param_file
 
+    autopilot = "px4" if is_px4 else "ardupilot"
     if plandir is not None:
-        path = Path(plandir) / mission_file_name(uav_id, "parm")
+        path = Path(plandir) / mission_file_name(uav_id, PARAMETER_FILE_FORMATS[autopilot])
         if path.exists():
             return read_param_file(path)
     return profile_for_autopilot(plan_profile, is_px4).parameters()

@@ -121,12 +121,6 @@ def test_mavsdk_client_flies_the_same_mission_on_the_ardupilot_navigation_model(
         assert u.planned_time_s < u.flown_time_s < 1.15 * u.planned_time_s
 
 
-def test_px4_flavour_flies_too(plan, tmp_path):
-    outcomes = fly(plan, tmp_path, autopilot="px4")
-    assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
-    assert build_report(plan, tmp_path, outcomes)[0].ok
-
-
 def test_ten_percent_loss_shows_in_mavloss_and_the_flight_still_passes(plan, tmp_path):
     outcomes = fly(plan, tmp_path, loss=0.10)
     assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]

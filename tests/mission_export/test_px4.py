@@ -1,0 +1,104 @@
+"""A plan for a PX4 vehicle, exported, uploaded and flown as PX4 takes it, against the mock's PX4 flavour (which
+behaves as PX4 1.15.4 SITL does, ../shared/px4-sitl/README.md): no spline items, seq 0 a real mission item (the
+home row of the .waypoints is not sent), the parameters in PX4's own names, QGroundControl's parameter file."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from ebtas_mav.handmade import small_scenario, straight_plan
+from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.commands import (FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF,
+                                        NAV_WAYPOINT)
+from mission_export.errors import ExportError
+from mission_export.export import ExportOptions, build_missions, export_plan
+from mission_export.gcs.flight import FlightOptions, fly_fleet
+from mission_export.gcs.mission import MissionUploadError
+from mission_export.gcs.params import prepare_vehicle
+from mission_export.gcs.vehicle import VehicleLink
+from mission_export.param_file import read_param_file
+from mission_export.qgc_wpl import read_waypoints
+from mission_export.report import build_report
+from sitl_mock import MockFleet
+from sitl_mock.param_vehicle import ParamOnlyVehicle
+
+pytestmark = pytest.mark.timeout(120)
+SPEEDUP = 100.0
+
+
+@pytest.fixture(scope="module")
+def px4_plan():
+    scenario = small_scenario(scale=8.0)
+    return straight_plan(dataclasses.replace(scenario, vehicle=VehicleProfile(autopilot="px4")))
+
+
+@pytest.fixture(scope="module")
+def ardupilot_plan():
+    return straight_plan(small_scenario(scale=8.0))
+
+
+def test_a_px4_plan_is_written_in_items_and_files_px4_takes(px4_plan, tmp_path):
+    written = {p.name for p in export_plan(px4_plan, tmp_path)}
+    assert written == {f"uav-{u}.{ext}" for u in ("a", "b") for ext in ("waypoints", "params", "plan")}
+    for u in ("a", "b"):
+        items = read_waypoints(tmp_path / f"uav-{u}.waypoints")
+        assert NAV_SPLINE_WAYPOINT not in {it.command for it in items} and NAV_WAYPOINT in {it.command for it in items}
+        params = read_param_file(tmp_path / f"uav-{u}.params")
+        assert set(params) == set(VehicleProfile(autopilot="px4").parameters())     # PX4's names only
+        lines = [l for l in (tmp_path / f"uav-{u}.params").read_text().splitlines() if not l.startswith("#")]
+        assert all(len(l.split("\t")) == 5 and l.split("\t")[4] == "9" for l in lines)   # QGC: id, comp, name, value, REAL32
+        assert json.loads((tmp_path / f"uav-{u}.plan").read_text())["mission"]["firmwareType"] == 12
+    with pytest.raises(ExportError, match="PX4.*no spline"):
+        ExportOptions(firmware="px4", waypoint_kind="spline")
+    with pytest.raises(ExportError, match=r"\.parm file is Mission Planner's"):
+        export_plan(px4_plan, tmp_path / "parm", formats=("waypoints", "parm"))
+
+
+def test_the_px4_mock_refuses_spline_items_and_keeps_its_mission(px4_plan, ardupilot_plan):
+    plain = build_missions(px4_plan)["a"].items
+    spline = build_missions(ardupilot_plan)["a"].items
+    first_spline = next(it.seq for it in spline if it.command == NAV_SPLINE_WAYPOINT)
+    with MockFleet(1, base_port=0, speedup=SPEEDUP, autopilot="px4") as fleet, \
+            VehicleLink(fleet.addresses[0], name="a") as link:
+        ident = link.wait_heartbeat(5)
+        from mission_export.gcs.mission import mission_for_vehicle
+        kept = mission_for_vehicle(plain, ident)
+        link.upload_mission(kept)
+        with pytest.raises(MissionUploadError, match=rf"item {first_spline - 1}\b.*UNSUPPORTED"):
+            link.upload_mission(mission_for_vehicle(spline, ident))
+        assert [w.command for w in link.download_mission()] == [it.command for it in kept]
+
+
+@pytest.mark.parametrize("client", ["pymavlink", "mavsdk"])
+def test_both_clients_fly_a_px4_plan_as_px4_numbers_it(px4_plan, tmp_path, client):
+    missions = {k: m.items for k, m in build_missions(px4_plan).items()}
+    with MockFleet(len(px4_plan.uavs), base_port=0, scenario=px4_plan.scenario, speedup=SPEEDUP, autopilot="px4",
+                   nav_model="point-mass") as fleet:
+        addresses = dict(zip([u.id for u in px4_plan.scenario.uavs], fleet.addresses))
+        outcomes = fly_fleet(missions, addresses, tmp_path, FlightOptions(client=client, speedup=SPEEDUP),
+                             {u.id: u.time_s + 200 for u in px4_plan.uavs})
+        assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
+        for vehicle, (uav_id, items) in zip(fleet.vehicles, missions.items()):
+            stored = vehicle.missions.mission
+            assert len(stored) == len(items) - 1                       # the home row was not sent
+            assert stored[0].command == NAV_TAKEOFF and [s.seq for s in stored] == list(range(len(stored)))
+            assert all(s.frame == FRAME_GLOBAL_RELATIVE_ALT_INT for s in stored if s.command == NAV_WAYPOINT)
+    assert all(o.items_total == len(missions[o.uav_id]) - 1 for o in outcomes)
+    assert build_report(px4_plan, tmp_path, outcomes)[0].ok
+
+
+def test_set_params_sends_a_px4_vehicle_px4_names_even_beside_an_ardupilot_file(ardupilot_plan, tmp_path):
+    export_plan(ardupilot_plan, tmp_path)                              # uav-a.parm: WPNAV_SPEED, ANGLE_MAX, ...
+    assert "WPNAV_SPEED" in read_param_file(tmp_path / "uav-a.parm")
+    vehicle = ParamOnlyVehicle(VehicleProfile(autopilot="px4", angle_max_cdeg=3000))
+    try:
+        plan_profile = ardupilot_plan.scenario.vehicle
+        result = prepare_vehicle("a", vehicle.address, plan_profile, build_missions(ardupilot_plan)["a"].items,
+                                 plandir=tmp_path, set_params=True)
+        assert set(result.set_values) == set(VehicleProfile(autopilot="px4").parameters())
+        assert vehicle.service.values["MPC_TILTMAX_AIR"] == pytest.approx(plan_profile.angle_max_cdeg / 100)
+        assert "WPNAV_SPEED" not in vehicle.service.values
+    finally:
+        vehicle.close()
