@@ -59,6 +59,13 @@ ARRIVE_M = 1e-3
 #: Room [m] far above the rounding of a braking distance: a check passed with it still passes at a smaller
 #: acceleration, whatever the rounding (``_fly_run``).
 _ROOM_M = 1e-9
+#: Length [m] of the straight past a spline run's stop on which an overrun brakes to a halt (far more than any
+#: braking distance).
+OVERRUN_EXTENSION_M = 1000.0
+#: Room [m] by which a stop on a spline leg must be out of braking reach before it counts as overrun.
+OVERRUN_MARGIN_M = 0.5
+#: Speed [m/s] below which an overrun has come to a halt.
+HALT_MPS = 0.05
 
 
 @dataclass(frozen=True)
@@ -76,6 +83,8 @@ class Fit:
     corner_gain: tuple[float, ...] = (1.676, 2.657, 5.197, 7.242)  #: g(theta) at the knots [m/s]
     lateral_accel_factor: float = 0.9   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
     spline_accel_factor: float = 0.53   #: along-track acceleration on spline legs = factor * effective A
+    spline_decel_factor: float = 0.53   #: ... and braking
+    spline_jerk_factor: float = 1.0     #: along-track jerk on spline legs = factor * effective J
     spline_tangent_scale: float = 0.88  #: scales the 4-chord bound on a spline leg's two end tangents
     stop_settle_s: float = 0.286        #: a stop counts as reached this long after the vehicle stops
     vertical_accel_mps2: float = 0.728  #: take-off and landing vertical acceleration limit
@@ -162,11 +171,14 @@ class Axis:
     a: float = 0.0
 
     def step(self, dt: float, v_cruise: float, caps: Sequence[tuple[float, float]], accel: float, jerk: float,
-             stop_at: float | None, tau: float = 0.0) -> None:
+             stop_at: float | None, tau: float = 0.0, decel: float | None = None) -> None:
         """Advance ``dt`` towards ``v_cruise`` while every cap ``(s_i, v_i)`` ahead (and a stop at ``stop_at``)
-        stays reachable; the target's along-track position is never passed."""
+        stays reachable; the target's along-track position is never passed.  ``decel``: the braking limit where
+        it differs from ``accel``."""
         v, a = self.v, self.a
-        lo, hi = max(-accel, a - jerk * dt), min(accel, a + jerk * dt)
+        if decel is None:
+            decel = accel
+        lo, hi = max(-decel, a - jerk * dt), min(accel, a + jerk * dt)
         # the largest acceleration from which the speed still settles on v_cruise without overshoot at the end of
         # the step: with v' = v + (a + a') dt / 2, solve v' + a'^2 / 2J = v_cruise for a' (mirrored from above)
         sign = 1.0 if v_cruise >= v else -1.0
@@ -176,12 +188,12 @@ class Axis:
         if tau > 0.0:  # the velocity loop's lag: the last part of a speed change is exponential
             want = sign * min(sign * want, abs(v_cruise - v) / tau) if sign * want > 0 else want
         a_next = min(max(want, lo), hi)
-        if not self._feasible(a_next, dt, caps, accel, jerk, stop_at):
+        if not self._feasible(a_next, dt, caps, decel, jerk, stop_at):
             good, bad = lo, a_next
-            if self._feasible(lo, dt, caps, accel, jerk, stop_at):
+            if self._feasible(lo, dt, caps, decel, jerk, stop_at):
                 for _ in range(10):
                     mid = 0.5 * (good + bad)
-                    if self._feasible(mid, dt, caps, accel, jerk, stop_at):
+                    if self._feasible(mid, dt, caps, decel, jerk, stop_at):
                         good = mid
                     else:
                         bad = mid
@@ -266,6 +278,7 @@ class _Run:
         self.geom_list = self.geom_xy.tolist()
         self.s_points_list = self.s_points.tolist()
         self.ups_list = self.ups.tolist()
+        self.spline_legs_list = self.spline_legs.tolist()
 
 
 class Navigator:
@@ -304,6 +317,9 @@ class Navigator:
         self._wait_until = 0.0
         self._pending: list[int] = []
         self._land_target = 0.0
+        self._overrun = False          #: braking for a spline run's stop that cannot be met in its last leg
+        self._passed = False           #: ... and the stop is passed: braking to a halt beyond it
+        self._early: set[int] = set()  #: stops reported when passed (not again when flown back to)
 
     # ------------------------------------------------------------------ state
     @property
@@ -482,6 +498,9 @@ class Navigator:
                 self.phase = "next"
                 self._pending.append(it.seq)
                 return
+        self._make_run(pts, ups, seqs, holds, kinds, speeds, stop_index)
+
+    def _make_run(self, pts, ups, seqs, holds, kinds, speeds, stop_index) -> None:
         points = np.asarray(pts, float)
         seg = np.diff(points, axis=0)
         spline_legs = np.array([kinds[j] == NAV_SPLINE_WAYPOINT for j in range(len(seg))], bool)
@@ -504,6 +523,7 @@ class Navigator:
         self._axis = Axis(0.0, self.speed, 0.0)
         self._next_wp = 0
         self._leg = 0
+        self._overrun = self._passed = False
 
     def _geometry(self, points: np.ndarray, spline_legs: np.ndarray):
         """The run's path: straight legs as they are, spline legs as cubic Hermite curves (end tangents: see
@@ -549,6 +569,11 @@ class Navigator:
             u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[1:, None]
             h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
             pieces.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
+        if spline_legs[-1] and len(pieces[-1]) > 1:
+            # beyond the stop, straight on along the end tangent: where an overrun brakes to a halt
+            end = pieces[-1][-1]
+            d = end - pieces[-1][-2]
+            pieces.append((end + OVERRUN_EXTENSION_M * d / float(np.hypot(*d)))[None, :])
         xy = np.vstack(pieces)
         ds = np.hypot(*np.diff(xy, axis=0).T)
         s = np.concatenate([[0.0], np.cumsum(ds)])
@@ -556,7 +581,7 @@ class Navigator:
         s_points = [0.0]
         k = 0
         for j in range(1, n + 1):
-            while k < len(xy) - 1 and np.hypot(*(xy[k] - points[j])) > 1e-6:
+            while k < len(xy) - 1 and np.hypot(*(xy[k] - points[j])) > 1e-6:  # (the extension comes after)
                 k += 1
             s_points.append(s[k])
         caps = []
@@ -582,17 +607,33 @@ class Navigator:
         leg = min(self._leg, len(run.leg_caps) - 1)
         v_cruise = min(self.cruise, run.leg_caps[leg])
         stop_s = run.s_points[run.stop_index + 1]
-        accel = self.accel * (self.fit.spline_accel_factor if run.spline_legs[leg] else 1.0)
+        accel, decel, jerk = self._limits(run.spline_legs_list[leg])
+        if self._passed:  # past the stop: brake to a halt straight on, then fly back to it
+            ax.step(dt, 0.0, (), accel, jerk, None, self.fit.speed_tau_s, decel)
+            self._set_position(ax.s, ax.v)
+            if ax.v < HALT_MPS:
+                self._return_to_stop()
+            return reached
+        stop_at, horizon = spline_horizon(run, self._next_wp, leg)
+        if stop_at is not None and run.spline_legs[leg] and (
+                self._overrun or braking_distance(ax.v, ax.a, 0.0, decel, jerk) > stop_s - ax.s + OVERRUN_MARGIN_M):
+            self._overrun = True      # too fast to stop at it: brake all the way and pass it
+            stop_at, v_cruise = None, 0.0
         # the caps ahead within reach of this step and a full stop (sorted by position: a bisection, not a scan)
-        reach = ax.s + (ax.v + abs(ax.a) * dt) * dt + braking_distance(ax.v + abs(ax.a) * dt + jerk_dt(self.jerk, dt),
-                                                                     max(ax.a, 0.0), 0.0, accel, self.jerk) + 1.0
-        caps = run.caps[bisect.bisect_left(run.caps_s, ax.s - 1e-9):bisect.bisect_right(run.caps_s, reach)]
-        ax.step(dt, v_cruise, caps, accel, self.jerk, stop_s, self.fit.speed_tau_s)
+        reach = ax.s + (ax.v + abs(ax.a) * dt) * dt + braking_distance(ax.v + abs(ax.a) * dt + jerk_dt(jerk, dt),
+                                                                     max(ax.a, 0.0), 0.0, decel, jerk) + 1.0
+        caps = run.caps[bisect.bisect_left(run.caps_s, ax.s - 1e-9):bisect.bisect_right(run.caps_s, min(reach, horizon))]
+        ax.step(dt, v_cruise, caps, accel, jerk, stop_at, self.fit.speed_tau_s, decel)
         # passed waypoints
         while self._next_wp < len(run.seqs) and ax.s >= run.s_points[self._next_wp + 1] - ARRIVE_M:
             j = self._next_wp
             if run.holds[j] >= 0:  # the stop
                 if ax.v > 0.0:
+                    if self._overrun:  # passed at speed: reached now (a hold waits until it is flown back to)
+                        self._passed = True
+                        if run.holds[j] == 0.0:
+                            reached.append(run.seqs[j])
+                            self._early.add(run.seqs[j])
                     break
                 self._set_position(ax.s, 0.0)
                 self._stop_reached_at = self.time + self.fit.stop_settle_s
@@ -602,6 +643,29 @@ class Navigator:
             self._advance_leg(j)
         self._set_position(ax.s, ax.v)
         return reached
+
+    def _limits(self, spline: bool) -> tuple[float, float, float]:
+        """Along-track acceleration, braking and jerk limits on a straight or a spline leg."""
+        if not spline:
+            return self.accel, self.accel, self.jerk
+        fit = self.fit
+        return (self.accel * fit.spline_accel_factor, self.accel * fit.spline_decel_factor,
+                self.jerk * fit.spline_jerk_factor)
+
+    def _fast_path(self) -> bool:
+        """Whether :func:`_fly_run` may fly the current run on: not on the last leg of a spline run (where an
+        overrun may begin: only :meth:`_step_run` flies that) nor past its stop."""
+        run = self._run
+        leg = min(self._leg, len(run.leg_caps) - 1)
+        return not self._passed and not (run.spline_legs_list[leg] and self._next_wp >= run.stop_index)
+
+    def _return_to_stop(self) -> None:
+        """After an overrun: a straight run from here back to the stop that was passed."""
+        run = self._run
+        j = run.stop_index
+        point = run.points[j + 1]
+        self._make_run([(self.east, self.north), (float(point[0]), float(point[1]))], [self.up, run.ups_list[j + 1]],
+                       [run.seqs[j]], [run.holds[j]], [NAV_WAYPOINT], [None], 0)
 
     def _advance_leg(self, j: int) -> None:
         """Waypoint ``j`` of the run is passed: the DO items after it run now (speed change)."""
@@ -631,7 +695,7 @@ class Navigator:
             self.phase = "hold"
             return []
         self._finish_run()
-        return [seq]
+        return [] if seq in self._early else [seq]
 
     def _finish_run(self) -> None:
         self._run = None
@@ -661,6 +725,18 @@ class Navigator:
 
     def _item_by_seq(self, seq: int) -> NavItem:
         return self.items[self._index_of(seq)]
+
+
+def spline_horizon(run: _Run, next_wp: int, leg: int) -> tuple[float | None, float]:
+    """What the vehicle brakes for on leg ``leg`` of ``run`` (flying to waypoint ``next_wp``): the stop's
+    position, or ``None`` where it is not yet in view, and how far ahead speed caps are in view.  On a spline leg
+    the vehicle looks ahead only to the end of the next leg, and sees the run's stop only on the leg that ends
+    there; on a straight leg it sees the whole run."""
+    stop_s = run.s_points_list[run.stop_index + 1]
+    if not run.spline_legs_list[leg]:
+        return stop_s, math.inf
+    horizon = run.s_points_list[min(next_wp + 2, len(run.s_points_list) - 1)]
+    return (stop_s if next_wp >= run.stop_index else None), horizon
 
 
 def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
@@ -729,34 +805,37 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
     n_seq, last_leg = len(seqs), len(leg_caps) - 1
     stop_s = s_points[run.stop_index + 1]
     stop_tol = stop_s + 1e-6
-    jerk, tau, brake, check = nav.jerk, fit.speed_tau_s, braking_distance, _check
-    accel_straight, accel_spline = nav.accel, nav.accel * fit.spline_accel_factor
-    grow = jerk_dt(jerk, dt)
-    jdt = jerk * dt
+    tau, brake, check = fit.speed_tau_s, braking_distance, _check
+    limits = (nav._limits(False), nav._limits(True))
     half_dt, quarter_dt2 = -0.5 * dt, 0.25 * dt * dt
     left, right = bisect.bisect_left, bisect.bisect_right
     s, v, a, time = ax.s, ax.v, ax.a, nav.time
     next_wp = nav._next_wp
 
     def leg_state():
+        """The leg's cruise speed, acceleration, whether the stop is in view (with its tolerance) and how far
+        ahead the caps are (``spline_horizon``)."""
         leg = nav._leg if nav._leg < last_leg else last_leg
         cap = leg_caps[leg]
-        return (cap if cap < nav.cruise else nav.cruise), (accel_spline if spline_legs[leg] else accel_straight)
+        stop_at, horizon = spline_horizon(run, next_wp, leg)
+        accel, decel, jerk = limits[spline_legs[leg]]
+        return ((cap if cap < nav.cruise else nav.cruise), accel, decel, jerk, jerk_dt(jerk, dt), jerk * dt,
+                stop_at is not None, (stop_tol if stop_at is not None else math.inf), horizon)
 
-    v_cruise, accel = leg_state()
+    v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon = leg_state()
     next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
     pending = nav._pending
     moved = False
-    while next_wp < n_seq and not pending and time < max_time_s:
+    while next_wp < n_seq and not pending and time < max_time_s and nav._fast_path():
         time += dt
         # Navigator._step_run: the caps within reach of this step and a full stop
         av = abs(a)
-        reach = s + (v + av * dt) * dt + brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, accel, jerk) + 1.0
-        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, reach)]
+        reach = s + (v + av * dt) * dt + brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, decel, jerk) + 1.0
+        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, (horizon if horizon < reach else reach))]
         # Axis.step
         lo = a - jdt
-        if lo < -accel:
-            lo = -accel
+        if lo < -decel:
+            lo = -decel
         hi = a + jdt
         if hi > accel:
             hi = accel
@@ -770,16 +849,16 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
         a_next = lo if lo > want else want
         if hi < a_next:
             a_next = hi
-        ok, v1, s1, r1 = check(v, a, s, a_next, dt, stop_tol, step_caps, accel, jerk)
+        ok, v1, s1, r1 = check(v, a, s, a_next, dt, stop_lim, step_caps, decel, jerk)
         if not ok:
-            stop_room = s1 + r1 <= stop_tol - _ROOM_M
-            suspects = _suspects(v1, s1, a_next, r1, step_caps, accel, jerk)
+            stop_room = s1 + r1 <= stop_lim - _ROOM_M
+            suspects = _suspects(v1, s1, a_next, r1, step_caps, decel, jerk)
             good, bad = lo, a_next
             x = lo
             for k in range(11):             # lo, then ten halvings of [good, bad]
                 if k:
                     x = 0.5 * (good + bad)
-                ok = (stop_room and not suspects) or check(v, a, s, x, dt, stop_tol, suspects, accel, jerk)[0]
+                ok = (stop_room and not suspects) or check(v, a, s, x, dt, stop_lim, suspects, decel, jerk)[0]
                 if not k:
                     if not ok:
                         break
@@ -793,7 +872,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
             v_next, a_next = 0.0, 0.0
         s += 0.5 * (v + v_next) * dt
         v, a = v_next, a_next
-        if s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05):
+        if stop_seen and (s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05)):
             s, v, a = stop_s, 0.0, 0.0
         moved = True
         n += 1
@@ -807,7 +886,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
                 reached.setdefault(seqs[j], time)
                 nav._advance_leg(j)
                 next_wp = j + 1
-                v_cruise, accel = leg_state()
+                v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon = leg_state()
             next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
             if settled:
                 ax.s, ax.v, ax.a, nav.time = s, v, a, time
@@ -840,7 +919,8 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
     reached: dict[int, float] = {}
     n = 0
     while not nav.done and nav.time < max_time_s:
-        if nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending:
+        if (nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending
+                and nav._fast_path()):
             n = _fly_run(nav, dt, every, n, rows, reached, max_time_s)
             continue
         for seq in nav.step(dt):
