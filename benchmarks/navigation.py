@@ -52,11 +52,13 @@ def fit_constants(flights: list[Flight], start: Fit) -> Fit:
     names = ["accel_factor", "jerk_factor", "leg_jerk_factor", "stop_settle_s", "vertical_accel_mps2",
              "speed_tau_s"]
     fit = _least_squares(plain, start, names, True, [0.5, 0.4, 0.5, 0.0, 0.3, 0.0], [1.2, 2.0, 1.5, 2.0, 3.0, 3.0])
-    return _least_squares(splines, fit, ["spline_accel_factor", "lateral_accel_factor", "spline_tangent_scale"],
-                          False, [0.1, 0.1, 0.2], [1.5, 3.0, 3.0])
+    return _least_squares(splines, fit, ["spline_accel_factor", "spline_decel_factor", "spline_jerk_factor",
+                                         "lateral_accel_factor", "spline_tangent_scale"],
+                          False, [0.1, 0.1, 0.3, 0.1, 0.3], [1.5, 1.5, 4.0, 4.0, 1.0])
 
 
-def _least_squares(flights: list[Flight], start: Fit, names: list[str], corners: bool, lo: list, hi: list) -> Fit:
+def _least_squares(flights: list[Flight], start: Fit, names: list[str], corners: bool, lo: list, hi: list,
+                   max_nfev: int = 30) -> Fit:
     from scipy.optimize import least_squares
 
     x0 = [getattr(start, n) for n in names] + (list(start.corner_gain) if corners else [])
@@ -79,7 +81,7 @@ def _least_squares(flights: list[Flight], start: Fit, names: list[str], corners:
         return np.array(res)
 
     n_gain = len(start.corner_gain) if corners else 0
-    sol = least_squares(residuals, x0, diff_step=0.03, max_nfev=10, verbose=1, loss="soft_l1", f_scale=1.0,
+    sol = least_squares(residuals, x0, diff_step=0.03, max_nfev=max_nfev, verbose=1, loss="soft_l1", f_scale=1.0,
                         bounds=(lo + [0.5] * n_gain, hi + [9.0] * n_gain))
     return make(sol.x)
 

@@ -81,11 +81,11 @@ class Fit:
     leg_jerk_factor: float = 0.882      #: jerk of the rest-to-rest leg curve that caps short legs
     corner_knots_deg: tuple[float, ...] = (20.0, 45.0, 90.0, 135.0)
     corner_gain: tuple[float, ...] = (1.676, 2.657, 5.197, 7.242)  #: g(theta) at the knots [m/s]
-    lateral_accel_factor: float = 0.9   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
-    spline_accel_factor: float = 0.53   #: along-track acceleration on spline legs = factor * effective A
-    spline_decel_factor: float = 0.53   #: ... and braking
-    spline_jerk_factor: float = 1.0     #: along-track jerk on spline legs = factor * effective J
-    spline_tangent_scale: float = 0.88  #: scales the 4-chord bound on a spline leg's two end tangents
+    lateral_accel_factor: float = 1.3   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
+    spline_accel_factor: float = 0.48   #: along-track acceleration on spline legs = factor * effective A
+    spline_decel_factor: float = 0.597  #: ... and braking
+    spline_jerk_factor: float = 1.174    #: along-track jerk on spline legs = factor * effective J
+    spline_tangent_scale: float = 0.964 #: scales the 4-chord bound on a spline leg's two end tangents
     stop_settle_s: float = 0.286        #: a stop counts as reached this long after the vehicle stops
     vertical_accel_mps2: float = 0.728  #: take-off and landing vertical acceleration limit
     vertical_jerk_mps3: float = 0.8     #: ... and jerk

@@ -117,19 +117,14 @@ def test_hold_is_reported_after_the_hold_and_landing_descends_at_the_profile_rat
 
 
 
-#: The recorded flights the navigation model was fitted to: all but the spline-* series recorded since, whose
-#: spline corners, speed steps and S-bend it does not yet fly within 3 % (up to 21.6 %; benchmarks/navigation.py
-#: prints them all) — the refit on them is open work.
-def _fitted(name: str) -> bool:
-    return not name.startswith("spline-")
-
-
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 def test_model_reach_times_match_every_calibration_flight_within_3_percent():
     from mission_export.recorded_flights import compare, load_flights, model_flight
 
-    rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED) if _fitted(f.name)]
-    assert len(rows) == 23 and sum("spline" in r["flight"] for r in rows) == 2
+    rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED)]
+    # 23 flights of waypoint and arc missions (2 of them with spline waypoints) and the 13 spline-* flights
+    assert len(rows) == 36 and sum(r["flight"].startswith("spline-") for r in rows) == 13
+    assert sum("spline" in r["flight"] for r in rows) == 15
     bad = [(r["flight"], round(r["worst_pct"], 2)) for r in rows if not abs(r["worst_pct"]) <= 3.0]
     assert not bad
 
