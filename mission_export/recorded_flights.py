@@ -1,6 +1,11 @@
 """Flights recorded on a real autopilot (``../shared/ardupilot-sitl/``: missions, tracks on the autopilot's clock,
-reach times) and how a model's reach times compare with them: what the navigation model is fitted and checked
-against (``benchmarks/navigation.py``, the tests), read with our own mission reader.
+reach times) and how a model's reach times and track compare with them: what the navigation model is fitted and
+checked against (``benchmarks/navigation.py``, the tests), read with our own mission reader.
+
+Frames: our mission reader gives WGS84 east/north about home.  The calibration tracks are in a spherical frame
+(``east = R cos(lat0) dlon``, ``north = R dlat``, R = 6378137 m; 0.15 % of the distance off WGS84), so a model
+track is put into that frame before it is compared with them (:func:`track_deviation`); the tracks of a flown
+plan (``plan-random-k16/``) are in the plan's WGS84 frame already.
 """
 from __future__ import annotations
 
@@ -17,12 +22,28 @@ from .flown import nav_items
 from .qgc_wpl import read_waypoints
 
 
+#: Earth radius [m] of the calibration tracks' spherical frame.
+SPHERE_R_M = 6378137.0
+
+
 @dataclass
 class Flight:
     name: str
     items: list
     reached: dict[int, float]
     track: np.ndarray   # structured: t_s, east_m, north_m, up_m, speed_mps
+    frame: str = "spherical"   #: the track's east/north: "spherical" (calibration flights) or "wgs84"
+
+
+@dataclass
+class PlanFlight:
+    """One UAV of a plan flown on the autopilot: the flight, and per route leg its planned (flyable) and flown
+    duration and the seq of the waypoint that ends it."""
+
+    flight: Flight
+    plan_leg_s: list[float]
+    flown_leg_s: list[float]
+    leg_end_seq: list[int]
 
 
 def load_flights(shared: Path) -> list[Flight]:
@@ -34,6 +55,28 @@ def load_flights(shared: Path) -> list[Flight]:
         track = np.genfromtxt(shared / "tracks" / f"{name}.csv", delimiter=",", names=True)
         out.append(Flight(name, items, {int(k): float(v) for k, v in f["reached_s"].items()}, track))
     return out
+
+
+def load_plan_flights(plan_dir: Path) -> list[PlanFlight]:
+    """The UAVs of a plan flown on the autopilot (``plan-random-k16/``: ``flights.json``, ``uav-<id>.waypoints``
+    and ``.csv``)."""
+    out = []
+    for f in json.loads((plan_dir / "flights.json").read_text()):
+        name = f["mission"]
+        items = read_waypoints(plan_dir / f"{name}.waypoints")
+        track = np.genfromtxt(plan_dir / f"{name}.csv", delimiter=",", names=True)
+        flight = Flight(f"{plan_dir.name}/{name}", items, {int(k): float(v) for k, v in f["reached_s"].items()},
+                        track, frame="wgs84")
+        out.append(PlanFlight(flight, [float(x) for x in f["plan_leg_s"]], [float(x) for x in f["flown_leg_s"]],
+                              [int(x) for x in f["leg_end_seq"]]))
+    return out
+
+
+def model_legs(plan_flight: PlanFlight, reached_model: dict[int, float]) -> list[float]:
+    """The model's duration of each route leg, counted as the flown ones are: between the reach times of the
+    legs' end waypoints, the first from the start (AUTO)."""
+    ends = [model_time(plan_flight.flight, reached_model, seq) for seq in plan_flight.leg_end_seq]
+    return [t1 - t0 for t0, t1 in zip([0.0] + ends[:-1], ends)]
 
 
 def model_flight(flight: Flight, fit: Fit = DEFAULT_FIT, profile: VehicleProfile = CALIBRATION_VEHICLE,
@@ -77,3 +120,48 @@ def compare(flight: Flight, reached_model: dict[int, float], t_model=None, v_mod
         v = np.interp(tt[sel], t_model, v_model)
         row["speed_rms"] = float(np.sqrt(np.mean((v - flight.track["speed_mps"][sel]) ** 2)))
     return row
+
+
+def to_track_frame(flight: Flight, east: np.ndarray, north: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A model track's WGS84 east/north about home in the frame of ``flight``'s recorded track."""
+    if flight.frame == "wgs84":
+        return east, north
+    from ebtas_mav.geodesy import enu_to_geodetic
+    from ebtas_mav.scenario import Origin
+
+    home = flight.items[0]
+    lat, lon, _ = enu_to_geodetic(east, north, np.zeros_like(east), Origin(float(home.x), float(home.y), 0.0))
+    lat0 = np.radians(float(home.x))
+    return (SPHERE_R_M * np.cos(lat0) * np.radians(lon - float(home.y)),
+            SPHERE_R_M * np.radians(lat - float(home.x)))
+
+
+def track_deviation(flight: Flight, track, spacing_m: float = 0.25) -> dict:
+    """How far the recorded track and the model's ``track`` (a FlownTrack on the flight's clock) lie apart, up
+    to each one's last reached waypoint: ``rec_max_m`` the largest distance of a recorded position from the
+    model's path (and where: ``rec_at``, east/north and time), ``model_max_m`` the largest distance of a model
+    position from the recorded path, ``rec_p95_m`` the 95th percentile of the first.  Paths are densified to
+    ``spacing_m`` (the distances are that exact)."""
+    from scipy.spatial import cKDTree
+
+    last = max(flight.reached)
+    rec = flight.track
+    sel = rec["t_s"] <= flight.reached[last] + 1e-6
+    re, rn = rec["east_m"][sel], rec["north_m"][sel]
+    t_end = track.reached.get(last, track.t[-1])
+    msel = track.t <= t_end + 1e-6
+    me, mn = to_track_frame(flight, track.east[msel], track.north[msel])
+
+    def dense(e, n):
+        pts = np.column_stack([e, n])
+        seg = np.diff(pts, axis=0)
+        k = np.maximum(1, np.ceil(np.hypot(*seg.T) / spacing_m).astype(int))
+        parts = [pts[:1]] + [p + np.outer(np.arange(1, m + 1) / m, d) for p, d, m in zip(pts[:-1], seg, k)]
+        return np.vstack(parts)
+
+    d_rec, _ = cKDTree(dense(me, mn)).query(np.column_stack([re, rn]))
+    d_mod, _ = cKDTree(dense(re, rn)).query(np.column_stack([me, mn]))
+    i = int(np.argmax(d_rec))
+    return {"flight": flight.name, "rec_max_m": float(d_rec[i]), "rec_p95_m": float(np.percentile(d_rec, 95)),
+            "model_max_m": float(d_mod.max()),
+            "rec_at": (float(re[i]), float(rn[i]), float(rec["t_s"][sel][i]))}

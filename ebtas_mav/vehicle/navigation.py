@@ -24,10 +24,23 @@ What the recordings show, and how the model reproduces it:
   :func:`corner_speed` (``g(theta) cot(theta/2)``, ``g`` fitted to the reach times: 20 deg 9.5 m/s, 45 deg 6.4,
   90 deg 5.2, 135 deg 3.0, 180 deg 0; the recorded minimum speeds are lower, 9.7 / 5.6 / 2.9 / 1.3, but brief);
   the vehicle passes within ~1 m of the point (the model: through it).
-* **Spline waypoints** (NAV_SPLINE_WAYPOINT, 82) carry no leg or corner cap: the path between them is a cubic
-  Hermite curve (end tangents from the neighbouring waypoints, bounded by 4 chords), and the speed is capped by the lateral
-  acceleration along it, ``sqrt(A_lat / curvature)``; where a spline leaves a long straight for short legs the
-  curve bends hard and is flown slowly, as recorded.
+* **Spline waypoints** (NAV_SPLINE_WAYPOINT, 82) carry no leg or corner cap.  The path between them is a cubic
+  Hermite curve whose tangent at a waypoint is the vector from the previous to the next waypoint (next to a
+  straight leg: along it; from a stop: a tenth of the chord), the two tangents of a leg scaled down together where
+  they add up to more than 4 chords.  The recorded tracks follow it: their positions lie within 4 m of the
+  model's path on every calibration flight and within 17 m on the plan flown, where the vehicle swings 40-110 m
+  past sharp turns and comes back (a path with half those tangents, the Catmull-Rom curve, is up to 86 m off).
+* **Speed on spline legs**: along-track acceleration, braking and jerk of their own (from rest ~1.1 m/s^2, braking
+  ~1.4 m/s^2: 14 m/s to 0 in 75 m).  The speed is capped by the lateral acceleration, ``sqrt(A_lat / k)``, with
+  ``k`` the curvature of the smoother Catmull-Rom curve through the same waypoints (each cap at the same fraction
+  of its leg) and the curvature of the flown curve averaged over ``Fit.curvature_window_m``: the flown curve
+  bends harder within each leg than the vehicle slows for (an S-bend of 25 m legs is flown at 10-12 m/s), but a
+  spline leaving a long straight for short legs bends hard and is flown slowly, as recorded.
+* **Look-ahead on spline legs**: the vehicle brakes only for what lies within the current and the next leg and
+  within ``Fit.spline_lookahead_m``; it sees the stop that ends the run only on the leg that ends there (recorded:
+  braking for a 16 m/s corner starts ~55 m before it, for the last waypoint on entering its leg).  Too fast to
+  stop there, it brakes all the way, passes the stop (reached then: 16 m/s passes a last waypoint 40 m after
+  the one before at 12.7 m/s), brakes to a halt straight on and flies back to it.
 * **Stops**: a waypoint with a hold time (param 1, seconds), the last waypoint before a LAND / LOITER / RTL /
   the mission end, is a stop (speed 0); it counts as reached ``Fit.stop_settle_s`` after the stop, or, with a
   hold, when the hold is over (as ArduCopter's "Reached command #N").
@@ -81,11 +94,14 @@ class Fit:
     leg_jerk_factor: float = 0.882      #: jerk of the rest-to-rest leg curve that caps short legs
     corner_knots_deg: tuple[float, ...] = (20.0, 45.0, 90.0, 135.0)
     corner_gain: tuple[float, ...] = (1.676, 2.657, 5.197, 7.242)  #: g(theta) at the knots [m/s]
-    lateral_accel_factor: float = 1.3   #: spline lateral acceleration limit = factor * WPNAV_ACCEL
-    spline_accel_factor: float = 0.48   #: along-track acceleration on spline legs = factor * effective A
-    spline_decel_factor: float = 0.597  #: ... and braking
-    spline_jerk_factor: float = 1.174    #: along-track jerk on spline legs = factor * effective J
-    spline_tangent_scale: float = 0.964 #: scales the 4-chord bound on a spline leg's two end tangents
+    lateral_accel_factor: float = 1.413  #: spline lateral acceleration limit = factor * WPNAV_ACCEL
+    spline_accel_factor: float = 0.476   #: along-track acceleration on spline legs = factor * effective A
+    spline_decel_factor: float = 0.562   #: ... and braking
+    spline_jerk_factor: float = 1.242    #: along-track jerk on spline legs = factor * effective J
+    spline_tangent_scale: float = 0.966  #: scales the 4-chord bound on a spline leg's two end tangents
+    spline_tangent_gain: float = 1.0     #: flown tangent at a waypoint between spline legs = gain * (next - previous)
+    curvature_window_m: float = 50.4     #: the flown curve's bends cap the speed averaged over this length [m]
+    spline_lookahead_m: float = 85.7     #: on a spline leg, speed caps further ahead than this are not seen [m]
     stop_settle_s: float = 0.286        #: a stop counts as reached this long after the vehicle stops
     vertical_accel_mps2: float = 0.728  #: take-off and landing vertical acceleration limit
     vertical_jerk_mps3: float = 0.8     #: ... and jerk
@@ -526,18 +542,50 @@ class Navigator:
         self._overrun = self._passed = False
 
     def _geometry(self, points: np.ndarray, spline_legs: np.ndarray):
-        """The run's path: straight legs as they are, spline legs as cubic Hermite curves (end tangents: see
-        ``tangents``).  Returns the
-        dense polyline, its along-track positions, the positions of the waypoints, and ``(s, v)`` caps where the
-        curvature ``k`` limits the speed to ``sqrt(A_lat / k)``."""
-        n = len(points) - 1
+        """The run's path: straight legs as they are, spline legs as cubic Hermite curves (:meth:`_curve`), with a
+        straight past a spline stop for an overrun.  Returns the dense polyline, its along-track positions, the
+        positions of the waypoints, and ``(s, v)`` caps where the curvature ``k`` limits the speed to
+        ``sqrt(A_lat / k)``: the curvature of the smoother Catmull-Rom curve through the same waypoints (tangent
+        gain 1/2), each cap moved to the same fraction of its leg on the flown curve."""
         if not spline_legs.any():
             s_points = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
             return points, s_points, s_points, []
+        xy, s, s_points = self._curve(points, spline_legs, self.fit.spline_tangent_gain)
+        if spline_legs[-1]:
+            # beyond the stop, straight on along the end tangent: where an overrun brakes to a halt
+            d = xy[-1] - xy[-2]
+            xy = np.vstack([xy, xy[-1] + OVERRUN_EXTENSION_M * d / float(np.hypot(*d))])
+            s = np.append(s, s[-1] + OVERRUN_EXTENSION_M)
+        cr_xy, cr_s, cr_points = self._curve(points, spline_legs, 0.5)
+        inner, curvature = _curvature(cr_xy, cr_s, 0.0)
+        # a cap's position on the flown curve: the same fraction of the same leg
+        leg = np.clip(np.searchsorted(cr_points, inner, side="right") - 1, 0, len(cr_points) - 2)
+        span = cr_points[leg + 1] - cr_points[leg]
+        frac = np.where(span > 0, (inner - cr_points[leg]) / np.where(span > 0, span, 1.0), 0.0)
+        flown_s = s_points[leg] + frac * (s_points[leg + 1] - s_points[leg])
+        at, bends = [flown_s], [curvature]
+        if self.fit.curvature_window_m > 0:  # and the wider bends of the flown curve itself
+            n_flown = len(xy) - (1 if spline_legs[-1] else 0)
+            f_inner, f_curv = _curvature(xy[:n_flown], s[:n_flown], self.fit.curvature_window_m)
+            at.append(f_inner)
+            bends.append(f_curv)
+        caps = []
+        hold = self.profile.hold_speed_mps
+        for where, k in zip(at, bends):
+            for i in np.flatnonzero(k > 0):
+                v = math.sqrt(self.lateral_accel / float(k[i]))
+                if v < hold:
+                    caps.append((float(where[i]), v))
+        return xy, s, s_points, caps
+
+    def _curve(self, points: np.ndarray, spline_legs: np.ndarray, gain: float):
+        """The dense polyline through ``points`` (straight legs straight, spline legs cubic Hermite curves with
+        tangent gain ``gain``, see ``tangents``), its along-track positions and those of the points."""
+        n = len(points) - 1
 
         def tangents(j):
             """End tangents of spline leg j (du units): from a stop a tenth of the chord; after or before a straight
-            leg along it; between spline legs half the vector from the previous to the next waypoint (Catmull-Rom);
+            leg along it; between spline legs ``gain`` times the vector from the previous to the next waypoint;
             both scaled down together when they add up to more than ``4 chords * Fit.spline_tangent_scale``."""
             p0, p1 = points[j], points[j + 1]
             if j == 0:
@@ -545,13 +593,13 @@ class Navigator:
             elif not spline_legs[j - 1]:
                 m0 = points[j] - points[j - 1]
             else:
-                m0 = 0.5 * (p1 - points[j - 1])
+                m0 = gain * (p1 - points[j - 1])
             if j + 1 >= n:
                 m1 = 0.1 * (p1 - p0)
             elif not spline_legs[j + 1]:
                 m1 = points[j + 2] - p1
             else:
-                m1 = 0.5 * (points[j + 2] - p0)
+                m1 = gain * (points[j + 2] - p0)
             total = float(np.hypot(*m0) + np.hypot(*m1))
             limit = self.fit.spline_tangent_scale * 4.0 * float(np.hypot(*(p1 - p0)))
             if total > limit > 0:
@@ -569,33 +617,16 @@ class Navigator:
             u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[1:, None]
             h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
             pieces.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
-        if spline_legs[-1] and len(pieces[-1]) > 1:
-            # beyond the stop, straight on along the end tangent: where an overrun brakes to a halt
-            end = pieces[-1][-1]
-            d = end - pieces[-1][-2]
-            pieces.append((end + OVERRUN_EXTENSION_M * d / float(np.hypot(*d)))[None, :])
         xy = np.vstack(pieces)
-        ds = np.hypot(*np.diff(xy, axis=0).T)
-        s = np.concatenate([[0.0], np.cumsum(ds)])
-        # waypoints are the polyline vertices that equal the points, in order
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+        # the points are the polyline vertices that equal them, in order
         s_points = [0.0]
         k = 0
         for j in range(1, n + 1):
-            while k < len(xy) - 1 and np.hypot(*(xy[k] - points[j])) > 1e-6:  # (the extension comes after)
+            while k < len(xy) - 1 and np.hypot(*(xy[k] - points[j])) > 1e-6:
                 k += 1
             s_points.append(s[k])
-        caps = []
-        hold = self.profile.hold_speed_mps
-        for i in range(1, len(xy) - 1):
-            if ds[i - 1] <= 0 or ds[i] <= 0:
-                continue
-            turn = _turn(xy[i] - xy[i - 1], xy[i + 1] - xy[i])
-            curvature = turn / (0.5 * (ds[i - 1] + ds[i]))
-            if curvature > 0:
-                v = math.sqrt(self.lateral_accel / curvature)
-                if v < hold:
-                    caps.append((float(s[i]), v))
-        return xy, s, np.asarray(s_points), caps
+        return xy, s, np.asarray(s_points)
 
     def _step_run(self, dt: float) -> list[int]:
         run, ax = self._run, self._axis
@@ -622,7 +653,9 @@ class Navigator:
         # the caps ahead within reach of this step and a full stop (sorted by position: a bisection, not a scan)
         reach = ax.s + (ax.v + abs(ax.a) * dt) * dt + braking_distance(ax.v + abs(ax.a) * dt + jerk_dt(jerk, dt),
                                                                      max(ax.a, 0.0), 0.0, decel, jerk) + 1.0
-        caps = run.caps[bisect.bisect_left(run.caps_s, ax.s - 1e-9):bisect.bisect_right(run.caps_s, min(reach, horizon))]
+        look = self.fit.spline_lookahead_m if run.spline_legs_list[leg] else math.inf
+        caps = run.caps[bisect.bisect_left(run.caps_s, ax.s - 1e-9):
+                        bisect.bisect_right(run.caps_s, min(reach, horizon, ax.s + look))]
         ax.step(dt, v_cruise, caps, accel, jerk, stop_at, self.fit.speed_tau_s, decel)
         # passed waypoints
         while self._next_wp < len(run.seqs) and ax.s >= run.s_points[self._next_wp + 1] - ARRIVE_M:
@@ -727,6 +760,27 @@ class Navigator:
         return self.items[self._index_of(seq)]
 
 
+def _curvature(xy: np.ndarray, s: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """The curvature [1/m] of a dense polyline at its inner vertices (their along-track positions, the
+    curvatures): the turn at the vertex over the mean length of its two edges, or with ``window > 0`` the turn over
+    that length of path about the vertex divided by it (bends much shorter than the window are spread out)."""
+    ds = np.diff(s)
+    d = np.diff(xy, axis=0)
+    turn = np.zeros(len(xy))
+    ok = (ds[:-1] > 0) & (ds[1:] > 0)
+    cos = np.einsum("ij,ij->i", d[:-1], d[1:]) / np.where(ok, ds[:-1] * ds[1:], 1.0)
+    turn[1:-1] = np.where(ok, np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
+    inner = s[1:-1]
+    if window > 0:
+        cum = np.cumsum(turn)
+        lo_s, hi_s = inner - 0.5 * window, inner + 0.5 * window
+        within = cum[np.searchsorted(s, hi_s, side="right") - 1] - cum[np.searchsorted(s, lo_s, side="right") - 1]
+        curvature = within / np.maximum(np.minimum(hi_s, s[-1]) - np.maximum(lo_s, 0.0), 1e-12)
+    else:
+        curvature = turn[1:-1] / np.maximum(0.5 * (ds[:-1] + ds[1:]), 1e-12)
+    return inner, np.where(ok, curvature, 0.0)
+
+
 def spline_horizon(run: _Run, next_wp: int, leg: int) -> tuple[float | None, float]:
     """What the vehicle brakes for on leg ``leg`` of ``run`` (flying to waypoint ``next_wp``): the stop's
     position, or ``None`` where it is not yet in view, and how far ahead speed caps are in view.  On a spline leg
@@ -820,9 +874,10 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
         stop_at, horizon = spline_horizon(run, next_wp, leg)
         accel, decel, jerk = limits[spline_legs[leg]]
         return ((cap if cap < nav.cruise else nav.cruise), accel, decel, jerk, jerk_dt(jerk, dt), jerk * dt,
-                stop_at is not None, (stop_tol if stop_at is not None else math.inf), horizon)
+                stop_at is not None, (stop_tol if stop_at is not None else math.inf), horizon,
+                (fit.spline_lookahead_m if spline_legs[leg] else math.inf))
 
-    v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon = leg_state()
+    v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon, look = leg_state()
     next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
     pending = nav._pending
     moved = False
@@ -831,7 +886,9 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
         # Navigator._step_run: the caps within reach of this step and a full stop
         av = abs(a)
         reach = s + (v + av * dt) * dt + brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, decel, jerk) + 1.0
-        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, (horizon if horizon < reach else reach))]
+        seen = horizon if horizon < reach else reach
+        ahead = s + look
+        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, (ahead if ahead < seen else seen))]
         # Axis.step
         lo = a - jdt
         if lo < -decel:
@@ -886,7 +943,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
                 reached.setdefault(seqs[j], time)
                 nav._advance_leg(j)
                 next_wp = j + 1
-                v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon = leg_state()
+                v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon, look = leg_state()
             next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
             if settled:
                 ax.s, ax.v, ax.a, nav.time = s, v, a, time

@@ -1,5 +1,5 @@
 """The navigation model (ebtas_mav.vehicle.navigation): its kinematics against independent computations, its
-mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL (issue 14)."""
+mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL (reach times and tracks)."""
 import math
 import sys
 from pathlib import Path
@@ -127,6 +127,34 @@ def test_model_reach_times_match_every_calibration_flight_within_3_percent():
     assert sum("spline" in r["flight"] for r in rows) == 15
     bad = [(r["flight"], round(r["worst_pct"], 2)) for r in rows if not abs(r["worst_pct"]) <= 3.0]
     assert not bad
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
+def test_model_path_matches_every_recorded_track():
+    """Every recorded position lies near the model's path: within 5 m on the calibration flights (3.9 m at the
+    worst, a 150 deg spline corner at 16 m/s), within 20 m on the plan flown on the SITL, whose swings of 40-110 m
+    past sharp spline turns the model's path follows (16.4 m at the worst)."""
+    from mission_export.recorded_flights import load_flights, load_plan_flights, model_flight, track_deviation
+
+    calibration = [track_deviation(f, model_flight(f)) for f in load_flights(SHARED)]
+    assert len(calibration) == 36
+    assert not [(d["flight"], round(d["rec_max_m"], 1)) for d in calibration if not d["rec_max_m"] <= 5.0]
+    plan = [track_deviation(pf.flight, model_flight(pf.flight)) for pf in load_plan_flights(SHARED / "plan-random-k16")]
+    assert len(plan) == 2
+    assert not [(d["flight"], round(d["rec_max_m"], 1)) for d in plan if not d["rec_max_m"] <= 20.0]
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
+def test_model_flies_the_plan_flown_on_the_sitl_within_4_percent():
+    """The plan flown on the SITL (plan-random-k16): each UAV's whole flight within 4 % (2.5 and 3.1 %) and every
+    route leg within 15 % (0.91-1.12 of the flown time; the planned figures were 0.71-1.35)."""
+    from mission_export.recorded_flights import compare, load_plan_flights, model_flight, model_legs
+
+    for pf in load_plan_flights(SHARED / "plan-random-k16"):
+        track = model_flight(pf.flight)
+        assert abs(compare(pf.flight, track.reached)["last_pct"]) <= 4.0
+        ratios = [m / f for m, f in zip(model_legs(pf, track.reached), pf.flown_leg_s)]
+        assert len(ratios) == len(pf.flown_leg_s) and all(0.85 <= r <= 1.15 for r in ratios), ratios
 
 
 def _fly_by_steps(items, profile, start=(0.0, 0.0, 0.0), vertical_speed=0.0, dt=0.05, every=2):
