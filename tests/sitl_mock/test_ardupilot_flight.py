@@ -1,5 +1,5 @@
 """The mock's ArduPilot flavour flies with the navigation model: its reach times against the recorded ArduCopter
-SITL flights, and ArduCopter's progress messages over a real loopback link (issue 14)."""
+SITL flights, and ArduCopter's progress messages over a real loopback link."""
 import time
 from pathlib import Path
 
@@ -14,7 +14,8 @@ SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 @pytest.mark.parametrize("name", ["straight-v18", "corner-90deg-v15", "arc-R200-seg50-v14", "speed-steps",
-                                  "hold-5s", "zigzag-60m-30deg-v12", "arc-R200-seg25-v14-spline"])
+                                  "hold-5s", "zigzag-60m-30deg-v12", "arc-R200-seg25-v14-spline",
+                                  "spline-corner-150deg-v16", "spline-speed-steps", "spline-sbend-v12"])
 def test_mock_reach_times_match_the_sitl_within_3_percent(name):
     from mission_export.recorded_flights import compare, load_flights
     from sitl_mock.replay import mock_reach_times
