@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
-from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
+from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT
 from ebtas_mav.vehicle.navigation import Axis, NavItem, Navigator, braking_distance, fly_mission, leg_peak_speed
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -115,6 +115,36 @@ def test_hold_is_reported_after_the_hold_and_landing_descends_at_the_profile_rat
     assert track.landed_s - track.reached[4] == pytest.approx(descent, rel=0.02)
 
 
+
+
+def _spline_line(n, step, speed, hold=None, up=50.0):
+    items = [NavItem(1, NAV_TAKEOFF, up=up), NavItem(2, DO_CHANGE_SPEED, 1, speed, -1)]
+    for k in range(1, n + 1):
+        items.append(NavItem(2 + k, NAV_SPLINE_WAYPOINT, (hold or {}).get(k, 0.0), 0, 0, 0, step * k, 0.0, up))
+    return items + [NavItem(3 + n, NAV_LAND, east=step * n, north=0.0, up=0.0)]
+
+
+def test_a_spline_stop_too_close_to_brake_for_is_passed_and_flown_back_to():
+    """At 16 m/s with 40 m legs the last waypoint comes into view one leg before it: the vehicle passes it
+    braking (reached then, as the SITL reports it), halts beyond it and comes back to land on it; with a hold
+    there it is reported when the hold after the return is over."""
+    from ebtas_mav.vehicle.navigation import DEFAULT_FIT
+
+    items = _spline_line(10, 40.0, 16.0)
+    track = fly_mission(items, VehicleProfile(), start=(0, 0, 50.0))
+    at_reach = np.interp(track.reached[12], track.t, track.speed)
+    assert 10.0 < at_reach < 15.0
+    assert track.east.max() > 440.0                    # halted well past it
+    assert track.east[-1] == pytest.approx(400.0, abs=0.01) and track.north[-1] == pytest.approx(0.0, abs=0.01)
+    assert track.landed_s is not None
+    _assert_same_flight(track, _fly_by_steps(items, VehicleProfile(), start=(0, 0, 50.0)))
+
+    held = fly_mission(_spline_line(10, 40.0, 16.0, hold={10: 5.0}), VehicleProfile(), start=(0, 0, 50.0))
+    back = held.t[(np.abs(held.east - 400.0) < 0.01) & (held.speed < 0.01)].min()
+    assert held.reached[12] == pytest.approx(back + DEFAULT_FIT.stop_settle_s + 5.0, abs=0.1)
+    # slow enough to stop in the last leg: no overrun
+    slow = fly_mission(_spline_line(10, 40.0, 8.0), VehicleProfile(), start=(0, 0, 50.0))
+    assert slow.east.max() <= 400.0 + 1e-6
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
