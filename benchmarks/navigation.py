@@ -57,7 +57,7 @@ def table(rows: list[dict], extra: list[str] = ()) -> str:
 SPLINE_CONSTANTS = {"spline_accel_factor": (0.1, 1.5), "spline_decel_factor": (0.1, 1.5),
                     "spline_jerk_factor": (0.3, 4.0), "lateral_accel_factor": (0.1, 8.0),
                     "spline_tangent_scale": (0.3, 1.0), "spline_lookahead_m": (10.0, 500.0),
-                    "curvature_window_m": (0.0, 200.0)}
+                    "curvature_window_m": (0.0, 200.0), "spline_min_speed_mps": (0.0, 8.0)}
 
 
 def fit_constants(flights: list[Flight], start: Fit) -> Fit:

@@ -35,7 +35,9 @@ What the recordings show, and how the model reproduces it:
   ``k`` the curvature of the smoother Catmull-Rom curve through the same waypoints (each cap at the same fraction
   of its leg) and the curvature of the flown curve averaged over ``Fit.curvature_window_m``: the flown curve
   bends harder within each leg than the vehicle slows for (an S-bend of 25 m legs is flown at 10-12 m/s), but a
-  spline leaving a long straight for short legs bends hard and is flown slowly, as recorded.
+  spline leaving a long straight for short legs bends hard and is flown slowly, as recorded.  No bend caps it
+  below ``Fit.spline_min_speed_mps``: even through a reversal the vehicle's speed dips lower only for a moment
+  as its velocity swings round (recorded: 2.1 m/s, 17 m/s 2 s later).
 * **Look-ahead on spline legs**: the vehicle brakes only for what lies within the current and the next leg and
   within ``Fit.spline_lookahead_m``; it sees the stop that ends the run only on the leg that ends there (recorded:
   braking for a 16 m/s corner starts ~55 m before it, for the last waypoint on entering its leg).  Too fast to
@@ -102,6 +104,7 @@ class Fit:
     spline_tangent_gain: float = 1.0     #: flown tangent at a waypoint between spline legs = gain * (next - previous)
     curvature_window_m: float = 50.4     #: the flown curve's bends cap the speed averaged over this length [m]
     spline_lookahead_m: float = 85.7     #: on a spline leg, speed caps further ahead than this are not seen [m]
+    spline_min_speed_mps: float = 3.0    #: no bend of a spline caps the speed below this [m/s]
     stop_settle_s: float = 0.286        #: a stop counts as reached this long after the vehicle stops
     vertical_accel_mps2: float = 0.728  #: take-off and landing vertical acceleration limit
     vertical_jerk_mps3: float = 0.8     #: ... and jerk
@@ -573,7 +576,7 @@ class Navigator:
         hold = self.profile.hold_speed_mps
         for where, k in zip(at, bends):
             for i in np.flatnonzero(k > 0):
-                v = math.sqrt(self.lateral_accel / float(k[i]))
+                v = max(math.sqrt(self.lateral_accel / float(k[i])), self.fit.spline_min_speed_mps)
                 if v < hold:
                     caps.append((float(where[i]), v))
         return xy, s, s_points, caps

@@ -163,7 +163,7 @@ def test_model_reach_times_match_every_calibration_flight_within_3_percent():
 def test_model_path_matches_every_recorded_track():
     """Every recorded position lies near the model's path: within 5 m on the calibration flights (3.9 m at the
     worst, a 150 deg spline corner at 16 m/s), within 20 m on the plan flown on the SITL, whose swings of 40-110 m
-    past sharp spline turns the model's path follows (16.4 m at the worst)."""
+    past sharp spline turns the model's path follows (16.6 m at the worst)."""
     from mission_export.recorded_flights import load_flights, load_plan_flights, model_flight, track_deviation
 
     calibration = [track_deviation(f, model_flight(f)) for f in load_flights(SHARED)]
@@ -176,8 +176,8 @@ def test_model_path_matches_every_recorded_track():
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 def test_model_flies_the_plan_flown_on_the_sitl_within_4_percent():
-    """The plan flown on the SITL (plan-random-k16): each UAV's whole flight within 4 % (2.5 and 3.1 %) and every
-    route leg within 15 % (0.91-1.12 of the flown time; the planned figures were 0.71-1.35)."""
+    """The plan flown on the SITL (plan-random-k16): each UAV's whole flight within 4 % (2.0 and 2.3 %) and every
+    route leg within 15 % (0.91-1.09 of the flown time; the planned figures were 0.71-1.35)."""
     from mission_export.recorded_flights import compare, load_plan_flights, model_flight, model_legs
 
     for pf in load_plan_flights(SHARED / "plan-random-k16"):
