@@ -548,8 +548,9 @@ class Navigator:
         """The run's path: straight legs as they are, spline legs as cubic Hermite curves (:meth:`_curve`), with a
         straight past a spline stop for an overrun.  Returns the dense polyline, its along-track positions, the
         positions of the waypoints, and ``(s, v)`` caps where the curvature ``k`` limits the speed to
-        ``sqrt(A_lat / k)``: the curvature of the smoother Catmull-Rom curve through the same waypoints (tangent
-        gain 1/2), each cap moved to the same fraction of its leg on the flown curve."""
+        ``sqrt(A_lat / k)`` (never below ``Fit.spline_min_speed_mps``): the curvature of the smoother Catmull-Rom
+        curve through the same waypoints (tangent gain 1/2), each cap moved to the same fraction of its leg on the
+        flown curve, and that of the flown curve averaged over ``Fit.curvature_window_m``."""
         if not spline_legs.any():
             s_points = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
             return points, s_points, s_points, []
@@ -786,14 +787,16 @@ def _curvature(xy: np.ndarray, s: np.ndarray, window: float) -> tuple[np.ndarray
 
 def spline_horizon(run: _Run, next_wp: int, leg: int) -> tuple[float | None, float]:
     """What the vehicle brakes for on leg ``leg`` of ``run`` (flying to waypoint ``next_wp``): the stop's
-    position, or ``None`` where it is not yet in view, and how far ahead speed caps are in view.  On a spline leg
-    the vehicle looks ahead only to the end of the next leg, and sees the run's stop only on the leg that ends
-    there; on a straight leg it sees the whole run."""
+    position, or ``None`` where it is not yet in view, and how far ahead speed caps are in view (besides
+    ``Fit.spline_lookahead_m``, which the callers apply).  On a spline leg the vehicle looks ahead only to the end
+    of the next leg, and sees a stop that ends a spline leg only on that leg; on a straight leg it sees the whole
+    run, and a stop at the end of a straight leg is seen from anywhere."""
     stop_s = run.s_points_list[run.stop_index + 1]
     if not run.spline_legs_list[leg]:
         return stop_s, math.inf
     horizon = run.s_points_list[min(next_wp + 2, len(run.s_points_list) - 1)]
-    return (stop_s if next_wp >= run.stop_index else None), horizon
+    seen = next_wp >= run.stop_index or not run.spline_legs_list[run.stop_index]
+    return (stop_s if seen else None), horizon
 
 
 def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
