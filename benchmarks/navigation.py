@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit
-from mission_export.recorded_flights import (Flight, compare, load_flights, load_plan_flights, model_flight,
-                                             model_legs, model_time, track_deviation)
+from mission_export.recorded_flights import (Flight, compare, leg_shapes, load_flights, load_plan_flights,
+                                             model_flight, model_legs, model_time, track_deviation)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED = ROOT.parent / "shared" / "ardupilot-sitl"
@@ -131,7 +131,8 @@ def _least_squares(flights: list[Flight], start: Fit, names: list[str], corners:
 
 def plan_table(plan_dir: Path, fit: Fit) -> str:
     """The plan flown on the SITL: per UAV its reach-time fit and track distance, and per route leg the planned
-    (the plan's flyable figure), flown and modelled duration."""
+    (the plan's flyable figure), flown and modelled duration, how far the flown and the modelled track leave the
+    plan's path and how long each is."""
     lines = [f"{plan_dir.name}: each UAV's exported mission flown on the SITL"]
     for pf in load_plan_flights(plan_dir):
         f = pf.flight
@@ -143,12 +144,16 @@ def plan_table(plan_dir: Path, fit: Fit) -> str:
                      f"{row['speed_rms']:.2f} m/s; recorded track at most {geo['rec_max_m']:.1f} m from the model's "
                      f"path (95 % within {geo['rec_p95_m']:.1f} m), model at most {geo['model_max_m']:.1f} m "
                      f"from the recorded one")
-        head = f"  {'leg':>4} {'to seq':>6} {'plan s':>8} {'flown s':>8} {'model s':>8} {'plan/flown':>10} {'model/flown':>11}"
+        head = (f"  {'leg':>4} {'to seq':>6} {'plan s':>8} {'flown s':>8} {'model s':>8} {'plan/flown':>10} "
+                f"{'model/flown':>11} {'off path m: flown':>17} {'model':>6} {'length m: flown':>15} {'model':>6}")
         lines += [head, "  " + "-" * (len(head) - 2)]
         legs = model_legs(pf, tr.reached)
-        for k, (plan, flown, model, seq) in enumerate(zip(pf.plan_leg_s, pf.flown_leg_s, legs, pf.leg_end_seq)):
+        shapes = leg_shapes(pf, tr)
+        for k, (plan, flown, model, seq, sh) in enumerate(zip(pf.plan_leg_s, pf.flown_leg_s, legs, pf.leg_end_seq,
+                                                             shapes)):
             lines.append(f"  {k + 1:>4} {seq:>6} {plan:>8.1f} {flown:>8.1f} {model:>8.1f} {plan / flown:>10.2f} "
-                         f"{model / flown:>11.2f}")
+                         f"{model / flown:>11.2f} {sh['rec_off_m']:>17.1f} {sh['model_off_m']:>6.1f} "
+                         f"{sh['rec_len_m']:>15.0f} {sh['model_len_m']:>6.0f}")
         lines.append(f"  {'all':>4} {'':>6} {sum(pf.plan_leg_s):>8.1f} {sum(pf.flown_leg_s):>8.1f} {sum(legs):>8.1f} "
                      f"{sum(pf.plan_leg_s) / sum(pf.flown_leg_s):>10.2f} {sum(legs) / sum(pf.flown_leg_s):>11.2f}")
     return "\n".join(lines)

@@ -38,12 +38,13 @@ class Flight:
 @dataclass
 class PlanFlight:
     """One UAV of a plan flown on the autopilot: the flight, and per route leg its planned (flyable) and flown
-    duration and the seq of the waypoint that ends it."""
+    duration, the seq of the waypoint that ends it and the plan's path (east/north points)."""
 
     flight: Flight
     plan_leg_s: list[float]
     flown_leg_s: list[float]
     leg_end_seq: list[int]
+    plan_paths: list[np.ndarray]
 
 
 def load_flights(shared: Path) -> list[Flight]:
@@ -60,6 +61,9 @@ def load_flights(shared: Path) -> list[Flight]:
 def load_plan_flights(plan_dir: Path) -> list[PlanFlight]:
     """The UAVs of a plan flown on the autopilot (``plan-random-k16/``: ``flights.json``, ``uav-<id>.waypoints``
     and ``.csv``)."""
+    plan = json.loads((plan_dir / "plan.json").read_text())
+    paths = {f"uav-{u['id']}": [np.asarray(seg["waypoints_enu_m"], float)[:, :2] for seg in u["segments"]]
+             for u in plan["uavs"]}
     out = []
     for f in json.loads((plan_dir / "flights.json").read_text()):
         name = f["mission"]
@@ -68,7 +72,35 @@ def load_plan_flights(plan_dir: Path) -> list[PlanFlight]:
         flight = Flight(f"{plan_dir.name}/{name}", items, {int(k): float(v) for k, v in f["reached_s"].items()},
                         track, frame="wgs84")
         out.append(PlanFlight(flight, [float(x) for x in f["plan_leg_s"]], [float(x) for x in f["flown_leg_s"]],
-                              [int(x) for x in f["leg_end_seq"]]))
+                              [int(x) for x in f["leg_end_seq"]], paths[name]))
+    return out
+
+
+def leg_shapes(plan_flight: PlanFlight, track) -> list[dict]:
+    """Per route leg, for the recorded track and the model's ``track``: the largest distance from the plan's path
+    of that leg (``rec_off_m``, ``model_off_m``) and the length flown (``rec_len_m``, ``model_len_m``), each
+    between the reach times of the leg's end waypoints (the first from the start)."""
+    from scipy.spatial import cKDTree
+
+    f = plan_flight.flight
+    rec = f.track
+    rec_t = [0.0] + [f.reached[s] for s in plan_flight.leg_end_seq]
+    mod_t = [0.0] + [model_time(f, track.reached, s) for s in plan_flight.leg_end_seq]
+    me, mn = to_track_frame(f, track.east, track.north)
+    out = []
+    for k, path in enumerate(plan_flight.plan_paths):
+        seg = np.diff(path, axis=0)
+        m = np.maximum(1, np.ceil(np.hypot(*seg.T) / 0.25).astype(int))
+        dense = np.vstack([path[:1]] + [p + np.outer(np.arange(1, c + 1) / c, d) for p, d, c in zip(path[:-1], seg, m)])
+        tree = cKDTree(dense)
+        row = {}
+        for key, t, e, n, (t0, t1) in (("rec", rec["t_s"], rec["east_m"], rec["north_m"], rec_t[k:k + 2]),
+                                       ("model", track.t, me, mn, mod_t[k:k + 2])):
+            sel = (t >= t0 - 1e-6) & (t <= t1 + 1e-6)
+            xy = np.column_stack([e[sel], n[sel]])
+            row[f"{key}_off_m"] = float(tree.query(xy)[0].max()) if len(xy) else float("nan")
+            row[f"{key}_len_m"] = float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+        out.append(row)
     return out
 
 

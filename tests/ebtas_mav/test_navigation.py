@@ -162,16 +162,30 @@ def test_model_reach_times_match_every_calibration_flight_within_3_percent():
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 def test_model_path_matches_every_recorded_track():
     """Every recorded position lies near the model's path: within 5 m on the calibration flights (3.9 m at the
-    worst, a 150 deg spline corner at 16 m/s), within 20 m on the plan flown on the SITL, whose swings of 40-110 m
-    past sharp spline turns the model's path follows (16.6 m at the worst)."""
+    worst, a 150 deg spline corner at 16 m/s), within 20 m on the plan flown on the SITL, whose swings of 40-150 m
+    off the plan's path the model's path follows (16.6 m at the worst)."""
     from mission_export.recorded_flights import load_flights, load_plan_flights, model_flight, track_deviation
 
     calibration = [track_deviation(f, model_flight(f)) for f in load_flights(SHARED)]
     assert len(calibration) == 36
     assert not [(d["flight"], round(d["rec_max_m"], 1)) for d in calibration if not d["rec_max_m"] <= 5.0]
-    plan = [track_deviation(pf.flight, model_flight(pf.flight)) for pf in load_plan_flights(SHARED / "plan-random-k16")]
+    plan_flights = load_plan_flights(SHARED / "plan-random-k16")
+    plan = [track_deviation(pf.flight, model_flight(pf.flight)) for pf in plan_flights]
     assert len(plan) == 2
     assert not [(d["flight"], round(d["rec_max_m"], 1)) for d in plan if not d["rec_max_m"] <= 20.0]
+    # per route leg: where the vehicle leaves the plan's path by more than 30 m (8 legs, 35-151 m), the model
+    # leaves it by at least 3/4 as much (0.85 at the worst: 95 m of 112 m past s9), and flies a path as long
+    # within 5 % (4.0 % at the worst)
+    from mission_export.recorded_flights import leg_shapes
+
+    wide = 0
+    for pf in plan_flights:
+        for k, sh in enumerate(leg_shapes(pf, model_flight(pf.flight))):
+            assert abs(sh["model_len_m"] / sh["rec_len_m"] - 1.0) <= 0.05, (pf.flight.name, k, sh)
+            if sh["rec_off_m"] > 30.0:
+                wide += 1
+                assert sh["model_off_m"] >= 0.75 * sh["rec_off_m"], (pf.flight.name, k, sh)
+    assert wide == 8
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
