@@ -40,7 +40,7 @@ What the recordings show, and how the model reproduces it:
   as its velocity swings round (recorded: 2.1 m/s, 17 m/s 2 s later).
 * **Look-ahead on spline legs**: the vehicle brakes only for what lies within the current and the next leg and
   within ``Fit.spline_lookahead_m``; it sees the stop that ends the run only on the leg that ends there (recorded:
-  braking for a 16 m/s corner starts ~55 m before it, for the last waypoint on entering its leg).  Too fast to
+  braking for a 16 m/s corner starts 55-80 m before it, for the last waypoint on entering its leg).  Too fast to
   stop there, it brakes all the way, passes the stop (reached then: 16 m/s passes a last waypoint 40 m after
   the one before at 12.7 m/s), brakes to a halt straight on and flies back to it.
 * **Stops**: a waypoint with a hold time (param 1, seconds), the last waypoint before a LAND / LOITER / RTL /
