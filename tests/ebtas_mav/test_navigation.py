@@ -1,12 +1,12 @@
 """The navigation model (ebtas_mav.vehicle.navigation): its kinematics against independent computations, its
-mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL."""
+mission semantics, and its fit to every flight recorded on ArduCopter 4.5.6 SITL (reach times and tracks)."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ebtas_mav.vehicle import STOCK_ARDUCOPTER, VehicleProfile
-from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
+from ebtas_mav.vehicle.commands import DO_CHANGE_SPEED, NAV_LAND, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT
 from ebtas_mav.vehicle.items import NavItem
 from ebtas_mav.vehicle.navigation import Axis, Navigator, braking_distance, fly_mission, leg_peak_speed
 
@@ -116,21 +116,88 @@ def test_hold_is_reported_after_the_hold_and_landing_descends_at_the_profile_rat
 
 
 
-#: The recorded flights the navigation model was fitted to: all but the spline-* series recorded since, whose
-#: spline corners, speed steps and S-bend it does not yet fly within 3 % (up to 21.6 %; benchmarks/navigation.py
-#: prints them all) — the refit on them is open work.
-def _fitted(name: str) -> bool:
-    return not name.startswith("spline-")
+def _spline_line(n, step, speed, hold=None, up=50.0):
+    items = [NavItem(1, NAV_TAKEOFF, up=up), NavItem(2, DO_CHANGE_SPEED, 1, speed, -1)]
+    for k in range(1, n + 1):
+        items.append(NavItem(2 + k, NAV_SPLINE_WAYPOINT, (hold or {}).get(k, 0.0), 0, 0, 0, step * k, 0.0, up))
+    return items + [NavItem(3 + n, NAV_LAND, east=step * n, north=0.0, up=0.0)]
+
+
+def test_a_spline_stop_too_close_to_brake_for_is_passed_and_flown_back_to():
+    """At 16 m/s with 40 m legs the last waypoint comes into view one leg before it: the vehicle passes it
+    braking (reached then, as the SITL reports it), halts beyond it and comes back to land on it; with a hold
+    there it is reported when the hold after the return is over."""
+    from ebtas_mav.vehicle.navigation import DEFAULT_FIT
+
+    items = _spline_line(10, 40.0, 16.0)
+    track = fly_mission(items, VehicleProfile(), start=(0, 0, 50.0))
+    at_reach = np.interp(track.reached[12], track.t, track.speed)
+    assert 10.0 < at_reach < 15.0
+    assert track.east.max() > 440.0                    # halted well past it
+    assert track.east[-1] == pytest.approx(400.0, abs=0.01) and track.north[-1] == pytest.approx(0.0, abs=0.01)
+    assert track.landed_s is not None
+    _assert_same_flight(track, _fly_by_steps(items, VehicleProfile(), start=(0, 0, 50.0)))
+
+    held = fly_mission(_spline_line(10, 40.0, 16.0, hold={10: 5.0}), VehicleProfile(), start=(0, 0, 50.0))
+    back = held.t[(np.abs(held.east - 400.0) < 0.01) & (held.speed < 0.01)].min()
+    assert held.reached[12] == pytest.approx(back + DEFAULT_FIT.stop_settle_s + 5.0, abs=0.1)
+    # slow enough to stop in the last leg: no overrun
+    slow = fly_mission(_spline_line(10, 40.0, 8.0), VehicleProfile(), start=(0, 0, 50.0))
+    assert slow.east.max() <= 400.0 + 1e-6
 
 
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
 def test_model_reach_times_match_every_calibration_flight_within_3_percent():
     from mission_export.recorded_flights import compare, load_flights, model_flight
 
-    rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED) if _fitted(f.name)]
-    assert len(rows) == 23 and sum("spline" in r["flight"] for r in rows) == 2
+    rows = [compare(f, model_flight(f).reached) for f in load_flights(SHARED)]
+    # 23 flights of waypoint and arc missions (2 of them with spline waypoints) and the 13 spline-* flights
+    assert len(rows) == 36 and sum(r["flight"].startswith("spline-") for r in rows) == 13
+    assert sum("spline" in r["flight"] for r in rows) == 15
     bad = [(r["flight"], round(r["worst_pct"], 2)) for r in rows if not abs(r["worst_pct"]) <= 3.0]
     assert not bad
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
+def test_model_path_matches_every_recorded_track():
+    """Every recorded position lies near the model's path: within 5 m on the calibration flights (3.9 m at the
+    worst, a 150 deg spline corner at 16 m/s), within 20 m on the plan flown on the SITL, whose swings of 40-150 m
+    off the plan's path the model's path follows (16.6 m at the worst)."""
+    from mission_export.recorded_flights import load_flights, load_plan_flights, model_flight, track_deviation
+
+    calibration = [track_deviation(f, model_flight(f)) for f in load_flights(SHARED)]
+    assert len(calibration) == 36
+    assert not [(d["flight"], round(d["rec_max_m"], 1)) for d in calibration if not d["rec_max_m"] <= 5.0]
+    plan_flights = load_plan_flights(SHARED / "plan-random-k16")
+    plan = [track_deviation(pf.flight, model_flight(pf.flight)) for pf in plan_flights]
+    assert len(plan) == 2
+    assert not [(d["flight"], round(d["rec_max_m"], 1)) for d in plan if not d["rec_max_m"] <= 20.0]
+    # per route leg: where the vehicle leaves the plan's path by more than 30 m (8 legs, 35-151 m), the model
+    # leaves it by at least 3/4 as much (0.85 at the worst: 95 m of 112 m past s9), and flies a path as long
+    # within 5 % (4.0 % at the worst)
+    from mission_export.recorded_flights import leg_shapes
+
+    wide = 0
+    for pf in plan_flights:
+        for k, sh in enumerate(leg_shapes(pf, model_flight(pf.flight))):
+            assert abs(sh["model_len_m"] / sh["rec_len_m"] - 1.0) <= 0.05, (pf.flight.name, k, sh)
+            if sh["rec_off_m"] > 30.0:
+                wide += 1
+                assert sh["model_off_m"] >= 0.75 * sh["rec_off_m"], (pf.flight.name, k, sh)
+    assert wide == 8
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"no calibration flights at {SHARED}")
+def test_model_flies_the_plan_flown_on_the_sitl_within_4_percent():
+    """The plan flown on the SITL (plan-random-k16): each UAV's whole flight within 4 % (2.0 and 2.3 %) and every
+    route leg within 15 % (0.91-1.09 of the flown time; the planned figures were 0.71-1.35)."""
+    from mission_export.recorded_flights import compare, load_plan_flights, model_flight, model_legs
+
+    for pf in load_plan_flights(SHARED / "plan-random-k16"):
+        track = model_flight(pf.flight)
+        assert abs(compare(pf.flight, track.reached)["last_pct"]) <= 4.0
+        ratios = [m / f for m, f in zip(model_legs(pf, track.reached), pf.flown_leg_s)]
+        assert len(ratios) == len(pf.flown_leg_s) and all(0.85 <= r <= 1.15 for r in ratios), ratios
 
 
 def _fly_by_steps(items, profile, start=(0.0, 0.0, 0.0), vertical_speed=0.0, dt=0.05, every=2):
