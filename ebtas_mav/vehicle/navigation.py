@@ -162,10 +162,13 @@ class Axis:
     a: float = 0.0
 
     def step(self, dt: float, v_cruise: float, caps: Sequence[tuple[float, float]], accel: float, jerk: float,
-             stop_at: float | None, tau: float = 0.0) -> None:
+             stop_at: float | None, tau: float = 0.0, decel: float | None = None) -> None:
         """Advance ``dt`` towards ``v_cruise`` while every cap ``(s_i, v_i)`` ahead (and a stop at ``stop_at``)
-        stays reachable; the target's along-track position is never passed."""
+        stays reachable; the target's along-track position is never passed.  ``decel``: the deceleration the
+        braking for the caps and the stop is planned with, where it is gentler than ``accel`` (``None``: ``accel``);
+        a lower cruise speed is still approached at up to ``accel``."""
         v, a = self.v, self.a
+        brake = accel if decel is None else decel
         lo, hi = max(-accel, a - jerk * dt), min(accel, a + jerk * dt)
         # the largest acceleration from which the speed still settles on v_cruise without overshoot at the end of
         # the step: with v' = v + (a + a') dt / 2, solve v' + a'^2 / 2J = v_cruise for a' (mirrored from above)
@@ -176,12 +179,12 @@ class Axis:
         if tau > 0.0:  # the velocity loop's lag: the last part of a speed change is exponential
             want = sign * min(sign * want, abs(v_cruise - v) / tau) if sign * want > 0 else want
         a_next = min(max(want, lo), hi)
-        if not self._feasible(a_next, dt, caps, accel, jerk, stop_at):
+        if not self._feasible(a_next, dt, caps, brake, jerk, stop_at):
             good, bad = lo, a_next
-            if self._feasible(lo, dt, caps, accel, jerk, stop_at):
+            if self._feasible(lo, dt, caps, brake, jerk, stop_at):
                 for _ in range(10):
                     mid = 0.5 * (good + bad)
-                    if self._feasible(mid, dt, caps, accel, jerk, stop_at):
+                    if self._feasible(mid, dt, caps, brake, jerk, stop_at):
                         good = mid
                     else:
                         bad = mid
