@@ -1,0 +1,127 @@
+"""The PX4 navigation model against every flight recorded on PX4 1.15.4 SITL.
+
+For each flight of ``px4-sitl/`` (21 missions, each with PX4's defaults and with the faster "capable" parameters):
+fly the mission with :mod:`ebtas_mav.vehicle.px4` from the ground with the flight's recorded parameters, and print
+per flight the recorded and predicted time of the last waypoint, its error, the worst relative error over every
+reached waypoint (time since the mission start, as ``compare`` computes it) and the RMS error of the speed trace.
+The model's clock is aligned on the recorded end of the take-off (``model_px4_flight``): the recorded take-offs
+last 44.7-50.0 s, the model's one fixed time in that range; the last column, ``ground %``, is the worst error
+with the model's own take-off instead.  ``--fit`` refits the constants of ``px4.Px4Fit`` (least squares on the
+relative reach-time errors, scipy) and prints them.
+
+    python benchmarks/px4_navigation.py [--shared PATH] [--fit] [--out benchmarks/results/px4-navigation.txt]
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ebtas_mav.vehicle.px4 import DEFAULT_PX4_FIT, Px4Fit
+from mission_export.recorded_flights import Px4Flight, compare, load_px4_flights, model_px4_flight, model_time
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SHARED = ROOT.parent / "shared" / "px4-sitl"
+
+
+def rows_for(flights: list[Px4Flight], fit: Px4Fit = DEFAULT_PX4_FIT) -> list[dict]:
+    rows = []
+    for f in flights:
+        tr = model_px4_flight(f, fit)
+        row = compare(f, tr.reached, tr.t, tr.speed)
+        row["profile"] = f.profile
+        row["ground_pct"] = compare(f, model_px4_flight(f, fit, from_takeoff=False).reached)["worst_pct"]
+        rows.append(row)
+    return rows
+
+
+def table(rows: list[dict]) -> str:
+    head = (f"{'flight':<36} {'n':>3} {'SITL s':>8} {'model s':>8} {'last %':>7} {'worst %':>8} {'v RMS':>6} "
+            f"{'ground %':>9}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['flight']:<36} {r['n']:>3} {r['sitl_s']:>8.1f} {r['model_s']:>8.1f} {r['last_pct']:>+7.2f} "
+                     f"{r['worst_pct']:>+8.2f} {r.get('speed_rms', float('nan')):>6.2f} {r['ground_pct']:>+9.2f}")
+    worst = max(abs(r["worst_pct"]) for r in rows)
+    lines.append(f"worst reach-time error over all {len(rows)} flights: {worst:.2f} % (target: within 3 %)")
+    for profile in sorted({r["profile"] for r in rows}):
+        sel = [r for r in rows if r["profile"] == profile]
+        lines.append(f"  {profile:<8} ({len(sel)} flights): worst {max(abs(r['worst_pct']) for r in sel):.2f} %, "
+                     f"mean |last| {np.mean([abs(r['last_pct']) for r in sel]):.2f} %")
+    ground = max(abs(r["ground_pct"]) for r in rows)
+    lines.append(f"with the model's own take-off (no clock alignment): worst {ground:.2f} % "
+                 f"(the recorded take-offs alone spread by +-5.5 % about their middle)")
+    return "\n".join(lines)
+
+
+#: The constants ``--fit`` adjusts (the take-off constants are fitted to the take-off alone: ``fit_takeoff``).
+FIT_NAMES = ["accel_factor", "decel_factor", "drag_speed_mps", "speed_factor", "creep_fraction", "creep_tau_s",
+             "stop_reach_m", "start_delay_s", "leg_jerk_factor"]
+#: bounds of each
+FIT_BOUNDS = {"accel_factor": (0.4, 1.2), "decel_factor": (0.2, 1.2), "drag_speed_mps": (8.0, 12.0),
+              "speed_factor": (0.9, 1.02), "creep_fraction": (0.0, 0.5), "creep_tau_s": (1.0, 20.0),
+              "stop_reach_m": (0.0, 8.0), "start_delay_s": (0.0, 3.0), "leg_jerk_factor": (0.3, 5.0)}
+
+
+def fit_constants(flights: list[Px4Flight], start: Px4Fit) -> Px4Fit:
+    """Least squares on the relative reach-time errors [%] of every reached waypoint after the take-off: the
+    general constants, the corner speeds and dwell times of the inner knots (the ends stay inf/0 and 0)."""
+    from scipy.optimize import least_squares
+
+    inner = slice(1, len(start.corner_knots_deg) - 1)
+    n_inner = len(start.corner_knots_deg) - 2
+    x0 = ([getattr(start, n) for n in FIT_NAMES] + list(start.corner_speed_mps[inner])
+          + list(start.corner_dwell_s[inner]))
+    lo = [FIT_BOUNDS[n][0] for n in FIT_NAMES] + [0.05] * n_inner + [0.0] * n_inner
+    hi = [FIT_BOUNDS[n][1] for n in FIT_NAMES] + [12.0] * n_inner + [8.0] * n_inner
+    x0 = [min(max(v, a + 1e-6), b - 1e-6) for v, a, b in zip(x0, lo, hi)]
+
+    def make(x):
+        kw = {n: float(v) for n, v in zip(FIT_NAMES, x)}
+        k = len(FIT_NAMES)
+        speeds = [float(v) for v in x[k:k + n_inner]]
+        dwell = [float(v) for v in x[k + n_inner:]]
+        kw["corner_speed_mps"] = (start.corner_speed_mps[0], *speeds, start.corner_speed_mps[-1])
+        kw["corner_dwell_s"] = (start.corner_dwell_s[0], *dwell, start.corner_dwell_s[-1])
+        return replace(start, **kw)
+
+    def residuals(x):
+        fit = make(x)
+        res = []
+        for f in flights:
+            tr = model_px4_flight(f, fit, dt=0.1)
+            for seq, t in f.reached.items():
+                if seq == 1:
+                    continue
+                mt = model_time(f, tr.reached, seq)
+                res.append((mt - t) / t * 100 if mt is not None else 20.0)
+        return np.array(res)
+
+    sol = least_squares(residuals, x0, diff_step=0.02, max_nfev=40, verbose=1, loss="soft_l1", f_scale=1.5,
+                        bounds=(lo, hi))
+    return make(sol.x)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shared", type=Path, default=DEFAULT_SHARED)
+    ap.add_argument("--fit", action="store_true", help="refit the model constants and print them")
+    ap.add_argument("--out", type=Path, help="also write the table to this file")
+    args = ap.parse_args(argv)
+    flights = load_px4_flights(args.shared)
+    fit = DEFAULT_PX4_FIT
+    if args.fit:
+        fit = fit_constants(flights, fit)
+        print(fit)
+    text = table(rows_for(flights, fit))
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
