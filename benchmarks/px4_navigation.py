@@ -57,34 +57,38 @@ def table(rows: list[dict]) -> str:
 
 
 #: The constants ``--fit`` adjusts (the take-off constants are fitted to the take-off alone: ``fit_takeoff``).
-FIT_NAMES = ["accel_factor", "decel_factor", "drag_speed_mps", "speed_factor", "creep_fraction", "creep_tau_s",
-             "stop_reach_m", "start_delay_s", "leg_jerk_factor"]
+FIT_NAMES = ["accel_factor", "decel_factor", "land_decel_factor", "drag_speed_mps", "drag_exponent", "speed_factor",
+             "creep_fraction", "creep_tau_s", "stop_reach_m", "start_delay_s", "leg_jerk_factor"]
 #: bounds of each
 FIT_BOUNDS = {"accel_factor": (0.4, 1.2), "decel_factor": (0.2, 1.2), "drag_speed_mps": (8.0, 12.0),
+              "drag_exponent": (0.5, 1.5), "land_decel_factor": (0.2, 1.2),
               "speed_factor": (0.9, 1.02), "creep_fraction": (0.0, 0.5), "creep_tau_s": (1.0, 20.0),
               "stop_reach_m": (0.0, 8.0), "start_delay_s": (0.0, 3.0), "leg_jerk_factor": (0.3, 5.0)}
 
 
 def fit_constants(flights: list[Px4Flight], start: Px4Fit) -> Px4Fit:
     """Least squares on the relative reach-time errors [%] of every reached waypoint after the take-off: the
-    general constants, the corner speeds and dwell times of the inner knots (the ends stay inf/0 and 0)."""
+    general constants, the corner speeds and both dwell tables at the inner knots (the end knots stay as they
+    are: straight on and a reversal)."""
     from scipy.optimize import least_squares
 
     inner = slice(1, len(start.corner_knots_deg) - 1)
     n_inner = len(start.corner_knots_deg) - 2
     x0 = ([getattr(start, n) for n in FIT_NAMES] + list(start.corner_speed_mps[inner])
-          + list(start.corner_dwell_s[inner]))
-    lo = [FIT_BOUNDS[n][0] for n in FIT_NAMES] + [0.05] * n_inner + [0.0] * n_inner
-    hi = [FIT_BOUNDS[n][1] for n in FIT_NAMES] + [12.0] * n_inner + [8.0] * n_inner
+          + list(start.corner_dwell_s[inner]) + list(start.corner_dwell_fast_s[inner]))
+    lo = [FIT_BOUNDS[n][0] for n in FIT_NAMES] + [0.05] * n_inner + [0.0] * (2 * n_inner)
+    hi = [FIT_BOUNDS[n][1] for n in FIT_NAMES] + [12.0] * n_inner + [12.0] * (2 * n_inner)
     x0 = [min(max(v, a + 1e-6), b - 1e-6) for v, a, b in zip(x0, lo, hi)]
 
     def make(x):
         kw = {n: float(v) for n, v in zip(FIT_NAMES, x)}
         k = len(FIT_NAMES)
         speeds = [float(v) for v in x[k:k + n_inner]]
-        dwell = [float(v) for v in x[k + n_inner:]]
+        dwell = [float(v) for v in x[k + n_inner:k + 2 * n_inner]]
+        fast = [float(v) for v in x[k + 2 * n_inner:]]
         kw["corner_speed_mps"] = (start.corner_speed_mps[0], *speeds, start.corner_speed_mps[-1])
         kw["corner_dwell_s"] = (start.corner_dwell_s[0], *dwell, start.corner_dwell_s[-1])
+        kw["corner_dwell_fast_s"] = (start.corner_dwell_fast_s[0], *fast, start.corner_dwell_fast_s[-1])
         return replace(start, **kw)
 
     def residuals(x):
@@ -99,7 +103,7 @@ def fit_constants(flights: list[Px4Flight], start: Px4Fit) -> Px4Fit:
                 res.append((mt - t) / t * 100 if mt is not None else 20.0)
         return np.array(res)
 
-    sol = least_squares(residuals, x0, diff_step=0.02, max_nfev=40, verbose=1, loss="soft_l1", f_scale=1.5,
+    sol = least_squares(residuals, x0, diff_step=0.02, max_nfev=40, verbose=1, loss="linear",
                         bounds=(lo, hi))
     return make(sol.x)
 

@@ -109,21 +109,28 @@ class Px4Fit:
     traces; none is a PX4 parameter.
     """
 
-    accel_factor: float = 0.78          #: effective horizontal acceleration = factor * MPC_ACC_HOR
-    decel_factor: float = 0.4           #: braking for corners and stops is planned at factor * MPC_ACC_HOR
+    accel_factor: float = 0.785         #: effective horizontal acceleration = factor * MPC_ACC_HOR
+    decel_factor: float = 0.53          #: braking for corners and holds is planned at factor * MPC_ACC_HOR
+    land_decel_factor: float = 0.45     #: ... for the last waypoint before a landing at factor * MPC_ACC_HOR
     jerk_factor: float = 1.0            #: effective horizontal jerk = factor * MPC_JERK_AUTO
-    drag_speed_mps: float = 9.9         #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) [m/s]
-    speed_factor: float = 0.98          #: a commanded speed is held at factor * speed (the tracking deficit)
-    creep_fraction: float = 0.25        #: c: the part of a speed-up left to the slow creep
-    creep_tau_s: float = 6.0            #: time constant of the settled speed z following the speed up [s]
+    drag_speed_mps: float = 9.7         #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent
+    drag_exponent: float = 0.96         #: ... [m/s] (9.7 m/s at 45 deg, 16.5 at 60)
+    speed_factor: float = 0.975         #: a commanded speed is held at factor * speed (the tracking deficit)
+    creep_fraction: float = 0.26        #: c: the part of a speed-up left to the slow creep
+    creep_tau_s: float = 5.5            #: time constant of the settled speed z following the speed up [s]
     corner_knots_deg: tuple[float, ...] = (0.0, 7.2, 14.3, 20.0, 30.0, 45.0, 90.0, 135.0, 180.0)
     #: the speed [m/s] a corner of each knot's turn angle is flown at (interpolated; inf straight on)
-    corner_speed_mps: tuple[float, ...] = (math.inf, 7.5, 5.5, 4.6, 4.0, 2.8, 1.8, 0.9, 0.0)
-    #: how long [s] the vehicle stays at a corner's speed after the point (interpolated like the speeds)
-    corner_dwell_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.5, 1.0, 2.0, 2.0, 2.0)
-    leg_jerk_factor: float = 2.0        #: jerk of the rest-to-rest curve that caps a short leg = factor * jerk
-    stop_reach_m: float = 3.5           #: the last waypoint before a landing is reached this far before it [m]
-    start_delay_s: float = 0.7          #: horizontal motion begins this long after a take-off or a stop [s]
+    corner_speed_mps: tuple[float, ...] = (math.inf, 7.63, 4.95, 4.15, 3.49, 3.58, 1.96, 1.09, 0.0)
+    #: how long [s] the vehicle stays at a corner's speed after the point (the turn itself), for each knot
+    #: (interpolated like the speeds), arriving at ``dwell_slow_mps`` or slower ...
+    corner_dwell_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.38, 0.89, 1.0, 1.5, 2.0)
+    #: ... and arriving at ``dwell_fast_mps`` or faster (linear in between): it overshoots the turn
+    corner_dwell_fast_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.38, 0.89, 6.0, 3.0, 2.0)
+    dwell_slow_mps: float = 10.0
+    dwell_fast_mps: float = 15.0
+    leg_jerk_factor: float = 2.13       #: jerk of the rest-to-rest curve that caps a short leg = factor * jerk
+    stop_reach_m: float = 3.54          #: the last waypoint before a landing is reached this far before it [m]
+    start_delay_s: float = 0.66         #: horizontal motion begins this long after a take-off or a stop [s]
     spool_s: float = 3.9                #: take-off: time from the mission start to lift-off [s]
     tko_alt_m: float = 10.5             #: take-off: climbs at MPC_TKO_SPEED up to this height [m]
     climb_factor: float = 0.92          #: take-off: mean climb rate above it = factor * MPC_Z_V_AUTO_UP
@@ -147,14 +154,24 @@ def corner_speed(turn_rad: float, fit: Px4Fit = DEFAULT_PX4_FIT) -> float:
     return float(np.interp(deg, knots[1:], speeds[1:]))
 
 
-def corner_dwell(turn_rad: float, fit: Px4Fit = DEFAULT_PX4_FIT) -> float:
-    """How long [s] the vehicle stays at a corner's speed after a turn of ``turn_rad`` (the turn itself)."""
-    return float(np.interp(math.degrees(turn_rad), fit.corner_knots_deg, fit.corner_dwell_s))
+def corner_dwell(turn_rad: float, arrival_mps: float, fit: Px4Fit = DEFAULT_PX4_FIT) -> float:
+    """How long [s] the vehicle stays at a corner's speed after a turn of ``turn_rad`` (the turn itself), when the
+    leg before it was flown at ``arrival_mps``."""
+    deg = math.degrees(turn_rad)
+    slow = float(np.interp(deg, fit.corner_knots_deg, fit.corner_dwell_s))
+    fast = float(np.interp(deg, fit.corner_knots_deg, fit.corner_dwell_fast_s))
+    f = (arrival_mps - fit.dwell_slow_mps) / (fit.dwell_fast_mps - fit.dwell_slow_mps)
+    return slow + min(1.0, max(0.0, f)) * (fast - slow)
+
+
+def tilt_speed(params: Px4Parameters, fit: Px4Fit = DEFAULT_PX4_FIT) -> float:
+    """The speed [m/s] the airframe holds at its tilt limit ``MPC_TILTMAX_AIR``."""
+    return fit.drag_speed_mps * math.tan(math.radians(params.mpc_tiltmax_air)) ** fit.drag_exponent
 
 
 def top_speed(params: Px4Parameters, fit: Px4Fit = DEFAULT_PX4_FIT) -> float:
     """The highest horizontal speed [m/s] the vehicle flies: ``MPC_XY_VEL_MAX`` or its tilt limit's."""
-    return min(params.mpc_xy_vel_max, fit.drag_speed_mps * math.tan(math.radians(params.mpc_tiltmax_air)))
+    return min(params.mpc_xy_vel_max, tilt_speed(params, fit))
 
 
 def turn_angle(d0: Sequence[float], d1: Sequence[float]) -> float:
@@ -175,9 +192,11 @@ class _Run:
     seqs: list[int]                     #: seq of each waypoint (points[1:])
     s_points: list[float]               #: along-track position of each point
     caps: list[tuple[float, float]]     #: (s, v_max) at the pass-through waypoints and short legs
+    zones: list[tuple[float, float, float]]  #: (s0, s1, v_max): the turns after the corners
     speeds: list[float | None]          #: per waypoint: DO_CHANGE_SPEED run on reaching it (None: keep)
     hold: float                         #: hold time at the stop [s]; < 0: a stop that is not a hold
     stop_reach: float                   #: the stop counts as reached this far before it [m]
+    before_land: bool                   #: the stop is the last waypoint before a landing
 
     def __post_init__(self) -> None:
         self.caps_s = [c[0] for c in self.caps]
@@ -205,7 +224,9 @@ class Px4Navigator:
         self.accel = fit.accel_factor * self.params.mpc_acc_hor
         self.decel = fit.decel_factor * self.params.mpc_acc_hor
         self.jerk = fit.jerk_factor * self.params.mpc_jerk_auto
-        self.vmax = top_speed(self.params, fit)
+        self.decel_land = fit.land_decel_factor * self.params.mpc_acc_hor
+        self.vmax = self.params.mpc_xy_vel_max      # the speed setpoint's limit
+        self.tilt_speed = tilt_speed(self.params, fit)  # the vehicle's own
         self.home = home
         self.east, self.north, self.up = map(float, start)
         self.v_east = self.v_north = 0.0
@@ -386,9 +407,10 @@ class Px4Navigator:
                     hold = max(0.0, float(it.param1))
                     break
         last = self.items[k] if k < len(self.items) else None
+        before_land = hold < 0 and target is None and last is not None and last.command == NAV_LAND
         if hold >= 0:  # a hold counts from the arrival within the acceptance radius
             stop_reach = self.params.nav_acc_rad
-        elif last is not None and last.command == NAV_LAND and target is None:
+        elif before_land:
             stop_reach = fit.stop_reach_m
         else:
             stop_reach = ARRIVE_M
@@ -396,7 +418,11 @@ class Px4Navigator:
         s_points = [0.0]
         for (x0, y0), (x1, y1) in zip(pts[:-1], pts[1:]):
             s_points.append(s_points[-1] + math.hypot(x1 - x0, y1 - y0))
-        caps = []
+        # the cruise speed of each leg (a DO_CHANGE_SPEED after a waypoint changes it for the next leg)
+        cruise = [min(self.cruise, self.tilt_speed)]
+        for v in speeds[:-1]:
+            cruise.append(cruise[-1] if v is None else min(v, self.tilt_speed))
+        caps, zones = [], []
         for j in range(1, len(pts) - 1):
             d0 = (pts[j][0] - pts[j - 1][0], pts[j][1] - pts[j - 1][1])
             d1 = (pts[j + 1][0] - pts[j][0], pts[j + 1][1] - pts[j][1])
@@ -408,11 +434,12 @@ class Px4Navigator:
             if v < math.inf:
                 caps.append((s_points[j], v))
                 # the turn itself: the vehicle stays at the corner's speed a while after the point
-                dwell = corner_dwell(turn, fit) * v
+                arrival = min(cruise[j - 1], leg_peak_speed(s_points[j] - s_points[j - 1], self.accel,
+                                                              fit.leg_jerk_factor * self.jerk))
+                dwell = corner_dwell(turn, arrival, fit) * v
                 if dwell > 0:
-                    caps.append((min(s_points[j] + dwell, s_points[j + 1]), v))
-        caps.sort()
-        self._run = _Run(pts, ups, seqs, s_points, caps, speeds, hold, stop_reach)
+                    zones.append((s_points[j], min(s_points[j] + dwell, s_points[j + 1]), v))
+        self._run = _Run(pts, ups, seqs, s_points, caps, zones, speeds, hold, stop_reach, before_land)
         self._axis = Axis(0.0, self.speed, 0.0)
         self._next_wp = 0
         self._reached_stop = False
@@ -428,10 +455,16 @@ class Px4Navigator:
         # the cruise target: the part c of a speed-up above the settled speed is left to the creep
         c = self.fit.creep_fraction
         target = self.cruise - c * (self.cruise - self.settled) if self.cruise > self.settled else self.cruise
+        target = min(target, self.tilt_speed)
+        for s0, s1, v in run.zones:  # in a turn
+            if s0 - 1e-9 <= ax.s <= s1:
+                target = min(target, v)
+        # on the last leg before a landing the braking is gentler
+        decel = self.decel_land if run.before_land and self._next_wp == len(run.seqs) - 1 else self.decel
         reach = ax.s + (ax.v + abs(ax.a) * dt) * dt + braking_distance(
-            ax.v + abs(ax.a) * dt + jerk_dt(self.jerk, dt), max(ax.a, 0.0), 0.0, self.decel, self.jerk) + 1.0
+            ax.v + abs(ax.a) * dt + jerk_dt(self.jerk, dt), max(ax.a, 0.0), 0.0, decel, self.jerk) + 1.0
         caps = run.caps[bisect.bisect_left(run.caps_s, ax.s - 1e-9):bisect.bisect_right(run.caps_s, reach)]
-        ax.step(dt, target, caps, self.accel, self.jerk, stop_s, decel=self.decel)
+        ax.step(dt, target, caps, self.accel, self.jerk, stop_s, decel=decel)
         if ax.v < self.settled:
             self.settled = ax.v
         else:
