@@ -56,7 +56,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-#: The constants ``--fit`` adjusts (the take-off constants are fitted to the take-off alone: ``fit_takeoff``).
+#: The constants ``--fit`` adjusts on the reach times (the take-off's are fitted to the climb alone: ``fit_takeoff``).
 FIT_NAMES = ["accel_factor", "decel_factor", "land_decel_factor", "drag_speed_mps", "drag_exponent", "speed_factor",
              "creep_fraction", "creep_tau_s", "stop_reach_m", "start_delay_s", "leg_jerk_factor"]
 #: bounds of each
@@ -108,6 +108,53 @@ def fit_constants(flights: list[Px4Flight], start: Px4Fit) -> Px4Fit:
     return make(sol.x)
 
 
+#: Heights [m] whose crossing times the take-off is fitted to (with its end).
+TAKEOFF_HEIGHTS = (0.3, 5.0, 10.0, 20.0, 50.0, 90.0, 97.0, 99.0)
+TAKEOFF_NAMES = ["spool_s", "tko_alt_m", "climb_factor", "climb_accel_mps2", "climb_gain", "takeoff_accept_m"]
+
+
+def takeoff_times(flights: list[Px4Flight]) -> np.ndarray:
+    """The recorded mean time [s] of each ``TAKEOFF_HEIGHTS`` crossing and of the take-off's end."""
+    cross = [np.mean([f.track["t_s"][np.argmax(f.track["up_m"] > h)] for f in flights]) for h in TAKEOFF_HEIGHTS]
+    return np.array(cross + [np.mean([f.reached[1] for f in flights])])
+
+
+def model_takeoff_times(fit: Px4Fit) -> np.ndarray:
+    from ebtas_mav.vehicle.commands import NAV_TAKEOFF
+    from ebtas_mav.vehicle.navigation import NavItem
+    from ebtas_mav.vehicle.px4 import PX4_DEFAULT, fly_mission
+
+    tr = fly_mission([NavItem(0, NAV_TAKEOFF, up=100.0)], PX4_DEFAULT, fit=fit, dt=0.05, sample_s=0.05)
+    return np.array([tr.t[np.argmax(tr.up > h)] for h in TAKEOFF_HEIGHTS] + [tr.reached[0]])
+
+
+def fit_takeoff(flights: list[Px4Flight], start: Px4Fit) -> Px4Fit:
+    """The take-off constants: least squares (Nelder-Mead) on the mean crossing times of the recorded climbs."""
+    from scipy.optimize import minimize
+
+    target = takeoff_times(flights)
+
+    def make(x):
+        return replace(start, **{n: float(v) for n, v in zip(TAKEOFF_NAMES, x)})
+
+    sol = minimize(lambda x: float(np.sum((model_takeoff_times(make(x)) - target) ** 2)),
+                   [getattr(start, n) for n in TAKEOFF_NAMES], method="Nelder-Mead",
+                   options={"maxiter": 400, "xatol": 1e-3, "fatol": 1e-4})
+    return make(sol.x)
+
+
+def takeoff_table(flights: list[Px4Flight], fit: Px4Fit) -> str:
+    rec, mod = takeoff_times(flights), model_takeoff_times(fit)
+    ends = [f.reached[1] for f in flights]
+    names = [f"{h:g} m" for h in TAKEOFF_HEIGHTS] + ["done"]
+    lines = ["take-off from the ground to 100 m (mean of the recordings vs the model) [s]:",
+             "  " + " ".join(f"{n:>7}" for n in names),
+             "  " + " ".join(f"{v:>7.2f}" for v in rec),
+             "  " + " ".join(f"{v:>7.2f}" for v in mod),
+             f"  recorded take-off ends {min(ends):.2f}-{max(ends):.2f} s, the model's {mod[-1]:.2f} s"]
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", type=Path, default=DEFAULT_SHARED)
@@ -117,9 +164,9 @@ def main(argv=None) -> int:
     flights = load_px4_flights(args.shared)
     fit = DEFAULT_PX4_FIT
     if args.fit:
-        fit = fit_constants(flights, fit)
+        fit = fit_takeoff(flights, fit_constants(flights, fit))
         print(fit)
-    text = table(rows_for(flights, fit))
+    text = table(rows_for(flights, fit)) + "\n" + takeoff_table(flights, fit)
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,7 @@ import numpy as np
 from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
                        NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 from .navigation import ARRIVE_M, Axis, FlownTrack, NavItem, braking_distance, jerk_dt, leg_peak_speed
+from .profile import VehicleProfile
 
 
 class Px4MissionError(ValueError):
@@ -91,6 +92,16 @@ class Px4Parameters:
             if key in known:
                 kw[key] = int(value) if key == "mpc_yaw_mode" else float(value)
         return cls(**kw)
+
+    @classmethod
+    def from_profile(cls, profile: VehicleProfile) -> "Px4Parameters":
+        """From a :class:`~ebtas_mav.vehicle.profile.VehicleProfile` through its PX4 names
+        (:meth:`VehicleProfile.parameters`): speed, acceleration, jerk, tilt, acceptance radius, landing speed; its
+        vertical speed limits stand for the mission climb and descent rates.  The rest keep PX4's defaults."""
+        values = dict(profile.parameters("px4"))
+        values["MPC_Z_V_AUTO_UP"] = values.pop("MPC_Z_VEL_MAX_UP")
+        values["MPC_Z_V_AUTO_DN"] = values.pop("MPC_Z_VEL_MAX_DN")
+        return cls.from_params(values)
 
     def to_params(self) -> dict[str, float]:
         """The parameters by their PX4 names."""
@@ -212,13 +223,15 @@ class Px4Navigator:
     over (landed, or after its last item).
     """
 
-    def __init__(self, items: Sequence[NavItem], params: Px4Parameters | None = None,
+    def __init__(self, items: Sequence[NavItem], params: Px4Parameters | VehicleProfile | None = None,
                  start: tuple[float, float, float] = (0.0, 0.0, 0.0), vertical_speed: float = 0.0,
                  fit: Px4Fit = DEFAULT_PX4_FIT, home: tuple[float, float] = (0.0, 0.0)):
         bad = [it.seq for it in items if it.command == NAV_SPLINE_WAYPOINT]
         if bad:
             raise Px4MissionError(f"PX4 does not accept NAV_SPLINE_WAYPOINT (items {bad})")
         self.items = list(items)
+        if isinstance(params, VehicleProfile):
+            params = Px4Parameters.from_profile(params)
         self.params = params or PX4_DEFAULT
         self.fit = fit
         self.accel = fit.accel_factor * self.params.mpc_acc_hor
@@ -540,12 +553,14 @@ class Px4Navigator:
         return self.items[self._index_of(seq)]
 
 
-def fly_mission(items: Sequence[NavItem], profile: Px4Parameters | None = None,
+def fly_mission(items: Sequence[NavItem], profile: Px4Parameters | VehicleProfile | None = None,
                 start: tuple[float, float, float] = (0.0, 0.0, 0.0), vertical_speed: float = 0.0,
                 fit: Px4Fit = DEFAULT_PX4_FIT, dt: float = 0.05, sample_s: float = 0.1,
                 max_time_s: float = 36_000.0, home: tuple[float, float] = (0.0, 0.0)) -> FlownTrack:
     """Fly ``items`` (PX4's numbering: seq 0 is the first item, no home item) from ``start`` to the end with the
-    model and return the track (see the module docstring).  ``profile``: the vehicle's PX4 parameters."""
+    model and return the track (see the module docstring).  ``profile``: the vehicle's PX4 parameters (a
+    :class:`~ebtas_mav.vehicle.profile.VehicleProfile` is read through :meth:`Px4Parameters.from_profile`;
+    ``None``: PX4's defaults)."""
     nav = Px4Navigator(items, profile, start, vertical_speed, fit, home=home)
     every = max(1, int(round(sample_s / dt)))
     rows = []

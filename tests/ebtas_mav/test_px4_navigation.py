@@ -58,6 +58,18 @@ def test_px4_parameters_read_from_a_recording_are_the_recorded_profiles():
         assert params.to_params() == {k: v for k, v in f["params"].items()}
 
 
+def test_a_vehicle_profile_is_read_through_its_px4_parameter_names():
+    from ebtas_mav.vehicle import VehicleProfile
+
+    profile = VehicleProfile(autopilot="px4", wpnav_speed_cms=1500.0, angle_max_cdeg=4000.0, wpnav_accel_cmss=200.0)
+    params = Px4Parameters.from_profile(profile)
+    assert (params.mpc_xy_vel_max, params.mpc_xy_cruise, params.mpc_tiltmax_air, params.mpc_acc_hor) == (
+        15.0, 15.0, 40.0, 2.0)
+    assert params.mpc_z_v_auto_up == profile.climb_mps and params.mpc_land_speed == profile.land_mps
+    items = _mission([(500.0, 0.0)], speed=8.0)
+    assert fly_mission(items, profile).reached == fly_mission(items, params).reached
+
+
 def test_take_off_from_the_ground_to_100_m_lasts_as_long_as_recorded():
     track = fly_mission(_mission([(400.0, 0.0)], speed=10.0), PX4_DEFAULT)
     assert 45.5 <= track.reached[0] <= 50.0
@@ -70,8 +82,10 @@ def test_top_speed_is_capped_by_mpc_xy_vel_max_and_the_tilt_limit():
     items = _mission([(2000.0, 0.0)], speed=18.0)
     default = fly_mission(items, PX4_DEFAULT).speed.max()
     capable = fly_mission(items, PX4_CAPABLE).speed.max()
-    assert 9.5 <= default <= 10.5          # recorded 10.1-10.4 m/s at 45 deg whatever the mission commands
-    assert 16.5 <= capable <= 18.0         # recorded 16.8-17.0 m/s of 18 at 60 deg
+    # recorded: held 9.6-9.8 m/s (peaks 10.1-10.4) at 45 deg whatever the mission commands, below MPC_XY_VEL_MAX;
+    # 16.4-16.5 m/s (peaks 16.8-17.0) of 18 at 60 deg with MPC_XY_VEL_MAX 20
+    assert 9.4 <= default <= 10.0 < PX4_DEFAULT.mpc_xy_vel_max
+    assert 16.0 <= capable <= 17.0
     slow = Px4Parameters(mpc_xy_vel_max=8.0, mpc_tiltmax_air=60.0)
     assert fly_mission(items, slow).speed.max() == pytest.approx(8.0, abs=0.02)
     assert fly_mission(_mission([(2000.0, 0.0)], speed=6.0), PX4_CAPABLE).speed.max() < 6.01
