@@ -10,34 +10,40 @@ turn them into what the vehicle does are fitted (:class:`Px4Fit`).
 What the recordings show, and how the model reproduces it:
 
 * **Take-off from the ground is part of the mission**: NAV_TAKEOFF spools up for ~4 s, climbs at
-  ``MPC_TKO_SPEED`` (1.5 m/s) to ~10 m, then at ``MPC_Z_V_AUTO_UP`` (3 m/s, with sags to 2 m/s), and slows down
-  over the last ~7 m in proportion to the height left; it is done ~0.5 m below the altitude.  0 to 100 m takes
-  45.5-50 s (the sags are random: the same mission differs by 5 s).  The model climbs the same phases (rate-
-  limited vertical speed, the fitted mean climb rate) and lands in the middle of that range.
-* **Top speed** of a leg: the last DO_CHANGE_SPEED (param 2) executed before it, else ``MPC_XY_CRUISE``; never
-  more than ``MPC_XY_VEL_MAX`` nor the speed the airframe holds at its tilt limit, which grows like
-  ``tan(MPC_TILTMAX_AIR)`` (linear drag: 10.1-10.4 m/s at 45 deg whatever the mission commands, 16.8-17 m/s of
-  18 at 60 deg).  A DO_CHANGE_SPEED after a waypoint takes effect when that waypoint is reached (the vehicle
-  passes it at the old speed; 18 -> 8 m/s starts braking at the waypoint).
+  ``MPC_TKO_SPEED`` (1.5 m/s) to ~10 m, then at up to ``MPC_Z_V_AUTO_UP`` (3 m/s, with random sags to 2 m/s),
+  and slows down over the last ~7 m in proportion to the height left; it is done ~0.6 m below the altitude.
+  0 to 100 m takes 44.7-50.0 s (the sags: the same mission differs by 5 s).  The model climbs the same phases
+  (rate-limited vertical speed at the fitted mean climb rate) and ends in the middle of that range (47.2 s).
+* **Top speed** of a leg: the last DO_CHANGE_SPEED (param 2) executed before it, else ``MPC_XY_CRUISE``, capped
+  by ``MPC_XY_VEL_MAX``, is the speed setpoint; the vehicle holds ``Px4Fit.speed_factor`` (97.5 %) of it, and
+  never more than what the airframe holds at its tilt limit ``MPC_TILTMAX_AIR`` (:func:`tilt_speed`: 9.7 m/s at
+  45 deg whatever the mission commands, 16.5 m/s at 60 deg).  A DO_CHANGE_SPEED after a waypoint takes effect
+  when that waypoint is reached (the vehicle passes it at the old speed; 18 -> 8 m/s starts braking there).
 * **Speeding up has two parts**: a fast jerk- and acceleration-limited rise over about three quarters of the
   change, then a slow creep over the rest (0 -> 14 m/s: 10.6 m/s after 6 s, 13.6 m/s after 25 s).  The model
-  accelerates towards ``V - c (V - z)`` where ``z`` is the speed it has settled at (it follows the speed up with
-  a long time constant and drops with it at once): ``c`` of the change is left to the creep.  Braking is not
-  lagged.
+  accelerates towards ``V - c (V - z)``, ``V`` the setpoint, ``z`` the speed it has settled at (it follows the
+  speed up with a time constant of seconds and drops with it at once): a part ``c`` of the change is left to the
+  creep.  A vehicle at its tilt limit gets there fast (its setpoint is above it).  Braking is not lagged.
 * **Corners**: PX4 slows down at every waypoint where the track turns, to a minimum speed that falls with the
-  turn angle (7 deg: ~7.5 m/s, 20 deg ~4.4, 45 deg ~2.7, 90 deg ~1.8, 135 deg ~0.9), and passes within 1 m of
-  the point (a plain waypoint is not cut).  The model brakes to a fitted speed per turn angle at the point
-  (:func:`corner_speed`) and flies through it.  So arcs of many short segments are flown slowly (they speed up
-  and slow down at every waypoint), as is a zig-zag.
+  turn angle (7 deg ~7.5 m/s, 20 deg ~4.4, 45 deg ~2.7, 90 deg ~1.8, 135 deg ~0.9), and passes within 1 m of
+  the point (a plain waypoint is not cut).  The model brakes (planned at ``Px4Fit.decel_factor`` of
+  ``MPC_ACC_HOR``, gentler than it speeds up) to a fitted speed per turn angle at the point (:func:`corner_speed`),
+  flies through it and keeps that speed through the turn for a fitted time (:func:`corner_dwell`) that grows
+  with the speed it arrived at: from 15 m/s the vehicle overshoots a 90 deg corner and crawls for ~5 s.  So arcs
+  of many short segments are flown slowly (they speed up and slow down at every waypoint), as is a zig-zag, and
+  a short leg is never flown faster than its own rest-to-rest curve
+  (:func:`~ebtas_mav.vehicle.navigation.leg_peak_speed`).
 * **Reached**: a pass-through waypoint once the vehicle is within ``NAV_ACC_RAD`` of it (~0.3 s before it passes
-  it); the last waypoint before a landing while the vehicle is still braking, ``Px4Fit.stop_reach_m`` before the
-  point; a waypoint with a hold time (param 1, seconds) is a stop: the vehicle
-  holds that long from its arrival within ``NAV_ACC_RAD`` and is reported reached when the hold is over.
-* After the take-off the vehicle starts off ``Px4Fit.start_delay_s`` late (it turns towards the first waypoint).
-* **Landing** (NAV_LAND, not in the recordings: they end at the last waypoint): fly there, descend at
+  it); the last waypoint before a landing while the vehicle is still braking for it (gentler than for a
+  corner), ``Px4Fit.stop_reach_m`` before the point; a waypoint with a hold time (param 1, seconds) is a stop:
+  the vehicle holds that long from its arrival within ``NAV_ACC_RAD`` and is reported reached when the hold is
+  over.  The vehicle starts off ``Px4Fit.start_delay_s`` after a take-off or a stop (it turns first).
+* **Landing** (NAV_LAND; not in the recordings, they end at the last waypoint): fly there, descend at
   ``MPC_Z_V_AUTO_DN`` and below ``Px4Fit.land_slow_alt_m`` at ``MPC_LAND_SPEED``.  RTL flies home and lands;
-  NAV_LOITER_TIME and NAV_DELAY hold param 1 seconds.
-* PX4 refuses NAV_SPLINE_WAYPOINT (the whole upload is dropped): the model refuses a mission with one too.
+  NAV_LOITER_TIME holds param 1 seconds at its waypoint, NAV_DELAY where the vehicle is.  Altitude changes
+  between waypoints are interpolated along the leg (the recordings fly level).
+* PX4 refuses NAV_SPLINE_WAYPOINT (the whole upload is dropped): the model refuses a mission with one too
+  (:class:`Px4MissionError`).
 """
 from __future__ import annotations
 
@@ -120,34 +126,34 @@ class Px4Fit:
     traces; none is a PX4 parameter.
     """
 
-    accel_factor: float = 0.785         #: effective horizontal acceleration = factor * MPC_ACC_HOR
-    decel_factor: float = 0.53          #: braking for corners and holds is planned at factor * MPC_ACC_HOR
-    land_decel_factor: float = 0.45     #: ... for the last waypoint before a landing at factor * MPC_ACC_HOR
+    accel_factor: float = 0.769         #: effective horizontal acceleration = factor * MPC_ACC_HOR
+    decel_factor: float = 0.545         #: braking for corners and holds is planned at factor * MPC_ACC_HOR
+    land_decel_factor: float = 0.479    #: ... for the last waypoint before a landing at factor * MPC_ACC_HOR
     jerk_factor: float = 1.0            #: effective horizontal jerk = factor * MPC_JERK_AUTO
-    drag_speed_mps: float = 9.7         #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent
-    drag_exponent: float = 0.96         #: ... [m/s] (9.7 m/s at 45 deg, 16.5 at 60)
-    speed_factor: float = 0.975         #: a commanded speed is held at factor * speed (the tracking deficit)
-    creep_fraction: float = 0.26        #: c: the part of a speed-up left to the slow creep
-    creep_tau_s: float = 5.5            #: time constant of the settled speed z following the speed up [s]
+    drag_speed_mps: float = 9.66        #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent
+    drag_exponent: float = 0.975        #: ... [m/s] (9.7 m/s at 45 deg, 16.5 at 60)
+    speed_factor: float = 0.974         #: a commanded speed is held at factor * speed (the tracking deficit)
+    creep_fraction: float = 0.276       #: c: the part of a speed-up left to the slow creep
+    creep_tau_s: float = 5.57           #: time constant of the settled speed z following the speed up [s]
     corner_knots_deg: tuple[float, ...] = (0.0, 7.2, 14.3, 20.0, 30.0, 45.0, 90.0, 135.0, 180.0)
     #: the speed [m/s] a corner of each knot's turn angle is flown at (interpolated; inf straight on)
-    corner_speed_mps: tuple[float, ...] = (math.inf, 7.63, 4.95, 4.15, 3.49, 3.58, 1.96, 1.09, 0.0)
+    corner_speed_mps: tuple[float, ...] = (math.inf, 7.61, 4.87, 4.06, 3.59, 3.59, 1.98, 1.09, 0.0)
     #: how long [s] the vehicle stays at a corner's speed after the point (the turn itself), for each knot
     #: (interpolated like the speeds), arriving at ``dwell_slow_mps`` or slower ...
-    corner_dwell_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.38, 0.89, 1.0, 1.5, 2.0)
+    corner_dwell_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.46, 0.89, 1.0, 1.51, 2.0)
     #: ... and arriving at ``dwell_fast_mps`` or faster (linear in between): it overshoots the turn
-    corner_dwell_fast_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.38, 0.89, 6.0, 3.0, 2.0)
+    corner_dwell_fast_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.37, 0.89, 6.0, 3.0, 2.0)
     dwell_slow_mps: float = 10.0
     dwell_fast_mps: float = 15.0
-    leg_jerk_factor: float = 2.13       #: jerk of the rest-to-rest curve that caps a short leg = factor * jerk
-    stop_reach_m: float = 3.54          #: the last waypoint before a landing is reached this far before it [m]
+    leg_jerk_factor: float = 2.15       #: jerk of the rest-to-rest curve that caps a short leg = factor * jerk
+    stop_reach_m: float = 3.55          #: the last waypoint before a landing is reached this far before it [m]
     start_delay_s: float = 0.66         #: horizontal motion begins this long after a take-off or a stop [s]
-    spool_s: float = 3.9                #: take-off: time from the mission start to lift-off [s]
+    spool_s: float = 4.06               #: take-off: time from the mission start to lift-off [s]
     tko_alt_m: float = 10.5             #: take-off: climbs at MPC_TKO_SPEED up to this height [m]
-    climb_factor: float = 0.92          #: take-off: mean climb rate above it = factor * MPC_Z_V_AUTO_UP
-    climb_accel_mps2: float = 1.5       #: take-off: vertical acceleration limit [m/s^2]
-    climb_gain: float = 0.42            #: take-off: the climb rate near the altitude = gain * height left [1/s]
-    takeoff_accept_m: float = 0.6       #: take-off: done this far below the altitude [m]
+    climb_factor: float = 0.908         #: take-off: mean climb rate above it = factor * MPC_Z_V_AUTO_UP
+    climb_accel_mps2: float = 0.83      #: take-off: vertical acceleration limit [m/s^2]
+    climb_gain: float = 0.443           #: take-off: the climb rate near the altitude = gain * height left [1/s]
+    takeoff_accept_m: float = 0.78      #: take-off: done this far below the altitude [m]
     land_slow_alt_m: float = 10.0       #: landing: below this height at MPC_LAND_SPEED [m] (not recorded)
 
 
@@ -256,6 +262,7 @@ class Px4Navigator:
         self._next_wp = 0
         self._wait_until = 0.0
         self._reached_stop = False
+        self._depart_at = 0.0       # horizontal motion may begin (after a take-off or a stop)
 
     # ------------------------------------------------------------------ state
     @property
@@ -461,7 +468,7 @@ class Px4Navigator:
     def _step_run(self, dt: float) -> list[int]:
         run, ax = self._run, self._axis
         reached: list[int] = []
-        if self.time < getattr(self, "_depart_at", 0.0):  # turning towards the waypoint
+        if self.time < self._depart_at:  # turning towards the waypoint
             self.v_east = self.v_north = 0.0
             return reached
         stop_s = run.s_points[-1]
