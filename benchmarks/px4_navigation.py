@@ -66,27 +66,57 @@ FIT_BOUNDS = {"accel_factor": (0.4, 1.2), "decel_factor": (0.2, 1.2), "drag_spee
               "stop_reach_m": (0.0, 8.0), "start_delay_s": (0.0, 3.0), "leg_jerk_factor": (0.3, 5.0)}
 
 
+def corner_minima(flights: list[Px4Flight], fit: Px4Fit = DEFAULT_PX4_FIT) -> dict[float, float]:
+    """The recorded minimum speed [m/s] at a corner of each knot's turn angle (``Px4Fit.corner_knots_deg``, inner
+    knots): per interior waypoint the lowest recorded speed within 40 m (or half the shorter leg) of it, the
+    median over the corners within 1.5 deg of the knot, from the vehicles that arrived at ``dwell_slow_mps`` or
+    slower (the faster ones overshoot the turn: that is the dwell's part)."""
+    from ebtas_mav.vehicle.commands import NAV_WAYPOINT
+    from ebtas_mav.vehicle.px4 import turn_angle
+    from mission_export.flown import nav_items
+
+    found: dict[float, list[float]] = {}
+    for f in flights:
+        # the take-off point (home), then the waypoints
+        wps = [(0.0, 0.0)] + [(it.east, it.north) for it in nav_items(f.items)[0] if it.command == NAV_WAYPOINT]
+        e, n, v = f.track["east_m"], f.track["north_m"], f.track["speed_mps"]
+        for (ax, ay), (bx, by), (cx, cy) in zip(wps, wps[1:], wps[2:]):
+            turn = np.degrees(turn_angle((bx - ax, by - ay), (cx - bx, cy - by)))
+            knot = min(fit.corner_knots_deg[1:-1], key=lambda k: abs(k - turn))
+            if abs(knot - turn) > 1.5:
+                continue
+            before = np.hypot(ax - bx, ay - by)
+            radius = min(40.0, 0.5 * before, 0.5 * np.hypot(cx - bx, cy - by))
+            d = np.hypot(e - bx, n - by)
+            on_leg = np.hypot(e - ax, n - ay) < before  # the leg before it, up to the corner
+            if v[on_leg & (d > radius)].max(initial=0.0) > fit.dwell_slow_mps + 0.5:
+                continue
+            found.setdefault(knot, []).append(float(v[d < radius].min()))
+    return {k: float(np.median(found[k])) for k in sorted(found)}
+
+
 def fit_constants(flights: list[Px4Flight], start: Px4Fit) -> Px4Fit:
-    """Least squares on the relative reach-time errors [%] of every reached waypoint after the take-off: the
-    general constants, the corner speeds and both dwell tables at the inner knots (the end knots stay as they
-    are: straight on and a reversal)."""
+    """The corner speeds are the recorded minima (:func:`corner_minima`); then least squares on the relative
+    reach-time errors [%] of every reached waypoint after the take-off: the general constants and both dwell
+    tables at the inner knots (the end knots stay as they are: straight on and a reversal)."""
     from scipy.optimize import least_squares
 
+    minima = corner_minima(flights, start)
+    start = replace(start, corner_speed_mps=tuple(minima.get(k, v) for k, v in zip(start.corner_knots_deg,
+                                                                                   start.corner_speed_mps)))
     inner = slice(1, len(start.corner_knots_deg) - 1)
     n_inner = len(start.corner_knots_deg) - 2
-    x0 = ([getattr(start, n) for n in FIT_NAMES] + list(start.corner_speed_mps[inner])
-          + list(start.corner_dwell_s[inner]) + list(start.corner_dwell_fast_s[inner]))
-    lo = [FIT_BOUNDS[n][0] for n in FIT_NAMES] + [0.05] * n_inner + [0.0] * (2 * n_inner)
-    hi = [FIT_BOUNDS[n][1] for n in FIT_NAMES] + [12.0] * n_inner + [12.0] * (2 * n_inner)
+    x0 = ([getattr(start, n) for n in FIT_NAMES] + list(start.corner_dwell_s[inner])
+          + list(start.corner_dwell_fast_s[inner]))
+    lo = [FIT_BOUNDS[n][0] for n in FIT_NAMES] + [0.0] * (2 * n_inner)
+    hi = [FIT_BOUNDS[n][1] for n in FIT_NAMES] + [12.0] * (2 * n_inner)
     x0 = [min(max(v, a + 1e-6), b - 1e-6) for v, a, b in zip(x0, lo, hi)]
 
     def make(x):
         kw = {n: float(v) for n, v in zip(FIT_NAMES, x)}
         k = len(FIT_NAMES)
-        speeds = [float(v) for v in x[k:k + n_inner]]
-        dwell = [float(v) for v in x[k + n_inner:k + 2 * n_inner]]
-        fast = [float(v) for v in x[k + 2 * n_inner:]]
-        kw["corner_speed_mps"] = (start.corner_speed_mps[0], *speeds, start.corner_speed_mps[-1])
+        dwell = [float(v) for v in x[k:k + n_inner]]
+        fast = [float(v) for v in x[k + n_inner:]]
         kw["corner_dwell_s"] = (start.corner_dwell_s[0], *dwell, start.corner_dwell_s[-1])
         kw["corner_dwell_fast_s"] = (start.corner_dwell_fast_s[0], *fast, start.corner_dwell_fast_s[-1])
         return replace(start, **kw)

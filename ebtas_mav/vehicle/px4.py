@@ -13,11 +13,11 @@ What the recordings show, and how the model reproduces it:
   ``MPC_TKO_SPEED`` (1.5 m/s) to ~10 m, then at up to ``MPC_Z_V_AUTO_UP`` (3 m/s, with random sags to 2 m/s),
   and slows down over the last ~7 m in proportion to the height left; it is done ~0.6 m below the altitude.
   0 to 100 m takes 44.7-50.0 s (the sags: the same mission differs by 5 s).  The model climbs the same phases
-  (rate-limited vertical speed at the fitted mean climb rate) and ends in the middle of that range (47.2 s).
+  (rate-limited vertical speed at the fitted mean climb rate) and ends in the middle of that range (47.3 s).
 * **Top speed** of a leg: the last DO_CHANGE_SPEED (param 2) executed before it, else ``MPC_XY_CRUISE``, capped
-  by ``MPC_XY_VEL_MAX``, is the speed setpoint; the vehicle holds ``Px4Fit.speed_factor`` (97.5 %) of it, and
-  never more than what the airframe holds at its tilt limit ``MPC_TILTMAX_AIR`` (:func:`tilt_speed`: 9.7 m/s at
-  45 deg whatever the mission commands, 16.5 m/s at 60 deg).  A DO_CHANGE_SPEED after a waypoint takes effect
+  by ``MPC_XY_VEL_MAX``, is the speed setpoint; the vehicle holds ``Px4Fit.speed_factor`` (97 %) of it, and
+  never more than what the airframe holds at its tilt limit ``MPC_TILTMAX_AIR`` (:func:`tilt_speed`: 9.65 m/s at
+  45 deg whatever the mission commands, 16.4 m/s at 60 deg; the recorded peaks are ~0.5 m/s higher).  A DO_CHANGE_SPEED after a waypoint takes effect
   when that waypoint is reached (the vehicle passes it at the old speed; 18 -> 8 m/s starts braking there).
 * **Speeding up has two parts**: a fast jerk- and acceleration-limited rise over about three quarters of the
   change, then a slow creep over the rest (0 -> 14 m/s: 10.6 m/s after 6 s, 13.6 m/s after 25 s).  The model
@@ -25,9 +25,10 @@ What the recordings show, and how the model reproduces it:
   speed up with a time constant of seconds and drops with it at once): a part ``c`` of the change is left to the
   creep.  A vehicle at its tilt limit gets there fast (its setpoint is above it).  Braking is not lagged.
 * **Corners**: PX4 slows down at every waypoint where the track turns, to a minimum speed that falls with the
-  turn angle (7 deg ~7.5 m/s, 20 deg ~4.4, 45 deg ~2.7, 90 deg ~1.8, 135 deg ~0.9), and passes within 1 m of
-  the point (a plain waypoint is not cut).  The model brakes (planned at ``Px4Fit.decel_factor`` of
-  ``MPC_ACC_HOR``, gentler than it speeds up) to a fitted speed per turn angle at the point (:func:`corner_speed`),
+  turn angle (7 deg 7.2 m/s, 14 deg 5.4, 20 deg 4.2, 30 deg 3.7, 45 deg 2.6, 90 deg 1.8, 135 deg 0.9: the
+  medians of the recorded minima), and passes within 1 m of the point (a plain waypoint is not cut).  The model
+  brakes (planned at ``Px4Fit.decel_factor`` of ``MPC_ACC_HOR``, gentler than it speeds up) to that speed at the
+  point (:func:`corner_speed`),
   flies through it and keeps that speed through the turn for a fitted time (:func:`corner_dwell`) that grows
   with the speed it arrived at: from 15 m/s the vehicle overshoots a 90 deg corner and crawls for ~5 s.  So arcs
   of many short segments are flown slowly (they speed up and slow down at every waypoint), as is a zig-zag, and
@@ -121,39 +122,42 @@ PX4_CAPABLE = Px4Parameters(mpc_xy_vel_max=20.0, mpc_tiltmax_air=60.0)
 
 @dataclass(frozen=True)
 class Px4Fit:
-    """The constants fitted to the PX4 1.15.4 SITL recordings (``benchmarks/px4_navigation.py --fit``): they turn
-    the parameters into what the simulated vehicle does.  All are fitted to the reach times and the recorded speed
-    traces; none is a PX4 parameter.
+    """The constants that turn PX4's parameters into what the simulated vehicle does, from the PX4 1.15.4 SITL
+    recordings (``benchmarks/px4_navigation.py --fit``); none is a PX4 parameter.  The corner speeds are the
+    recorded minimum speeds (measured: ``corner_minima``); the take-off constants are fitted to the recorded mean
+    climb; the rest are fitted by least squares to the relative reach-time errors of every recorded waypoint,
+    but ``jerk_factor``, the dwell reference speeds and ``land_slow_alt_m`` (set, not fitted).
     """
 
-    accel_factor: float = 0.769         #: effective horizontal acceleration = factor * MPC_ACC_HOR
-    decel_factor: float = 0.545         #: braking for corners and holds is planned at factor * MPC_ACC_HOR
-    land_decel_factor: float = 0.479    #: ... for the last waypoint before a landing at factor * MPC_ACC_HOR
+    accel_factor: float = 0.858         #: effective horizontal acceleration = factor * MPC_ACC_HOR
+    decel_factor: float = 0.462         #: braking for corners and holds is planned at factor * MPC_ACC_HOR
+    land_decel_factor: float = 0.519    #: ... for the last waypoint before a landing at factor * MPC_ACC_HOR
     jerk_factor: float = 1.0            #: effective horizontal jerk = factor * MPC_JERK_AUTO
-    drag_speed_mps: float = 9.66        #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent
-    drag_exponent: float = 0.975        #: ... [m/s] (9.7 m/s at 45 deg, 16.5 at 60)
-    speed_factor: float = 0.974         #: a commanded speed is held at factor * speed (the tracking deficit)
-    creep_fraction: float = 0.276       #: c: the part of a speed-up left to the slow creep
-    creep_tau_s: float = 5.57           #: time constant of the settled speed z following the speed up [s]
-    corner_knots_deg: tuple[float, ...] = (0.0, 7.2, 14.3, 20.0, 30.0, 45.0, 90.0, 135.0, 180.0)
-    #: the speed [m/s] a corner of each knot's turn angle is flown at (interpolated; inf straight on)
-    corner_speed_mps: tuple[float, ...] = (math.inf, 7.61, 4.87, 4.06, 3.59, 3.59, 1.98, 1.09, 0.0)
+    drag_speed_mps: float = 9.65        #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent
+    drag_exponent: float = 0.969        #: ... [m/s] (9.65 m/s at 45 deg, 16.4 at 60)
+    speed_factor: float = 0.971         #: a commanded speed is held at factor * speed (the tracking deficit)
+    creep_fraction: float = 0.288       #: c: the part of a speed-up left to the slow creep
+    creep_tau_s: float = 4.99           #: time constant of the settled speed z following the speed up [s]
+    corner_knots_deg: tuple[float, ...] = (0.0, 7.2, 13.8, 20.0, 30.0, 45.0, 90.0, 135.0, 180.0)
+    #: the speed [m/s] a corner of each knot's turn angle is flown at (interpolated; inf straight on): the
+    #: recorded minima of the vehicles arriving at up to 10 m/s
+    corner_speed_mps: tuple[float, ...] = (math.inf, 7.15, 5.36, 4.2, 3.71, 2.64, 1.76, 0.93, 0.0)
     #: how long [s] the vehicle stays at a corner's speed after the point (the turn itself), for each knot
     #: (interpolated like the speeds), arriving at ``dwell_slow_mps`` or slower ...
-    corner_dwell_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.46, 0.89, 1.0, 1.51, 2.0)
+    corner_dwell_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.46, 0.89, 1.0, 1.88, 2.0)
     #: ... and arriving at ``dwell_fast_mps`` or faster (linear in between): it overshoots the turn
-    corner_dwell_fast_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.37, 0.89, 6.0, 3.0, 2.0)
+    corner_dwell_fast_s: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.37, 0.89, 7.11, 2.93, 2.0)
     dwell_slow_mps: float = 10.0
     dwell_fast_mps: float = 15.0
-    leg_jerk_factor: float = 2.15       #: jerk of the rest-to-rest curve that caps a short leg = factor * jerk
-    stop_reach_m: float = 3.55          #: the last waypoint before a landing is reached this far before it [m]
+    leg_jerk_factor: float = 2.21       #: jerk of the rest-to-rest curve that caps a short leg = factor * jerk
+    stop_reach_m: float = 4.23          #: the last waypoint before a landing is reached this far before it [m]
     start_delay_s: float = 0.66         #: horizontal motion begins this long after a take-off or a stop [s]
-    spool_s: float = 4.06               #: take-off: time from the mission start to lift-off [s]
-    tko_alt_m: float = 10.5             #: take-off: climbs at MPC_TKO_SPEED up to this height [m]
-    climb_factor: float = 0.908         #: take-off: mean climb rate above it = factor * MPC_Z_V_AUTO_UP
-    climb_accel_mps2: float = 0.83      #: take-off: vertical acceleration limit [m/s^2]
-    climb_gain: float = 0.443           #: take-off: the climb rate near the altitude = gain * height left [1/s]
-    takeoff_accept_m: float = 0.78      #: take-off: done this far below the altitude [m]
+    spool_s: float = 4.09               #: take-off: time from the mission start to lift-off [s]
+    tko_alt_m: float = 10.46            #: take-off: climbs at MPC_TKO_SPEED up to this height [m]
+    climb_factor: float = 0.910         #: take-off: mean climb rate above it = factor * MPC_Z_V_AUTO_UP
+    climb_accel_mps2: float = 0.841     #: take-off: vertical acceleration limit [m/s^2]
+    climb_gain: float = 0.437           #: take-off: the climb rate near the altitude = gain * height left [1/s]
+    takeoff_accept_m: float = 0.81      #: take-off: done this far below the altitude [m]
     land_slow_alt_m: float = 10.0       #: landing: below this height at MPC_LAND_SPEED [m] (not recorded)
 
 

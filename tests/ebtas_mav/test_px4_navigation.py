@@ -91,16 +91,22 @@ def test_top_speed_is_capped_by_mpc_xy_vel_max_and_the_tilt_limit():
     assert fly_mission(_mission([(2000.0, 0.0)], speed=6.0), PX4_CAPABLE).speed.max() < 6.01
 
 
-def test_corner_minimum_speed_falls_with_the_turn_angle_and_the_corner_is_passed_within_1_m():
+#: px4-sitl/README.md: the lowest speed within 40 m of the corner of two 400 m legs, 8 m/s, default parameters
+RECORDED_CORNER_MINIMA = {20.0: 4.39, 45.0: 2.40, 90.0: 1.74, 135.0: 0.98}
+
+
+@pytest.mark.parametrize("params,speed", [(PX4_DEFAULT, 8.0), (PX4_CAPABLE, 15.0)], ids=["default-8", "capable-15"])
+def test_corner_minimum_speed_falls_with_the_turn_angle_and_the_corner_is_passed_within_1_m(params, speed):
     mins = []
-    for turn in (20.0, 45.0, 90.0, 135.0):
-        track = fly_mission(_mission(_corner(turn), speed=15.0), PX4_CAPABLE)
+    for turn in RECORDED_CORNER_MINIMA:
+        track = fly_mission(_mission(_corner(turn), speed=speed), params)
         near = np.hypot(track.east - 400.0, track.north) < 40.0
         mins.append(track.speed[near].min())
         assert np.hypot(track.east - 400.0, track.north).min() < 1.0
         assert 2 in track.reached and 3 in track.reached
     assert all(a > b for a, b in zip(mins, mins[1:])), mins
-    assert mins[0] > 2.5 and mins[-1] < 1.5
+    if speed <= 10.0:  # the recorded minima of a vehicle that does not overshoot the turn
+        assert mins == pytest.approx(list(RECORDED_CORNER_MINIMA.values()), abs=0.3)
     assert [corner_speed(math.radians(d)) for d in (20, 45, 90, 135)] == sorted(
         [corner_speed(math.radians(d)) for d in (20, 45, 90, 135)], reverse=True)
 
