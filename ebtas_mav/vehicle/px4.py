@@ -17,8 +17,9 @@ What the recordings show, and how the model reproduces it:
 * **Top speed** of a leg: the last DO_CHANGE_SPEED (param 2) executed before it, else ``MPC_XY_CRUISE``, capped
   by ``MPC_XY_VEL_MAX``, is the speed setpoint; the vehicle holds ``Px4Fit.speed_factor`` (97 %) of it, and
   never more than what the airframe holds at its tilt limit ``MPC_TILTMAX_AIR`` (:func:`tilt_speed`: 9.65 m/s at
-  45 deg whatever the mission commands, 16.4 m/s at 60 deg; the recorded peaks are ~0.5 m/s higher).  A DO_CHANGE_SPEED after a waypoint takes effect
-  when that waypoint is reached (the vehicle passes it at the old speed; 18 -> 8 m/s starts braking there).
+  45 deg whatever the mission commands, 16.4 m/s at 60 deg; the recorded peaks are ~0.5 m/s higher).  A
+  DO_CHANGE_SPEED after a waypoint takes effect when that waypoint is reached (the vehicle passes it at the old
+  speed; 18 -> 8 m/s starts braking there).
 * **Speeding up has two parts**: a fast jerk- and acceleration-limited rise over about three quarters of the
   change, then a slow creep over the rest (0 -> 14 m/s: 10.6 m/s after 6 s, 13.6 m/s after 25 s).  The model
   accelerates towards ``V - c (V - z)``, ``V`` the setpoint, ``z`` the speed it has settled at (it follows the
