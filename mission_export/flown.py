@@ -1,8 +1,8 @@
 """What the vehicle will fly: mission items -> the navigation model's track and timing.
 
 :func:`nav_items` turns exported or downloaded :class:`~mission_export.items.MissionItem` rows (item 0 is home)
-into :class:`ebtas_mav.vehicle.navigation.NavItem` in metres about home; :func:`predict_flight` flies them with the
-model of :mod:`ebtas_mav.vehicle.navigation` for a :class:`~ebtas_mav.vehicle.VehicleProfile`.
+into :class:`ebtas_mav.vehicle.items.NavItem` in metres about home; :func:`predict_flight` flies them with the
+navigation model of the autopilot of a :class:`~ebtas_mav.vehicle.VehicleProfile` (:mod:`ebtas_mav.vehicle.models`).
 """
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from ebtas_mav.scenario import Origin
 from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.items import AMSL_FRAMES, NavItem
 from ebtas_mav.vehicle.items import nav_items as items_about
-from ebtas_mav.vehicle.navigation import DEFAULT_FIT, Fit, FlownTrack, fly_mission
+from ebtas_mav.vehicle.models import fly
+from ebtas_mav.vehicle.navigation import FlownTrack
 
 
 def nav_items(items: Sequence, home_index: int = 0) -> tuple[list[NavItem], Origin]:
@@ -29,8 +30,9 @@ def nav_items(items: Sequence, home_index: int = 0) -> tuple[list[NavItem], Orig
 
 
 def predict_flight(items: Sequence, profile: VehicleProfile | None = None, start_up_m: float = 0.0,
-                   start_climb_mps: float = 0.0, fit: Fit = DEFAULT_FIT, dt: float = 0.05) -> FlownTrack:
-    """The track and reach times the vehicle flies for ``items`` (item 0 home), from home at ``start_up_m``."""
+                   start_climb_mps: float = 0.0, dt: float = 0.05) -> FlownTrack:
+    """The track and reach times the vehicle flies for ``items`` (item 0 home, not flown by either autopilot),
+    from home at ``start_up_m``, by the navigation model of the profile's autopilot
+    (:func:`ebtas_mav.vehicle.models.fly`); reach times are keyed by the items' ``seq``."""
     nav, _ = nav_items(items)
-    return fly_mission(nav, profile or VehicleProfile(), start=(0.0, 0.0, start_up_m),
-                       vertical_speed=start_climb_mps, fit=fit, dt=dt)
+    return fly(nav, profile or VehicleProfile(), start=(0.0, 0.0, start_up_m), vertical_speed=start_climb_mps, dt=dt)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ebtas_mav.plan import FleetPlan, FlownLeg, FlownUav, FlyableFigures, flight_part, p0_objective
 from ebtas_mav.vehicle import VehicleProfile
+from ebtas_mav.vehicle.models import MODEL_NAMES
 from ebtas_mav.vehicle.track import Track, achievable_bits, flight_energy_j, node_times
 
 from .export import ExportOptions, Mission, build_missions, commanded_plan, plan_vehicle
@@ -91,7 +92,7 @@ def _flyable_figures(plan: FleetPlan, uavs: list[FlownUav], profile: VehicleProf
     times = [u.time_s for u in uavs]
     energies = [u.energy_j for u in uavs]
     return FlyableFigures(
-        model="ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)", vehicle=profile.to_dict(),
+        model=MODEL_NAMES[profile.autopilot], vehicle=profile.to_dict(),
         waypoints=options.waypoint_kind, objective=p0_objective(times, energies, plan.params),
         total_energy_j=float(sum(energies)), avg_time_s=float(np.mean(times)), uavs=tuple(uavs),
         legs_ok=all(l.ok for u in uavs for l in u.legs), speed_iterations=iterations,

@@ -68,11 +68,12 @@ class VehicleConfig:
     # real-autopilot behaviours of the ArduPilot flavour (ArduCopter 4.5.6, ../shared/ardupilot-sitl/README.md)
     #: MISSION_COUNT is answered MAV_MISSION_NO_SPACE until this many simulated seconds after boot (0: never)
     mission_refuse_until_s: float = 0.0
-    #: how the vehicle flies: "ardupilot" (the navigation model of ebtas_mav.vehicle, fitted to ArduCopter) or
-    #: "point-mass" (the idealised kinematics of sitl_mock.kinematics, for comparison)
+    #: how the vehicle flies: "ardupilot" (the navigation model of its autopilot, ebtas_mav.vehicle.models:
+    #: fitted to ArduCopter 4.5.6, or to PX4 1.15.4 in the PX4 flavour) or "point-mass" (the idealised
+    #: kinematics of sitl_mock.kinematics, for comparison)
     nav_model: str = "ardupilot"
-    #: the vehicle profile: its limits, parameters and battery (default: the scenario's, else the calibration
-    #: vehicle); the "point-mass" model takes its acceleration, climb and descent rates, radius and cruise speed
+    #: the vehicle profile: its limits, parameters and battery (default: the scenario's, else the default vehicle
+    #: of the autopilot flavour: the calibration vehicle, or PX4's defaults); the "point-mass" model takes its acceleration, climb and descent rates, radius and cruise speed
     profile: "VehicleProfile | None" = None
     params: SystemParams | None = None  #: default: the scenario's, else SystemParams()
 

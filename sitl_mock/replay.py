@@ -58,3 +58,37 @@ def mock_reach_times(flight, profile: VehicleProfile | None = None, nav_model: s
         return out
     finally:
         v.link.close()
+
+
+def mock_px4_reach_times(flight, max_s: float = 2000.0) -> dict[int, float]:
+    """File row -> seconds since the mission start for a PX4 recording (``mission_export.recorded_flights
+    .Px4Flight``) flown on the mock's PX4 flavour with the flight's parameters: the mission stored as PX4 numbers
+    it (the home row dropped), the vehicle on the ground, arm, AUTO, MISSION_START; reach times are those of its
+    MISSION_ITEM_REACHED, put back on the file's rows, on a clock set (as the model's comparison,
+    ``recorded_flights.model_px4_flight``) so that the take-off ends when the recorded one did."""
+    home = flight.items[0]
+    profile = VehicleProfile.from_parameters(flight.params, autopilot="px4")
+    v = MockVehicle(VehicleConfig(port=0, home=(home.x, home.y, home.z), profile=profile, autopilot="px4"))
+    try:
+        v.missions.lists[0] = tuple(
+            StoredItem(k, it.frame, it.command, int(k == 0), 1, it.param1, it.param2, it.param3, it.param4,
+                        int(round(it.x * 1e7)), int(round(it.y * 1e7)), it.z) for k, it in enumerate(flight.items[1:]))
+        reached: dict[int, float] = {}
+        original = v.send
+
+        def record(msg):
+            if msg.get_type() == "MISSION_ITEM_REACHED":
+                reached.setdefault(int(msg.seq) + 1, v.sim_time)       # vehicle seq k is the file's row k + 1
+            original(msg)
+
+        v.send = record
+        assert v.arm() and v.set_mode("AUTO") and v.start_mission(None)
+        t0 = v.sim_time
+        last = max(flight.reached)
+        while v.sim_time - t0 < max_s and last not in reached and v.mission_running:
+            v.step()
+        takeoff = min(reached)
+        shift = flight.reached.get(takeoff, reached[takeoff] - t0) - (reached[takeoff] - t0)
+        return {row: t - t0 + shift for row, t in reached.items()}
+    finally:
+        v.link.close()

@@ -56,7 +56,7 @@ from .telemetry import Telemetry
 from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.items import (NavItem, acceptance_radius_m, commanded_speed, hold_time_s, is_stop, is_waypoint,
                                      nav_items)
-from ebtas_mav.vehicle.navigation import Navigator
+from ebtas_mav.vehicle.models import navigator
 
 M = mavlink
 #: Longest wall-clock wait of the loop between two looks at the socket [s].
@@ -84,7 +84,8 @@ class MockVehicle:
         self.config = config
         self.params = config.system_params
         self.modes = ModeEncoding(config.autopilot)
-        self.initial_profile = config.profile or getattr(config.scenario, "vehicle", None) or VehicleProfile()
+        self.initial_profile = (config.profile or getattr(config.scenario, "vehicle", None)
+                                or VehicleProfile.for_autopilot(config.autopilot))
         profile = self.initial_profile
         self.limits = Limits(max_speed_mps=self.params.v_max_mps, accel_mps2=profile.accel_mps2,
                              climb_mps=profile.climb_mps, descent_mps=profile.descent_mps, dt_s=config.dt_s)
@@ -123,7 +124,7 @@ class MockVehicle:
         self.status_log: list[tuple[int, str]] = []  #: every STATUSTEXT sent (severity, text)
         self.leg_reports: list = []           #: data-model LegReports, in order
         self._phase: dict | None = None       #: state of the item being executed
-        self._navigator: Navigator | None = None  #: the flight of the mission by the navigation model
+        self._navigator = None  #: the flight of the mission by the navigation model
         self._hold_up = 0.0
         self._takeoff_target: float | None = None
         self._rtl_phase: str | None = None
@@ -545,7 +546,7 @@ class MockVehicle:
             return self._hold_step()
         body = self.body
         if self._navigator is None:
-            self._navigator = Navigator(self._nav_items(), self.profile, (body.east, body.north, body.up),
+            self._navigator = navigator(self._nav_items(), self.profile, (body.east, body.north, body.up),
                                         vertical_speed=body.v_up, cruise_speed=self.cruise_speed,
                                         home=self.home_en)
             self.landed = False

@@ -67,6 +67,10 @@ def _common(p: argparse.ArgumentParser, strategy: bool = True) -> None:
     p.add_argument("--figures", choices=("flyable", "ideal"), default="flyable",
                    help="the figures to report: flyable (default; as the vehicle flies the exported mission, "
                         "by the navigation model of the scenario's vehicle) or ideal (the point-mass optimum)")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None,
+                   help="the autopilot the UAVs fly (default: the scenario's [vehicle] autopilot, else ardupilot); "
+                        "another than the scenario's flies that autopilot's default vehicle (PX4: its 1.15.4 "
+                        "defaults), whose speed limit the plan keeps to")
     p.add_argument("--waypoints", choices=("spline", "waypoint"), default=None,
                    help="how missions write the path: spline waypoints (the default for ArduPilot, which holds "
                         "the planned speed on them) or plain waypoints (the default, and the only kind, for PX4)")
@@ -253,22 +257,38 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp.replace(path)
 
 
-def with_battery(scenario, battery_wh: float | None = None, reserve_fraction: float | None = None):
-    """The scenario with ``battery_wh`` / ``reserve_fraction`` (``--battery-wh`` / ``--reserve-fraction``), where
-    given, applied to its vehicle profile."""
+def with_vehicle(scenario, battery_wh: float | None = None, reserve_fraction: float | None = None,
+                 autopilot: str | None = None):
+    """The scenario with ``battery_wh`` / ``reserve_fraction`` (``--battery-wh`` / ``--reserve-fraction``) applied
+    to its vehicle profile, where given, and flown by ``autopilot`` (``--autopilot``): another autopilot's vehicle
+    is that autopilot's default vehicle with the scenario's battery; the planner's V_max follows the vehicle
+    where it was the vehicle's (the scenario set none), and one above what the new vehicle holds is an error."""
     import dataclasses
 
     from ..errors import ScenarioError
-    from ..vehicle.profile import ProfileError
+    from ..vehicle.profile import ProfileError, VehicleProfile
 
-    changes = {k: v for k, v in (("battery_wh", battery_wh), ("reserve_fraction", reserve_fraction)) if v is not None}
-    if not changes:
-        return scenario
+    old = scenario.vehicle
+    vehicle = old
     try:
-        vehicle = dataclasses.replace(scenario.vehicle, **changes)
+        if autopilot is not None and autopilot != old.autopilot:
+            vehicle = VehicleProfile.for_autopilot(autopilot, battery_wh=old.battery_wh,
+                                                   reserve_fraction=old.reserve_fraction)
+        changes = {k: v for k, v in (("battery_wh", battery_wh), ("reserve_fraction", reserve_fraction))
+                   if v is not None}
+        vehicle = dataclasses.replace(vehicle, **changes)
     except ProfileError as exc:
         raise ScenarioError(f"{exc} (--battery-wh / --reserve-fraction)") from None
-    return dataclasses.replace(scenario, vehicle=vehicle)
+    if vehicle == old:
+        return scenario
+    params = scenario.params
+    if vehicle.hold_speed_mps != old.hold_speed_mps:
+        if params.v_max_mps == old.hold_speed_mps:
+            params = params.replace(v_max_mps=vehicle.hold_speed_mps)
+        elif params.v_max_mps > vehicle.hold_speed_mps * (1 + 1e-9):
+            raise ScenarioError(f"--autopilot {autopilot}: the scenario's v_max_mps {params.v_max_mps:g} m/s is "
+                                f"more than the {autopilot} vehicle holds ({vehicle.hold_speed_mps:.2f} m/s)")
+    return dataclasses.replace(scenario, vehicle=vehicle, params=params)
 
 
 def check_or_rebalance(plan, request: PlanRequest, stream=None, executor=None):
@@ -305,7 +325,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise ScenarioError("--dask and --workers exclude each other (the cluster decides its workers)")
     from ..executors import open_executor
 
-    scenario = with_battery(load_scenario(args.scenario), args.battery_wh, args.reserve_fraction)
+    scenario = with_vehicle(load_scenario(args.scenario), args.battery_wh, args.reserve_fraction, args.autopilot)
     figures = None if args.no_plots else BackgroundFigures()
     load_flyable()
     # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
@@ -374,7 +394,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from ..executors import open_executor
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_vehicle(load_scenario(args.scenario), autopilot=args.autopilot)
     load_flyable()
     with open_executor(workers=args.workers) as executor:  # one pool for every strategy's legs and flights
         request = PlanRequest.from_args(args)
@@ -399,7 +419,7 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
     from ..plots import plot_q_sweep
     from ..scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_vehicle(load_scenario(args.scenario), autopilot=args.autopilot)
     try:
         qs = [float(v) for v in args.q_mbit.split(",")]
     except ValueError:

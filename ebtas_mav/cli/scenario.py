@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     new.add_argument("--gbs-spacing-m", type=float, default=None,
                      help="honeycomb spacing [m]; overrides --layout")
     new.add_argument("--seed", type=int, default=None, help="layout seed (default: the preset's own, or 0)")
+    new.add_argument("--autopilot", choices=["ardupilot", "px4"], default=None,
+                     help="the autopilot the UAVs fly: its default vehicle goes in [vehicle] (default ardupilot: "
+                          "the ArduCopter calibration vehicle; px4: PX4 1.15.4's defaults)")
     new.add_argument("-o", "--output", required=True, type=Path, help="file to write (.toml or .json)")
     new.set_defaults(func=cmd_new)
 
@@ -107,6 +110,10 @@ def cmd_new(args: argparse.Namespace) -> int:
                                    args.q_range, args.map_m, spacing)
     else:
         scenario = preset_scenario(args.preset, args.map_m, spacing, args.seed)
+    if args.autopilot is not None:
+        from .plan import with_vehicle
+
+        scenario = with_vehicle(scenario, autopilot=args.autopilot)
     scenario, battery_note = _with_sized_battery(scenario)
     command = "ebtas " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "ebtas scenario new"
     header = f"{scenario.description}\n{provenance(command, spacing)}"

@@ -37,6 +37,18 @@ import numpy as np
 #: Lean-angle limit [deg] -> horizontal speed the calibration airframe holds at it [m/s] (ardupilot-sitl/README.md).
 HOLD_SPEED_BY_ANGLE = ((30.0, 10.3), (45.0, 15.2), (60.0, 18.1))
 
+#: PX4 1.15.4's SIH quadcopter holds ``PX4_TILT_SPEED_MPS * tan(MPC_TILTMAX_AIR) ** PX4_TILT_SPEED_EXPONENT`` at
+#: its tilt limit (fitted to ``px4-sitl/``: 9.65 m/s at 45 deg, 16.4 m/s at 60 deg; ``vehicle.px4.Px4Fit``).
+PX4_TILT_SPEED_MPS = 9.65
+PX4_TILT_SPEED_EXPONENT = 0.969
+
+#: The fields of a vehicle whose autopilot's defaults differ from the calibration vehicle's: PX4 1.15.4 as
+#: recorded (``px4-sitl/``: MPC_XY_VEL_MAX 12 m/s, MPC_ACC_HOR 3 m/s^2, MPC_JERK_AUTO 4 m/s^3, MPC_TILTMAX_AIR
+#: 45 deg, NAV_ACC_RAD 2 m, MPC_Z_VEL_MAX_UP 3 m/s, MPC_Z_VEL_MAX_DN 1.5 m/s, MPC_LAND_SPEED 0.7 m/s).
+AUTOPILOT_DEFAULTS = {"px4": {"wpnav_speed_cms": 1200.0, "wpnav_accel_cmss": 300.0, "wpnav_jerk_mps3": 4.0,
+                              "angle_max_cdeg": 4500.0, "wpnav_radius_cm": 200.0, "wpnav_speed_up_cms": 300.0,
+                              "wpnav_speed_dn_cms": 150.0, "land_speed_cms": 70.0}}
+
 #: ArduPilot parameter name -> (profile field, factor from the field to the parameter's unit).
 ARDUPILOT_PARAMETERS = {
     "WPNAV_SPEED": ("wpnav_speed_cms", 1.0),
@@ -132,13 +144,20 @@ class VehicleProfile:
 
     @property
     def airframe_speed_mps(self) -> float:
-        """The speed the airframe holds at its lean limit [m/s] (``max_speed_mps``, or from ``ANGLE_MAX``)."""
-        return self.max_speed_mps if self.max_speed_mps is not None else hold_speed_for_angle(self.angle_max_deg)
+        """The speed the airframe holds at its lean limit [m/s] (``max_speed_mps``, or from ``ANGLE_MAX`` /
+        ``MPC_TILTMAX_AIR``: the calibration table for ArduPilot, the PX4 fit for PX4)."""
+        if self.max_speed_mps is not None:
+            return self.max_speed_mps
+        if self.autopilot == "px4":
+            return PX4_TILT_SPEED_MPS * math.tan(math.radians(self.angle_max_deg)) ** PX4_TILT_SPEED_EXPONENT
+        return hold_speed_for_angle(self.angle_max_deg)
 
     @property
     def hold_speed_mps(self) -> float:
         """Top horizontal speed in a mission [m/s]: what the airframe holds at its lean limit (a DO_CHANGE_SPEED
-        above it is flown at it)."""
+        above it is flown at it); for PX4 never above ``MPC_XY_VEL_MAX``, which caps any commanded speed."""
+        if self.autopilot == "px4":
+            return min(self.airframe_speed_mps, self.wpnav_speed_cms / 100.0)
         return self.airframe_speed_mps
 
     @property
@@ -192,15 +211,26 @@ class VehicleProfile:
     def parameters(self, autopilot: str | None = None) -> dict[str, float]:
         """The autopilot parameters this profile assumes, in the autopilot's units (name -> value)."""
         table = PX4_PARAMETERS if (autopilot or self.autopilot) == "px4" else ARDUPILOT_PARAMETERS
-        return {name: float(getattr(self, fld)) * factor for name, (fld, factor) in table.items()}
+        return {name: round(float(getattr(self, fld)) * factor, 9) for name, (fld, factor) in table.items()}
+
+    @classmethod
+    def for_autopilot(cls, autopilot: str, **fields_: Any) -> "VehicleProfile":
+        """The default vehicle of ``autopilot`` (ArduPilot: the calibration vehicle; PX4: PX4 1.15.4's defaults,
+        :data:`AUTOPILOT_DEFAULTS`) with ``fields_`` changed."""
+        return cls(**{**AUTOPILOT_DEFAULTS.get(autopilot, {}), "autopilot": autopilot, **fields_})
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, float], base: "VehicleProfile | None" = None,
                         autopilot: str = "ardupilot") -> "VehicleProfile":
-        """A profile from autopilot parameters (unknown names ignored, missing ones from ``base``)."""
+        """A profile from autopilot parameters (unknown names ignored, missing ones from ``base``).  Where two
+        names map to one field, the first of the table decides (PX4's MPC_XY_VEL_MAX, not MPC_XY_CRUISE, is the
+        speed limit)."""
         table = PX4_PARAMETERS if autopilot == "px4" else ARDUPILOT_PARAMETERS
-        base = base or cls(autopilot=autopilot)
-        changes = {fld: float(values[name]) / factor for name, (fld, factor) in table.items() if name in values}
+        base = base or cls.for_autopilot(autopilot)
+        changes: dict[str, float] = {}
+        for name, (fld, factor) in table.items():
+            if name in values:
+                changes.setdefault(fld, float(values[name]) / factor)
         return replace(base, **changes)
 
     def differences(self, values: Mapping[str, float]) -> list[str]:
@@ -222,12 +252,14 @@ class VehicleProfile:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "vehicle") -> "VehicleProfile":
+        """A profile from a scenario's ``[vehicle]`` table; the fields it leaves out are the defaults of its
+        autopilot (:meth:`for_autopilot`)."""
         known = {f.name for f in fields(cls)}
         for key in data:
             if key not in known:
                 raise ProfileError(f"{where}.{key}: unknown field (known: {', '.join(sorted(known))})")
         try:
-            return cls(**dict(data))
+            return cls(**{**AUTOPILOT_DEFAULTS.get(data.get("autopilot", "ardupilot"), {}), **dict(data)})
         except TypeError as exc:  # pragma: no cover - guarded by the key check
             raise ProfileError(f"{where}: {exc}") from None
 

@@ -60,7 +60,7 @@ from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NA
                        NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 from .items import NavItem
 from .navigation import ARRIVE_M, Axis, FlownTrack, braking_distance, jerk_dt, leg_peak_speed
-from .profile import VehicleProfile
+from .profile import PX4_TILT_SPEED_EXPONENT, PX4_TILT_SPEED_MPS, VehicleProfile
 
 
 class Px4MissionError(ValueError):
@@ -135,8 +135,10 @@ class Px4Fit:
     decel_factor: float = 0.462         #: braking for corners and holds is planned at factor * MPC_ACC_HOR
     land_decel_factor: float = 0.519    #: ... for the last waypoint before a landing at factor * MPC_ACC_HOR
     jerk_factor: float = 1.0            #: effective horizontal jerk = factor * MPC_JERK_AUTO
-    drag_speed_mps: float = 9.65        #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent
-    drag_exponent: float = 0.969        #: ... [m/s] (9.65 m/s at 45 deg, 16.4 at 60)
+    #: the airframe holds drag_speed * tan(MPC_TILTMAX_AIR) ** drag_exponent [m/s] (9.65 m/s at 45 deg, 16.4 at
+    #: 60; the vehicle profile's hold speed for PX4 is the same formula)
+    drag_speed_mps: float = PX4_TILT_SPEED_MPS
+    drag_exponent: float = PX4_TILT_SPEED_EXPONENT
     speed_factor: float = 0.971         #: a commanded speed is held at factor * speed (the tracking deficit)
     creep_fraction: float = 0.288       #: c: the part of a speed-up left to the slow creep
     creep_tau_s: float = 4.99           #: time constant of the settled speed z following the speed up [s]

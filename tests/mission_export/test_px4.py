@@ -102,3 +102,32 @@ def test_set_params_sends_a_px4_vehicle_px4_names_even_beside_an_ardupilot_file(
         assert "WPNAV_SPEED" not in vehicle.service.values
     finally:
         vehicle.close()
+
+
+def test_plan_for_px4_from_the_command_line(tmp_path):
+    """``scenario new --autopilot px4`` writes PX4's default vehicle; ``ebtas plan --autopilot px4`` plans an
+    ArduPilot scenario for it: the planner keeps to what that vehicle holds, the flyable figures are the PX4
+    model's, the files are PX4's."""
+    from ebtas_mav.cli import main
+    from ebtas_mav.plan import load_plan
+    from ebtas_mav.scenario import load_scenario
+
+    scenario_file = tmp_path / "s.toml"
+    assert main(["scenario", "new", "--preset", "random", "--points", "4", "--uavs", "1", "--map-m", "800",
+                 "--autopilot", "px4", "-o", str(scenario_file)]) == 0
+    written = load_scenario(scenario_file)
+    assert written.vehicle == VehicleProfile.for_autopilot("px4", battery_wh=written.vehicle.battery_wh)
+    assert written.params.v_max_mps == pytest.approx(written.vehicle.hold_speed_mps) and \
+        written.params.v_max_mps < 10.0                             # 45 deg tilt: PX4's SIH quad holds 9.65 m/s
+    ardupilot_file = tmp_path / "a.toml"
+    assert main(["scenario", "new", "--preset", "random", "--points", "4", "--uavs", "1", "--map-m", "800",
+                 "-o", str(ardupilot_file)]) == 0
+    out = tmp_path / "plan"
+    assert main(["plan", str(ardupilot_file), "--autopilot", "px4", "--out", str(out), "--workers", "1",
+                 "--no-plots"]) == 0
+    plan = load_plan(out)
+    assert plan.scenario.vehicle.autopilot == "px4" and plan.params.v_max_mps < 10.0
+    assert plan.flyable.model.startswith("ebtas_mav.vehicle.px4") and plan.flyable.waypoints == "waypoint"
+    assert (out / "uav-a.params").exists() and not (out / "uav-a.parm").exists()
+    speeds = [it.param2 for it in read_waypoints(out / "uav-a.waypoints") if it.command == 178]
+    assert 0 < min(speeds) and max(speeds) <= plan.params.v_max_mps + 1e-9       # capped at what PX4 holds

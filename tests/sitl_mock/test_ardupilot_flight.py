@@ -56,3 +56,20 @@ def test_progress_messages_are_arducopters(vehicle_and_gcs):
     assert [t for t in texts if t.startswith("Reached")] == [f"Reached command #{n}" for n in (1, 3, 5, 6)]
     assert reached_msgs[:3] == [1, 4, 5]      # waypoint 3 is followed by DO item 4: reported as 4
     assert 3 in currents and 5 in currents and 4 not in currents  # DO items are never the current nav item
+
+
+PX4_SHARED = ROOT.parent / "shared" / "px4-sitl"
+
+
+@pytest.mark.skipif(not PX4_SHARED.is_dir(), reason=f"no PX4 flights at {PX4_SHARED}")
+@pytest.mark.parametrize("name", ["straight-v18--default", "corner-90deg-v15--capable", "speed-steps--default",
+                                  "hold-5s--capable", "zigzag-60m-30deg-v12--default", "arc-R200-seg25-v14--capable"])
+def test_the_px4_mock_flies_as_px4_did_within_3_percent(name):
+    """The mock's PX4 flavour flies the PX4 model (ebtas_mav.vehicle.px4) from the ground, as PX4 1.15.4 SITL
+    flew the recorded missions with the recorded parameters."""
+    from mission_export.recorded_flights import compare, load_px4_flights
+    from sitl_mock.replay import mock_px4_reach_times
+
+    flight = next(f for f in load_px4_flights(PX4_SHARED) if f.name == name)
+    row = compare(flight, mock_px4_reach_times(flight))
+    assert abs(row["worst_pct"]) <= 3.0, row

@@ -1,0 +1,35 @@
+"""The navigation model of a vehicle's autopilot, chosen by :attr:`VehicleProfile.autopilot`: ArduCopter's
+(:mod:`.navigation`, fitted to ArduCopter 4.5.6 SITL) or PX4's (:mod:`.px4`, fitted to PX4 1.15.4 SITL).  Both fly
+:class:`~.items.NavItem` lists the same way to the outside: a stepping navigator for the mock vehicle, and
+:func:`fly` for the flight prediction behind the plan's flyable figures."""
+from __future__ import annotations
+
+from typing import Sequence
+
+from . import navigation, px4
+from .items import NavItem
+from .profile import VehicleProfile
+
+#: What the plan's flyable figures say flew them, per autopilot.
+MODEL_NAMES = {"ardupilot": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)",
+               "px4": "ebtas_mav.vehicle.px4 (PX4 1.15.4 fit)"}
+
+
+def navigator(items: Sequence[NavItem], profile: VehicleProfile, start: tuple[float, float, float],
+              vertical_speed: float = 0.0, cruise_speed: float | None = None,
+              home: tuple[float, float] = (0.0, 0.0)):
+    """A stepping navigator of the profile's autopilot (``step(dt)`` -> the seqs reached; ``east``, ``north``,
+    ``up``, ``speed``, ``climb``, ``cruise``, ``current_seq``, ``done``, ``landed``).  ``cruise_speed``: the speed
+    flown before the first DO_CHANGE_SPEED (ArduPilot; PX4 starts at its own MPC_XY_CRUISE)."""
+    if profile.autopilot == "px4":
+        return px4.Px4Navigator(items, profile, start, vertical_speed, home=home)
+    return navigation.Navigator(items, profile, start, vertical_speed=vertical_speed, cruise_speed=cruise_speed,
+                                home=home)
+
+
+def fly(items: Sequence[NavItem], profile: VehicleProfile, start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        vertical_speed: float = 0.0, dt: float = 0.05) -> navigation.FlownTrack:
+    """The whole flight of ``items`` by the profile's autopilot's model, from ``start`` to the end."""
+    if profile.autopilot == "px4":
+        return px4.fly_mission(items, profile, start=start, vertical_speed=vertical_speed, dt=dt)
+    return navigation.fly_mission(items, profile, start=start, vertical_speed=vertical_speed, dt=dt)
