@@ -114,15 +114,17 @@ class StoredItem(MissionFields):
             self.z, self.mission_type)
 
 
-#: Mission commands PX4 1.15 has no implementation for: it refuses the item (and so the whole upload).
+#: Mission commands PX4 1.15 has no implementation for: it refuses the item (and so the whole upload).  It also
+#: refuses a DO_CHANGE_SPEED in any frame but MAV_FRAME_MISSION (2), with the same result (PX4 1.15.4 SITL).
 PX4_UNSUPPORTED_COMMANDS = frozenset({NAV_SPLINE_WAYPOINT})
 
 
 def check_item(item: StoredItem, flavour: str = "ardupilot") -> int:
     """``MAV_MISSION_RESULT`` for one item: 0 if the vehicle can store and fly it, else the error code.  The PX4
-    flavour refuses what PX4 has no implementation of (:data:`PX4_UNSUPPORTED_COMMANDS`: spline waypoints) with
-    ``MAV_MISSION_UNSUPPORTED``."""
-    if flavour == "px4" and item.mission_type == 0 and item.command in PX4_UNSUPPORTED_COMMANDS:
+    flavour refuses what PX4 has no implementation of (:data:`PX4_UNSUPPORTED_COMMANDS`: spline waypoints) and a
+    DO_CHANGE_SPEED outside ``MAV_FRAME_MISSION`` with ``MAV_MISSION_UNSUPPORTED``, as PX4 does."""
+    if flavour == "px4" and item.mission_type == 0 and (
+            item.command in PX4_UNSUPPORTED_COMMANDS or (item.command == DO_CHANGE_SPEED and item.frame != FRAME_MISSION)):
         return mavlink.MAV_MISSION_UNSUPPORTED
     if item.mission_type == 1:           # the fence list: fence commands with a position (stored, not flown)
         if item.command not in FENCE_COMMANDS:

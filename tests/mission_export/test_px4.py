@@ -10,7 +10,7 @@ import pytest
 
 from ebtas_mav.handmade import small_scenario, straight_plan
 from ebtas_mav.vehicle import VehicleProfile
-from ebtas_mav.vehicle.commands import (FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF,
+from ebtas_mav.vehicle.commands import (DO_CHANGE_SPEED, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF,
                                         NAV_WAYPOINT)
 from mission_export.errors import ExportError
 from mission_export.export import ExportOptions, build_missions, export_plan
@@ -69,6 +69,13 @@ def test_the_px4_mock_refuses_spline_items_and_keeps_its_mission(px4_plan, ardup
         with pytest.raises(MissionUploadError, match=rf"item {first_spline - 1}\b.*UNSUPPORTED"):
             link.upload_mission(mission_for_vehicle(spline, ident))
         assert [w.command for w in link.download_mission()] == [it.command for it in kept]
+        # a DO_CHANGE_SPEED PX4 takes only in MAV_FRAME_MISSION (2); in frame 6 it refuses the mission
+        speed = next(k for k, it in enumerate(kept) if it.command == DO_CHANGE_SPEED)
+        framed = list(kept)
+        framed[speed] = dataclasses.replace(kept[speed], frame=FRAME_GLOBAL_RELATIVE_ALT_INT)
+        with pytest.raises(MissionUploadError, match=rf"item {speed}\b.*UNSUPPORTED"):
+            link.upload_mission(framed)
+        assert [w.frame for w in link.download_mission()] == [it.frame for it in kept]
 
 
 @pytest.mark.parametrize("client", ["pymavlink", "mavsdk"])
