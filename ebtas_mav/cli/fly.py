@@ -69,8 +69,8 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--client", choices=["pymavlink", "mavsdk"], default="pymavlink",
                    help="mission client: our pymavlink implementation (default) or MAVSDK")
     p.add_argument("--loss", type=float, default=0.0, help="mock only: packet loss to inject, both ways (0..1)")
-    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
-                   help="mock only: the vehicle flavour (default ardupilot)")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default=None,
+                   help="mock only: the vehicle flavour (default: the plan vehicle's autopilot)")
     add_real_autopilot_options(p, "mock only, ")
     p.add_argument("--upload-retry", type=float, default=None, metavar="S",
                    help="wall seconds to keep retrying an upload that a vehicle still starting up refuses at the "
@@ -171,7 +171,7 @@ class FlyRequest:
     client: str = "pymavlink"
     speedup: float | None = None        #: default: DEFAULT_MOCK_SPEEDUP with the mock, 1 otherwise
     loss: float = 0.0
-    autopilot: str = "ardupilot"
+    autopilot: str | None = None        #: the mock's flavour (None: the plan vehicle's autopilot)
     nav_model: str = "ardupilot"
     refuse_uploads_s: float | None = None
     upload_retry_s: float | None = None
@@ -219,11 +219,12 @@ def fly_plan(plan, plandir: Path, request: FlyRequest) -> int:
         from sitl_mock.fleet import MockFleetProcess, refuse_uploads_s
 
         order = [u.id for u in plan.scenario.uavs]
+        flavour = request.autopilot or plan.scenario.vehicle.autopilot
         # the vehicles run in a process of their own, as a simulator does: in this one they would compete with
         # the clients for the interpreter's lock
         fleet = MockFleetProcess(len(order), scenario=plan.scenario, speedup=speedup, loss=request.loss,
-                                 autopilot=request.autopilot, nav_model=request.nav_model,
-                                 mission_refuse_until_s=refuse_uploads_s(request.autopilot, speedup,
+                                 autopilot=flavour, nav_model=request.nav_model,
+                                 mission_refuse_until_s=refuse_uploads_s(flavour, speedup,
                                                                          request.refuse_uploads_s))
         fleet.start()
         addresses = {uid: fleet.addresses[order.index(uid)] for uid in uav_ids}
