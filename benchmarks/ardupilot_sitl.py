@@ -14,7 +14,8 @@ the error, the flown time by the autopilot's ``STATUSTEXT`` "Reached command #N"
 ``shared/ardupilot-sitl/plan-random-k16/flights.json``: each leg ends at the first mission item within 1.5 m of
 the leg's end point), and the largest horizontal distance of the flown track from the planned path
 (``segments[j].waypoints_enu_m`` of plan.json) over the leg; then per-mission totals, the achieved simulation rate
-(vehicle clock over wall clock of each tlog) and the autopilot's main-loop load (``SYS_STATUS.load``).
+(vehicle clock over wall clock of each tlog) and whether the autopilot kept its loop rate (its dataflash ``PM``
+records: loop rate, long loops, the longest loop).
 
 The SITL is built outside any checkout (``/work/sitl/NOTES.md``).  Its TCP ports bind to every interface (the
 SITL has no option for the address), so the script runs the vehicles and the flight in a network namespace of
@@ -220,7 +221,7 @@ def start_ready(sitl: Sitl) -> Readiness:
 
 
 # ------------------------------------------------------------------------------------------- geometry
-def polyline_distance(points, path) -> "np.ndarray":
+def polyline_distance(points, path):
     """Horizontal distance of each point (m, 2) from the polyline ``path`` (n, 2) [m]."""
     import numpy as np
 
@@ -284,29 +285,15 @@ def tail(path: Path, n: int = 12) -> str:
     return "\n".join("    " + line for line in lines[-n:])
 
 
-def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
-    import numpy as np
-
-    from ebtas_mav.plan import load_plan
-    from mission_export.qgc_wpl import read_waypoints
-    from mission_export.telemetry import TelemetryError, read_flight_log
-
-    def say(line: str = "") -> None:
-        print(line, flush=True)
-        out.append(line)
-
-    name = scenario.stem
-    plandir = work / name / "plan"
-    plandir.parent.mkdir(parents=True, exist_ok=True)
-    say(f"## {name} (ebtas plan --seed {args.seed}), work directory {plandir.parent}")
+def _plan_and_fly(scenario: Path, args, plandir: Path, say) -> int | None:
+    """ebtas plan, the vehicles, ebtas fly; the fly exit status, or None when it could not fly."""
     code, wall = run([sys.executable, "-m", "ebtas_mav.cli", "plan", str(scenario), "--seed", str(args.seed),
                       "--workers", str(args.workers), "--no-plots", "--out", str(plandir)],
                      plandir.parent / "plan.log")
     if code != 0:
         say(f"ebtas plan failed (exit {code}):\n{tail(plandir.parent / 'plan.log')}")
-        return False
+        return None
     raw = json.loads((plandir / "plan.json").read_text())
-    plan = load_plan(plandir)
     uav_ids = [u["id"] for u in raw["uavs"]]
     o = raw["origin"]
     home = (o["lat"], o["lon"], o["alt_m"])
@@ -329,11 +316,15 @@ def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
                 + (f" (vehicle clock {r.boot_s:.1f} s)" if r.boot_s is not None else "")
                 + (f", {v.starts} starts" if v.starts > 1 else ""))
         if not all(readiness[v.instance].ok for v in vehicles):
-            return False
+            return None
         fly_cmd = [sys.executable, "-m", "ebtas_mav.cli", "fly", str(plandir), "--connect",
                    *[v.address for v in vehicles], "--set-params", "--speedup", f"{args.fly_speedup:g}", "--no-plot"]
         say("$ ebtas fly " + " ".join(fly_cmd[4:]))
-        code, wall = run(fly_cmd, plandir.parent / "fly.log", timeout_s=args.fly_timeout)
+        try:
+            code, wall = run(fly_cmd, plandir.parent / "fly.log", timeout_s=args.fly_timeout)
+        except subprocess.TimeoutExpired:
+            code, wall = -1, args.fly_timeout
+            say(f"ebtas fly did not end within {args.fly_timeout:g} s wall: stopped")
         for u, v in zip(uav_ids, vehicles):
             if not v.alive():
                 say(f"UAV {u}: the SITL exited during the flight (status {v.proc.returncode})")
@@ -345,13 +336,42 @@ def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
     for line in fly_log.read_text(errors="replace").splitlines():
         if "pre-flight" in line or "error" in line.lower() or "warning" in line.lower():
             say("  " + line.strip())
+    return code
+
+
+def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
+    import numpy as np
+
+    from ebtas_mav.plan import load_plan
+    from mission_export.qgc_wpl import read_waypoints
+    from mission_export.telemetry import TelemetryError, read_flight_log
+
+    def say(line: str = "") -> None:
+        print(line, flush=True)
+        out.append(line)
+
+    name = scenario.stem
+    plandir = work / name / "plan"
+    plandir.parent.mkdir(parents=True, exist_ok=True)
+    say(f"## {name} (ebtas plan --seed {args.seed}), work directory {plandir.parent}")
+    if args.reanalyse and (plandir / "flight" / "report.json").exists():
+        say("(re-analysed from the work directory's earlier flight; plan, SITL and ebtas fly not run again)")
+        code = None
+    else:
+        flown = _plan_and_fly(scenario, args, plandir, say)
+        if flown is None:
+            return False
+        code = flown
+    raw = json.loads((plandir / "plan.json").read_text())
+    plan = load_plan(plandir)
     report_path = plandir / "flight" / "report.json"
+    fly_log = plandir.parent / "fly.log"
     if not report_path.exists():
         say(f"no report: ebtas fly output ends:\n{tail(fly_log)}")
         return False
     report = json.loads(report_path.read_text())
 
-    ok = code in (0, 6)
+    ok = code in (0, 6, None)
     for k, (uraw, urep) in enumerate(zip(raw["uavs"], report["uavs"])):
         uid = uraw["id"]
         try:
@@ -432,46 +452,53 @@ def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
                          f"(legs over 30 m: {sum(d > 30 for d in devs)} of {len(devs)})")
         say("  " + "; ".join(extra))
         rate = log.achieved_speedup
-        load = system_load(plandir / "flight" / f"uav-{uid}.tlog")
+        perf = loop_performance(plandir.parent / f"sitl-{uid}")
         say(f"  simulation rate achieved {rate:.2f}x wall (asked {args.speedup:g}x)" if rate else
             "  simulation rate: tlog too short")
-        if load:
-            say(f"  autopilot main-loop load (SYS_STATUS.load): median {load[0]:.1f} %, max {load[1]:.1f} % "
-                f"({load[2]} samples)")
-        gaps = position_gaps(log)
+        if perf:
+            records, loops, long_loops, max_ms, rates = perf
+            say(f"  autopilot loop (dataflash PM, {records} records): rate {'/'.join(map(str, sorted(rates)))} Hz, "
+                f"{long_loops} long loops of {loops} ({100 * long_loops / max(loops, 1):.2f} %), longest {max_ms:.1f} ms")
+        gaps = position_gaps(log, window)
         if gaps:
-            say(f"  GLOBAL_POSITION_INT spacing on the vehicle clock: median {gaps[0]:.3f} s, max {gaps[1]:.3f} s")
+            say(f"  GLOBAL_POSITION_INT spacing on the vehicle clock over the mission window: median {gaps[0]:.3f} s, "
+                f"max {gaps[1]:.3f} s")
         if urep.get("error"):
             say(f"  error: {urep['error']}")
     return ok
 
 
-def system_load(tlog: Path) -> tuple[float, float, int] | None:
-    """Median and max SYS_STATUS.load [%] over a tlog (the readiness check asked for SYS_STATUS at 1 Hz)."""
-    import numpy as np
-    from pymavlink import mavutil
+def loop_performance(run_dir: Path) -> tuple[int, int, int, float, set] | None:
+    """The autopilot's own timing over its dataflash logs (``PM`` records, one per 10 s of vehicle clock):
+    loops, long loops, the longest loop [ms] and the loop rates seen.  SYS_STATUS.load is 0 on the SITL."""
+    from pymavlink import DFReader
 
-    m = mavutil.mavlink_connection(str(tlog), robust_parsing=True)
-    loads = []
-    try:
+    loops = long_loops = records = 0
+    max_ms = 0.0
+    rates: set = set()
+    for path in sorted(run_dir.glob("start*/logs/*.BIN")):
+        reader = DFReader.DFReader_binary(str(path))
         while True:
-            msg = m.recv_match(type="SYS_STATUS")
-            if msg is None:
+            m = reader.recv_match(type=["PM"])
+            if m is None:
                 break
-            loads.append(msg.load / 10.0)
-    finally:
-        m.close()
-    if not loads:
+            records += 1
+            loops += int(m.NL)
+            long_loops += int(m.NLon)
+            max_ms = max(max_ms, m.MaxT / 1000.0)
+            rates.add(int(m.LR))
+    if not records:
         return None
-    return float(np.median(loads)), float(np.max(loads)), len(loads)
+    return records, loops, long_loops, max_ms, rates
 
 
-def position_gaps(log) -> tuple[float, float] | None:
+def position_gaps(log, window) -> tuple[float, float] | None:
     import numpy as np
 
-    if len(log.t_s) < 3:
+    t = log.t_s if not window else log.t_s[(log.t_s >= window[0]) & (log.t_s <= window[1])]
+    if len(t) < 3:
         return None
-    d = np.diff(log.t_s)
+    d = np.diff(t)
     return float(np.median(d)), float(np.max(d))
 
 
@@ -492,6 +519,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fly-timeout", type=float, default=1800.0, help="wall seconds for ebtas fly (default 1800)")
     ap.add_argument("--work", type=Path, default=None, help="work directory (default: a new one under /tmp, kept)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"results file (default {DEFAULT_OUT.relative_to(ROOT)})")
+    ap.add_argument("--reanalyse", action="store_true",
+                    help="with --work of an earlier run: only read its flights again (no plan, SITL or flight)")
     ap.add_argument("--append", action="store_true", help="append to the results file instead of replacing it")
     ap.add_argument("--shared-network", action="store_true",
                     help="run without a network namespace of its own (the SITL then listens on every interface)")
