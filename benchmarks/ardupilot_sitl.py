@@ -304,8 +304,16 @@ def _plan_and_fly(scenario: Path, args, plandir: Path, say) -> int | None:
                 for i, u in enumerate(uav_ids)]
     try:
         readiness: dict[int, Readiness] = {}
-        threads = [threading.Thread(target=lambda v=v: readiness.__setitem__(v.instance, start_ready(v)))
-                   for v in vehicles]
+
+        def prepare(v: Sitl) -> None:
+            if args.no_wait:  # as a user who flies at once: the SITL boots at ebtas fly's first connection
+                v.start()
+                time.sleep(0.5)
+                readiness[v.instance] = Readiness(v.alive(), "started, not waited for (--no-wait)")
+            else:
+                readiness[v.instance] = start_ready(v)
+
+        threads = [threading.Thread(target=prepare, args=(v,)) for v in vehicles]
         for t in threads:
             t.start()
         for t in threads:
@@ -519,6 +527,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fly-timeout", type=float, default=1800.0, help="wall seconds for ebtas fly (default 1800)")
     ap.add_argument("--work", type=Path, default=None, help="work directory (default: a new one under /tmp, kept)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"results file (default {DEFAULT_OUT.relative_to(ROOT)})")
+    ap.add_argument("--no-wait", action="store_true",
+                    help="diagnosis: run ebtas fly as soon as the SITLs are started, without waiting until they "
+                         "are ready to arm (they boot at its first connection)")
     ap.add_argument("--reanalyse", action="store_true",
                     help="with --work of an earlier run: only read its flights again (no plan, SITL or flight)")
     ap.add_argument("--append", action="store_true", help="append to the results file instead of replacing it")
