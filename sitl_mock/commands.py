@@ -127,6 +127,10 @@ class CommandService:
                                    mavlink.MAV_RESULT_UNSUPPORTED)
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] == 1:
+                refusal = v.arm_refusal()
+                if refusal is not None:  # ArduCopter: pre-arm checks still failing, said in a STATUSTEXT
+                    v.statustext(mavlink.MAV_SEVERITY_CRITICAL, refusal)
+                    return mavlink.MAV_RESULT_FAILED
                 return ok if v.arm() else denied
             return ok if v.disarm(force=int(p[1]) == FORCE_DISARM_MAGIC) else denied
         if command == mavlink.MAV_CMD_DO_SET_MODE:

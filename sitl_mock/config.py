@@ -68,6 +68,9 @@ class VehicleConfig:
     # real-autopilot behaviours of the ArduPilot flavour (ArduCopter 4.5.6, ../shared/ardupilot-sitl/README.md)
     #: MISSION_COUNT is answered MAV_MISSION_NO_SPACE until this many simulated seconds after boot (0: never)
     mission_refuse_until_s: float = 0.0
+    #: ARM is answered MAV_RESULT_FAILED with a STATUSTEXT "Arm: ..." until this many simulated seconds after boot,
+    #: as ArduCopter does while its pre-arm checks still fail (0: never)
+    arm_refuse_until_s: float = 0.0
     #: how the vehicle flies: "ardupilot" (the navigation model of ebtas_mav.vehicle, fitted to ArduCopter) or
     #: "point-mass" (the idealised kinematics of sitl_mock.kinematics, for comparison)
     nav_model: str = "ardupilot"
@@ -94,6 +97,8 @@ class VehicleConfig:
             raise ValueError(f"nav_model: 'ardupilot' or 'point-mass', got {self.nav_model!r}")
         if not self.mission_refuse_until_s >= 0:
             raise ValueError(f"mission_refuse_until_s: must be >= 0, got {self.mission_refuse_until_s!r}")
+        if not self.arm_refuse_until_s >= 0:
+            raise ValueError(f"arm_refuse_until_s: must be >= 0, got {self.arm_refuse_until_s!r}")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError(f"signing_key: MAVLink 2 keys are 32 bytes, got {len(self.signing_key)}")
 

@@ -335,6 +335,12 @@ class MockVehicle:
         self.armed = True
         return True
 
+    def arm_refusal(self) -> str | None:
+        """Why ARM is refused now, as ArduCopter words it right after boot (``arm_refuse_until_s``), or None."""
+        if not self.armed and self.sim_time < self.config.arm_refuse_until_s:
+            return "Arm: Accels inconsistent"
+        return None
+
     def disarm(self, force: bool = False) -> bool:
         if not self.armed:
             return True
