@@ -4,8 +4,17 @@ stream rates, over a :class:`~mission_export.gcs.connection.Connection`.
 Starting a mission follows what MAVSDK does (MAVLINK.md, "Commands and telemetry"): for an ArduPilot-typed vehicle
 ``DO_SET_MODE(1, 3)`` (AUTO) then ``MISSION_START``; for a PX4-typed one ``DO_SET_MODE(1, 4, 4)`` (AUTO/MISSION);
 both after ``ARM``.  A command is resent (with an increasing ``confirmation``) by the connection's patience.
+
+Arming is retried while the vehicle refuses it as one still starting up does: ArduCopter answers ``ARM`` with
+``MAV_RESULT_FAILED`` for some seconds after boot, while its pre-arm checks fail ("Arm: Accels inconsistent",
+"PreArm: AHRS: waiting for home", measured on its 4.5.6 SITL).  Such a refusal (:data:`TRANSIENT_ARM_RESULTS`) is
+retried every :data:`ARM_RETRY_INTERVAL_S` for :attr:`CommandClient.arm_retry_s` wall seconds; then the error
+names the vehicle's own last "PreArm:" / "Arm:" text.  Any other refusal is final at once.
 """
 from __future__ import annotations
+
+import time
+from typing import Any
 
 from ebtas_mav.errors import EbtasError
 
@@ -15,19 +24,42 @@ from .connection import Connection, mavlink, result_name
 ARDUCOPTER_MODE_AUTO = 3
 PX4_MAIN_MODE_AUTO = 4
 PX4_SUB_MODE_AUTO_MISSION = 4
+#: ARM results of a vehicle whose pre-arm checks still fail (retried; DENIED and the others are final).
+TRANSIENT_ARM_RESULTS = frozenset({mavlink.MAV_RESULT_FAILED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED})
+#: Wall seconds between two ARM attempts, and how long a transient refusal is retried (ArduCopter SITL passes its
+#: pre-arm checks about 24 s of its clock after boot: 2.4 s of wall time at speed-up 10, 24 s in real time).
+ARM_RETRY_INTERVAL_S = 1.0
+ARM_RETRY_S = 45.0
+#: How an arming refusal is explained in a STATUSTEXT (ArduPilot).
+ARM_TEXT_PREFIXES = ("PreArm:", "Arm:")
 
 
 class VehicleCommandError(EbtasError):
-    """A command was refused (``COMMAND_ACK`` not accepted) or never acknowledged; names vehicle, command, result."""
+    """A command was refused (``COMMAND_ACK`` not accepted) or never acknowledged; names vehicle, command, result.
+
+    ``result``: the ``MAV_RESULT`` of the refusal (None: not acknowledged)."""
 
     exit_code = 4
+
+    def __init__(self, message: str, result: int | None = None):
+        super().__init__(message)
+        self.result = result
 
 
 class CommandClient:
     """Commands to one vehicle."""
 
-    def __init__(self, conn: Connection):
+    def __init__(self, conn: Connection, arm_retry_s: float = ARM_RETRY_S):
         self.conn = conn
+        self.arm_retry_s = arm_retry_s  #: wall seconds a transient ARM refusal is retried
+        self.last_arm_text: str | None = None  #: the vehicle's latest "PreArm:" / "Arm:" STATUSTEXT
+        conn.listeners.append(self._listen)
+
+    def _listen(self, msg: Any) -> None:
+        if msg.get_type() == "STATUSTEXT":
+            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+            if text.startswith(ARM_TEXT_PREFIXES):
+                self.last_arm_text = text
 
     def command(self, command: int, *params: float) -> int:
         """``COMMAND_LONG`` with up to 7 params, resent with an increasing ``confirmation`` by the link's
@@ -52,14 +84,31 @@ class CommandClient:
             confirmation += 1
         if ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
             return int(ack.result)
-        raise VehicleCommandError(f"vehicle {self.conn.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}")
+        raise VehicleCommandError(f"vehicle {self.conn.name}: {name} refused: {result_name('MAV_RESULT', ack.result)}",
+                                  int(ack.result))
 
     def set_message_interval(self, message_id: int, interval_s: float) -> None:
         """``MAV_CMD_SET_MESSAGE_INTERVAL`` (511): stream ``message_id`` every ``interval_s`` wall seconds."""
         self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
 
     def arm(self) -> None:
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        """``ARM``; a transient refusal (pre-arm checks still failing) is retried for :attr:`arm_retry_s`."""
+        started = time.monotonic()
+        attempts = 0
+        while True:
+            attempts += 1
+            try:
+                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                return
+            except VehicleCommandError as exc:
+                if exc.result not in TRANSIENT_ARM_RESULTS:
+                    raise
+                waited = time.monotonic() - started
+                if waited >= self.arm_retry_s or self.conn.closing.wait(ARM_RETRY_INTERVAL_S):
+                    said = f"; the vehicle says {self.last_arm_text!r}" if self.last_arm_text else ""
+                    raise VehicleCommandError(
+                        f"vehicle {self.conn.name}: arming refused: {result_name('MAV_RESULT', exc.result)} "
+                        f"({attempts} attempt(s) in {waited:.1f} s{said})", exc.result) from None
 
     def set_mission_mode(self) -> None:
         """AUTO (ArduPilot) or AUTO/MISSION (PX4) by ``DO_SET_MODE``."""

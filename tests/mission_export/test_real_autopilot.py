@@ -87,6 +87,45 @@ def test_persistent_no_space_is_one_clear_line_in_bounded_time(plan, items, clie
     assert v.missions.stats["uploads_refused"] >= 2
 
 
+# ------------------------------------------------------------------------------------------- ARM refused at boot
+def test_arm_refused_while_prearm_checks_fail_is_retried_until_accepted(plan, items):
+    # ArduCopter 4.5.6 SITL, flown at once after boot: ARM at 7.7 s of its clock -> MAV_RESULT_FAILED,
+    # "Arm: Accels inconsistent" (benchmarks/ardupilot_sitl.py --no-wait); the pre-arm checks pass at ~24 s
+    v = mock(plan, speedup=10.0, arm_refuse_until_s=15.0)  # refused for ~1.5 s of wall time
+    try:
+        with VehicleLink(v.address, name="a") as s:
+            s.wait_heartbeat(8)
+            s.upload_mission(items)
+            s.start_mission()
+            assert s.commands.last_arm_text == "Arm: Accels inconsistent"
+        assert v.armed and v.sim_time >= 15.0
+        assert [t for _, t in v.status_log].count("Arm: Accels inconsistent") >= 1
+    finally:
+        v.stop()
+
+
+def test_persistent_arm_refusal_is_one_line_naming_the_vehicles_reason(plan, items):
+    from mission_export.gcs.commands import VehicleCommandError
+
+    v = mock(plan, arm_refuse_until_s=1e9)
+    try:
+        with VehicleLink(v.address, name="a") as s:
+            s.wait_heartbeat(8)
+            s.commands.arm_retry_s = 1.5
+            started = time.monotonic()
+            with pytest.raises(VehicleCommandError) as err:
+                s.start_mission()
+            elapsed = time.monotonic() - started
+        assert not v.armed
+    finally:
+        v.stop()
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("vehicle a: arming refused: MAV_RESULT_FAILED (")
+    assert "the vehicle says 'Arm: Accels inconsistent'" in message
+    assert 1.0 <= elapsed < 6.0 and err.value.result == mavlink.MAV_RESULT_FAILED
+
+
 # ------------------------------------------------------------------------------------------- stored fields
 @pytest.mark.parametrize("client", CLIENTS)
 def test_arducopter_stored_mission_verifies_and_real_differences_fail(plan, items, client):
