@@ -139,6 +139,10 @@ class CommandService:
             mode = v.modes.decode(int(p[1]), int(p[2]) if v.modes.autopilot == "px4" else None)
             if mode is None:
                 return mavlink.MAV_RESULT_FAILED
+            refusal = v.mode_refusal(mode)
+            if refusal is not None:  # ArduCopter: no position estimate yet for AUTO
+                v.statustext(mavlink.MAV_SEVERITY_WARNING, refusal)
+                return mavlink.MAV_RESULT_FAILED
             return ok if v.set_mode(mode) else denied
         if command == mavlink.MAV_CMD_MISSION_START:
             return ok if v.start_mission(int(p[0]) if p[0] > 0 else None) else denied

@@ -71,6 +71,10 @@ class VehicleConfig:
     #: ARM is answered MAV_RESULT_FAILED with a STATUSTEXT "Arm: ..." until this many simulated seconds after boot,
     #: as ArduCopter does while its pre-arm checks still fail (0: never)
     arm_refuse_until_s: float = 0.0
+    #: a change to AUTO is answered MAV_RESULT_FAILED with "Mode change to AUTO failed: requires position" until
+    #: this many simulated seconds after boot, as ArduCopter does after arming in STABILIZE before its EKF has a
+    #: position (0: never)
+    auto_refuse_until_s: float = 0.0
     #: how the vehicle flies: "ardupilot" (the navigation model of ebtas_mav.vehicle, fitted to ArduCopter) or
     #: "point-mass" (the idealised kinematics of sitl_mock.kinematics, for comparison)
     nav_model: str = "ardupilot"
@@ -97,8 +101,9 @@ class VehicleConfig:
             raise ValueError(f"nav_model: 'ardupilot' or 'point-mass', got {self.nav_model!r}")
         if not self.mission_refuse_until_s >= 0:
             raise ValueError(f"mission_refuse_until_s: must be >= 0, got {self.mission_refuse_until_s!r}")
-        if not self.arm_refuse_until_s >= 0:
-            raise ValueError(f"arm_refuse_until_s: must be >= 0, got {self.arm_refuse_until_s!r}")
+        for name in ("arm_refuse_until_s", "auto_refuse_until_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError(f"signing_key: MAVLink 2 keys are 32 bytes, got {len(self.signing_key)}")
 

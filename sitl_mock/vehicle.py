@@ -341,6 +341,12 @@ class MockVehicle:
             return "Arm: Accels inconsistent"
         return None
 
+    def mode_refusal(self, mode: str) -> str | None:
+        """Why a change to ``mode`` is refused now, as ArduCopter words it (``auto_refuse_until_s``), or None."""
+        if mode == "AUTO" and mode != self.mode and self.sim_time < self.config.auto_refuse_until_s:
+            return "Mode change to AUTO failed: requires position"
+        return None
+
     def disarm(self, force: bool = False) -> bool:
         if not self.armed:
             return True
