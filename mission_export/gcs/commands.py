@@ -5,11 +5,13 @@ Starting a mission follows what MAVSDK does (MAVLINK.md, "Commands and telemetry
 ``DO_SET_MODE(1, 3)`` (AUTO) then ``MISSION_START``; for a PX4-typed one ``DO_SET_MODE(1, 4, 4)`` (AUTO/MISSION);
 both after ``ARM``.  A command is resent (with an increasing ``confirmation``) by the connection's patience.
 
-Arming is retried while the vehicle refuses it as one still starting up does: ArduCopter answers ``ARM`` with
-``MAV_RESULT_FAILED`` for some seconds after boot, while its pre-arm checks fail ("Arm: Accels inconsistent",
-"PreArm: AHRS: waiting for home", measured on its 4.5.6 SITL).  Such a refusal (:data:`TRANSIENT_ARM_RESULTS`) is
-retried every :data:`ARM_RETRY_INTERVAL_S` for :attr:`CommandClient.arm_retry_s` wall seconds; then the error
-names the vehicle's own last "PreArm:" / "Arm:" text.  Any other refusal is final at once.
+Arming and the mission mode are retried while the vehicle refuses them as one still starting up does: ArduCopter
+answers ``ARM`` with ``MAV_RESULT_FAILED`` for some seconds after boot, while its pre-arm checks fail ("Arm: Accels
+inconsistent", "Arm: Gyros inconsistent"), and, armed in STABILIZE, refuses AUTO a little longer ("Mode change to
+AUTO failed: requires position"; both measured on its 4.5.6 SITL flown at once after boot).  Such a refusal
+(:data:`TRANSIENT_ARM_RESULTS`) is retried every :data:`ARM_RETRY_INTERVAL_S` for :attr:`CommandClient.arm_retry_s`
+wall seconds (arming again before each mode attempt: ArduCopter disarms a vehicle idle on the ground); then the
+error names the vehicle's own last "PreArm:" / "Arm:" / "Mode change" text.  Any other refusal is final at once.
 """
 from __future__ import annotations
 
@@ -30,8 +32,8 @@ TRANSIENT_ARM_RESULTS = frozenset({mavlink.MAV_RESULT_FAILED, mavlink.MAV_RESULT
 #: pre-arm checks about 24 s of its clock after boot: 2.4 s of wall time at speed-up 10, 24 s in real time).
 ARM_RETRY_INTERVAL_S = 1.0
 ARM_RETRY_S = 45.0
-#: How an arming refusal is explained in a STATUSTEXT (ArduPilot).
-ARM_TEXT_PREFIXES = ("PreArm:", "Arm:")
+#: How an arming or mode refusal is explained in a STATUSTEXT (ArduPilot).
+ARM_TEXT_PREFIXES = ("PreArm:", "Arm:", "Mode change")
 
 
 class VehicleCommandError(EbtasError):
@@ -52,7 +54,7 @@ class CommandClient:
     def __init__(self, conn: Connection, arm_retry_s: float = ARM_RETRY_S):
         self.conn = conn
         self.arm_retry_s = arm_retry_s  #: wall seconds a transient ARM refusal is retried
-        self.last_arm_text: str | None = None  #: the vehicle's latest "PreArm:" / "Arm:" STATUSTEXT
+        self.last_arm_text: str | None = None  #: the vehicle's latest "PreArm:" / "Arm:" / "Mode change" text
         conn.listeners.append(self._listen)
 
     def _listen(self, msg: Any) -> None:
@@ -91,14 +93,20 @@ class CommandClient:
         """``MAV_CMD_SET_MESSAGE_INTERVAL`` (511): stream ``message_id`` every ``interval_s`` wall seconds."""
         self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
 
-    def arm(self) -> None:
-        """``ARM``; a transient refusal (pre-arm checks still failing) is retried for :attr:`arm_retry_s`."""
-        started = time.monotonic()
+    def arm(self, started: float | None = None) -> None:
+        """``ARM``; a transient refusal (pre-arm checks still failing) is retried until :attr:`arm_retry_s` after
+        ``started`` (monotonic; default now)."""
+        self._retrying("arming", lambda: self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), started)
+
+    def _retrying(self, what: str, attempt, started: float | None = None) -> None:
+        """Run ``attempt`` until it succeeds; a transient refusal is retried every ARM_RETRY_INTERVAL_S until
+        :attr:`arm_retry_s` after ``started``, then one line naming the vehicle's own reason."""
+        started = time.monotonic() if started is None else started
         attempts = 0
         while True:
             attempts += 1
             try:
-                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                attempt()
                 return
             except VehicleCommandError as exc:
                 if exc.result not in TRANSIENT_ARM_RESULTS:
@@ -107,7 +115,7 @@ class CommandClient:
                 if waited >= self.arm_retry_s or self.conn.closing.wait(ARM_RETRY_INTERVAL_S):
                     said = f"; the vehicle says {self.last_arm_text!r}" if self.last_arm_text else ""
                     raise VehicleCommandError(
-                        f"vehicle {self.conn.name}: arming refused: {result_name('MAV_RESULT', exc.result)} "
+                        f"vehicle {self.conn.name}: {what} refused: {result_name('MAV_RESULT', exc.result)} "
                         f"({attempts} attempt(s) in {waited:.1f} s{said})", exc.result) from None
 
     def set_mission_mode(self) -> None:
@@ -122,8 +130,15 @@ class CommandClient:
     def start_mission(self) -> None:
         """Arm, switch to the mission mode and (ArduPilot-like) send ``MISSION_START`` from item 0."""
         ident = self.conn.identity or self.conn.wait_heartbeat()
-        self.arm()
-        self.set_mission_mode()
+        started = time.monotonic()
+        self.arm(started)
+
+        def mission_mode() -> None:
+            # arm again first: ArduCopter disarms a vehicle idle on the ground (a no-op while armed)
+            self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            self.set_mission_mode()
+
+        self._retrying("the mission mode", mission_mode, started)
         if not ident.is_px4:
             self.command(mavlink.MAV_CMD_MISSION_START, 0, 0)
 

@@ -104,6 +104,21 @@ def test_arm_refused_while_prearm_checks_fail_is_retried_until_accepted(plan, it
         v.stop()
 
 
+def test_auto_refused_until_the_vehicle_has_a_position_is_retried(plan, items):
+    # the same SITL, armed at 27.0 s of its clock, then: DO_SET_MODE AUTO -> MAV_RESULT_FAILED, "Mode change to
+    # AUTO failed: requires position" (EKF origin set at 19.8 s)
+    v = mock(plan, speedup=10.0, arm_refuse_until_s=5.0, auto_refuse_until_s=20.0)
+    try:
+        with VehicleLink(v.address, name="a") as s:
+            s.wait_heartbeat(8)
+            s.upload_mission(items)
+            s.start_mission()
+            assert s.commands.last_arm_text == "Mode change to AUTO failed: requires position"
+        assert v.armed and v.mode == "AUTO" and v.sim_time >= 20.0
+    finally:
+        v.stop()
+
+
 def test_persistent_arm_refusal_is_one_line_naming_the_vehicles_reason(plan, items):
     from mission_export.gcs.commands import VehicleCommandError
 
