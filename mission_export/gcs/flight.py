@@ -141,6 +141,13 @@ class MissionMonitor:
         self.clock_s: float | None = None    #: the vehicle's clock: the latest time_boot_ms seen [s]
         self.finished = threading.Event()
 
+    def mission_started(self) -> None:
+        """The mission has just been started: forget the arming history before it.  While a start is retried, an
+        ArduCopter armed on the ground disarms itself (DISARM_DELAY, 10 s of its clock) and is armed again; that
+        disarm is not the end of a flight."""
+        self.was_armed = self.armed
+        self.finished.clear()
+
     @property
     def last_reached(self) -> int:
         """The highest item known to be done (-1: none)."""
@@ -274,6 +281,7 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
                                          f"flown without the {len(fence)} no-fly polygon(s)")
             report("starting")
             session.start_mission()
+            monitor.mission_started()
             report("flying", 0)
             outcome.status = _watch(session, monitor, options, expected_mission_s)
             if outcome.status == STATUS_LOST:

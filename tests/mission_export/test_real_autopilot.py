@@ -270,6 +270,24 @@ def test_monitor_counts_every_progress_signal_and_does_not_end_early():
     assert not early.finished.is_set() and early.last_reached == 3
 
 
+def test_a_disarm_before_the_mission_start_is_not_the_end_of_the_flight():
+    # ArduCopter SITL flown at once after boot: armed at 28.9 s, AUTO refused ("requires position"), disarmed by
+    # itself at 38.9 s (DISARM_DELAY), armed again and started at 46.5 s; the flight counted as completed at once
+    armed, disarmed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0
+    m = MissionMonitor(8)
+    m(msg("heartbeat", 2, 3, armed, 0, 4, 3))
+    m(msg("heartbeat", 2, 3, disarmed, 0, 4, 3))
+    assert m.finished.is_set()  # without knowing when the mission started, a disarm after arming is the end
+    m(msg("heartbeat", 2, 3, armed, 3, 4, 3))
+    m.mission_started()
+    assert not m.finished.is_set()
+    m(msg("extended_sys_state", 0, mavlink.MAV_LANDED_STATE_IN_AIR))
+    m(msg("mission_current", 5))
+    assert not m.finished.is_set()
+    m(msg("heartbeat", 2, 3, disarmed, 3, 4, 3))  # disarmed after the mission started: the end
+    assert m.finished.is_set()
+
+
 @pytest.mark.parametrize("client", CLIENTS)
 def test_flight_on_arducopter_like_peer_completes_despite_the_quirks(items, client, tmp_path):
     peer = ArduCopterPeer(refuse_s=0.6, disarm_after_s=60.0)  # stays armed on the ground: the end must be seen
