@@ -6,9 +6,11 @@ instances ``--instance`` .. on TCP ``5760 + 10 * instance``), wait until every v
 fix, a position, the pre-arm checks pass: ``SYS_STATUS`` bit ``MAV_SYS_STATUS_PREARM_CHECK``), then fly with our
 own client, as a user does::
 
-    ebtas fly PLANDIR --connect tcp:127.0.0.1:PORT ... --set-params --speedup S --no-plot
+    ebtas fly PLANDIR --connect tcp:127.0.0.1:PORT ... --set-params --speedup 1 --no-plot
 
-and read its ``flight/report.json`` and tlogs.  Per leg it prints the plan's stated (flyable) time, the flown
+(``--speedup`` of ``ebtas fly`` only sets its telemetry intervals and wall-clock backstops; ArduPilot takes the
+intervals on its own clock, so 1 gives the intended spacing whatever the SITL's speed-up; ``--fly-speedup``) and
+read its ``flight/report.json`` and tlogs.  Per leg it prints the plan's stated (flyable) time, the flown
 time of the report (track: closest approach to each route node within 5 m, from reaching the flight altitude),
 the error, the flown time by the autopilot's ``STATUSTEXT`` "Reached command #N" (the recordings' method in
 ``shared/ardupilot-sitl/plan-random-k16/flights.json``: each leg ends at the first mission item within 1.5 m of
@@ -521,8 +523,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1, help="ebtas plan --seed (default 1)")
     ap.add_argument("--workers", type=int, default=2, help="ebtas plan --workers (default 2)")
     ap.add_argument("--speedup", type=float, default=10.0, help="SITL --speedup (default 10, as the recordings)")
-    ap.add_argument("--fly-speedup", type=float, default=None,
-                    help="ebtas fly --speedup (default: the SITL's speed-up)")
+    ap.add_argument("--fly-speedup", type=float, default=1.0,
+                    help="ebtas fly --speedup (default 1: ArduPilot takes SET_MESSAGE_INTERVAL on its own clock, so "
+                         "1 gives the client's intended spacing, GLOBAL_POSITION_INT every 0.25 s of the vehicle "
+                         "clock; the SITL's speed-up, as the recordings used, asks 10x that: 40 Hz)")
     ap.add_argument("--instance", type=int, default=5, help="SITL instance of the first UAV (default 5: TCP 5810)")
     ap.add_argument("--fly-timeout", type=float, default=1800.0, help="wall seconds for ebtas fly (default 1800)")
     ap.add_argument("--work", type=Path, default=None, help="work directory (default: a new one under /tmp, kept)")
@@ -547,8 +551,6 @@ def main(argv: list[str] | None = None) -> int:
     args.defaults = args.defaults.resolve()
     if not args.defaults.is_file():
         fail(f"SITL defaults file not found: {args.defaults} (give --defaults FILE)")
-    if args.fly_speedup is None:
-        args.fly_speedup = args.speedup
     scenarios = [s.resolve() for s in (args.scenarios or [DEFAULT_SCENARIO])]
     for s in scenarios:
         if not s.is_file():
