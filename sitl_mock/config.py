@@ -68,12 +68,20 @@ class VehicleConfig:
     # real-autopilot behaviours of the ArduPilot flavour (ArduCopter 4.5.6, ../shared/ardupilot-sitl/README.md)
     #: MISSION_COUNT is answered MAV_MISSION_NO_SPACE until this many simulated seconds after boot (0: never)
     mission_refuse_until_s: float = 0.0
+    #: ARM is answered MAV_RESULT_FAILED with a STATUSTEXT "Arm: ..." until this many simulated seconds after boot,
+    #: as ArduCopter does while its pre-arm checks still fail (0: never)
+    arm_refuse_until_s: float = 0.0
+    #: a change to AUTO is answered MAV_RESULT_FAILED with "Mode change to AUTO failed: requires position" until
+    #: this many simulated seconds after boot, as ArduCopter does after arming in STABILIZE before its EKF has a
+    #: position (0: never)
+    auto_refuse_until_s: float = 0.0
     #: how the vehicle flies: "ardupilot" (the navigation model of its autopilot, ebtas_mav.vehicle.models:
     #: fitted to ArduCopter 4.5.6, or to PX4 1.15.4 in the PX4 flavour) or "point-mass" (the idealised
     #: kinematics of sitl_mock.kinematics, for comparison)
     nav_model: str = "ardupilot"
     #: the vehicle profile: its limits, parameters and battery (default: the scenario's, else the default vehicle
-    #: of the autopilot flavour: the calibration vehicle, or PX4's defaults); the "point-mass" model takes its acceleration, climb and descent rates, radius and cruise speed
+    #: of the autopilot flavour: the calibration vehicle, or PX4's defaults); the "point-mass" model takes its
+    #: acceleration, climb and descent rates, radius and cruise speed
     profile: "VehicleProfile | None" = None
     params: SystemParams | None = None  #: default: the scenario's, else SystemParams()
 
@@ -95,6 +103,9 @@ class VehicleConfig:
             raise ValueError(f"nav_model: 'ardupilot' or 'point-mass', got {self.nav_model!r}")
         if not self.mission_refuse_until_s >= 0:
             raise ValueError(f"mission_refuse_until_s: must be >= 0, got {self.mission_refuse_until_s!r}")
+        for name in ("arm_refuse_until_s", "auto_refuse_until_s"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError(f"signing_key: MAVLink 2 keys are 32 bytes, got {len(self.signing_key)}")
 

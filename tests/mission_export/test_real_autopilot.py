@@ -87,6 +87,60 @@ def test_persistent_no_space_is_one_clear_line_in_bounded_time(plan, items, clie
     assert v.missions.stats["uploads_refused"] >= 2
 
 
+# ------------------------------------------------------------------------------------------- ARM refused at boot
+def test_arm_refused_while_prearm_checks_fail_is_retried_until_accepted(plan, items):
+    # ArduCopter 4.5.6 SITL, flown at once after boot: ARM at 7.7 s of its clock -> MAV_RESULT_FAILED,
+    # "Arm: Accels inconsistent" (benchmarks/ardupilot_sitl.py --no-wait); the pre-arm checks pass at ~24 s
+    v = mock(plan, speedup=10.0, arm_refuse_until_s=15.0)  # refused for ~1.5 s of wall time
+    try:
+        with VehicleLink(v.address, name="a") as s:
+            s.wait_heartbeat(8)
+            s.upload_mission(items)
+            s.start_mission()
+            assert s.commands.last_arm_text == "Arm: Accels inconsistent"
+        assert v.armed and v.sim_time >= 15.0
+        assert [t for _, t in v.status_log].count("Arm: Accels inconsistent") >= 1
+    finally:
+        v.stop()
+
+
+def test_auto_refused_until_the_vehicle_has_a_position_is_retried(plan, items):
+    # the same SITL, armed at 27.0 s of its clock, then: DO_SET_MODE AUTO -> MAV_RESULT_FAILED, "Mode change to
+    # AUTO failed: requires position" (EKF origin set at 19.8 s)
+    v = mock(plan, speedup=10.0, arm_refuse_until_s=5.0, auto_refuse_until_s=20.0)
+    try:
+        with VehicleLink(v.address, name="a") as s:
+            s.wait_heartbeat(8)
+            s.upload_mission(items)
+            s.start_mission()
+            assert s.commands.last_arm_text == "Mode change to AUTO failed: requires position"
+        assert v.armed and v.mode == "AUTO" and v.sim_time >= 20.0
+    finally:
+        v.stop()
+
+
+def test_persistent_arm_refusal_is_one_line_naming_the_vehicles_reason(plan, items):
+    from mission_export.gcs.commands import VehicleCommandError
+
+    v = mock(plan, arm_refuse_until_s=1e9)
+    try:
+        with VehicleLink(v.address, name="a") as s:
+            s.wait_heartbeat(8)
+            s.commands.arm_retry_s = 1.5
+            started = time.monotonic()
+            with pytest.raises(VehicleCommandError) as err:
+                s.start_mission()
+            elapsed = time.monotonic() - started
+        assert not v.armed
+    finally:
+        v.stop()
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("vehicle a: arming refused: MAV_RESULT_FAILED (")
+    assert "the vehicle says 'Arm: Accels inconsistent'" in message
+    assert 1.0 <= elapsed < 6.0 and err.value.result == mavlink.MAV_RESULT_FAILED
+
+
 # ------------------------------------------------------------------------------------------- stored fields
 @pytest.mark.parametrize("client", CLIENTS)
 def test_arducopter_stored_mission_verifies_and_real_differences_fail(plan, items, client):
@@ -214,6 +268,24 @@ def test_monitor_counts_every_progress_signal_and_does_not_end_early():
     early(msg("mission_current", 4))
     early(msg("extended_sys_state", 0, mavlink.MAV_LANDED_STATE_ON_GROUND))  # a touch-down before the end
     assert not early.finished.is_set() and early.last_reached == 3
+
+
+def test_a_disarm_before_the_mission_start_is_not_the_end_of_the_flight():
+    # ArduCopter SITL flown at once after boot: armed at 28.9 s, AUTO refused ("requires position"), disarmed by
+    # itself at 38.9 s (DISARM_DELAY), armed again and started at 46.5 s; the flight counted as completed at once
+    armed, disarmed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0
+    m = MissionMonitor(8)
+    m(msg("heartbeat", 2, 3, armed, 0, 4, 3))
+    m(msg("heartbeat", 2, 3, disarmed, 0, 4, 3))
+    assert m.finished.is_set()  # without knowing when the mission started, a disarm after arming is the end
+    m(msg("heartbeat", 2, 3, armed, 3, 4, 3))
+    m.mission_started()
+    assert not m.finished.is_set()
+    m(msg("extended_sys_state", 0, mavlink.MAV_LANDED_STATE_IN_AIR))
+    m(msg("mission_current", 5))
+    assert not m.finished.is_set()
+    m(msg("heartbeat", 2, 3, disarmed, 3, 4, 3))  # disarmed after the mission started: the end
+    assert m.finished.is_set()
 
 
 @pytest.mark.parametrize("client", CLIENTS)
