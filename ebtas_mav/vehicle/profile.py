@@ -15,8 +15,8 @@ ArduPilot             field                     PX4
 ``WPNAV_JERK``        ``wpnav_jerk_mps3``       ``MPC_JERK_AUTO``, m/s^3
 ``ANGLE_MAX``         ``angle_max_cdeg``        ``MPC_TILTMAX_AIR``, degrees
 ``WPNAV_RADIUS``      ``wpnav_radius_cm``       ``NAV_ACC_RAD``, m
-``WPNAV_SPEED_UP``    ``wpnav_speed_up_cms``    ``MPC_Z_VEL_MAX_UP``, m/s
-``WPNAV_SPEED_DN``    ``wpnav_speed_dn_cms``    ``MPC_Z_VEL_MAX_DN``, m/s
+``WPNAV_SPEED_UP``    ``wpnav_speed_up_cms``    ``MPC_Z_V_AUTO_UP`` (and ``MPC_Z_VEL_MAX_UP``, ``MPC_TKO_SPEED``), m/s
+``WPNAV_SPEED_DN``    ``wpnav_speed_dn_cms``    ``MPC_Z_V_AUTO_DN`` (and ``MPC_Z_VEL_MAX_DN``), m/s
 ``LAND_SPEED``        ``land_speed_cms``        ``MPC_LAND_SPEED``, m/s
 ====================  ========================  ==========================================================
 
@@ -25,6 +25,13 @@ drag.  Measured on the calibration vehicle (2 km straight, DO_CHANGE_SPEED 18.4 
 ``ANGLE_MAX`` 30 deg, 15.2 m/s at 45 deg, 18.1 m/s at 60 deg (``HOLD_SPEED_BY_ANGLE``), whatever ``WPNAV_SPEED``
 (ArduCopter's DO_CHANGE_SPEED replaces it).  Without an explicit ``max_speed_mps`` the profile interpolates that
 table.  ``WPNAV_SPEED`` is the cruise speed until the mission's first DO_CHANGE_SPEED.
+
+PX4 flies a mission's climbs and descents at ``MPC_Z_V_AUTO_UP`` / ``MPC_Z_V_AUTO_DN`` (its take-off below
+``MPC_LAND_ALT1`` at ``MPC_TKO_SPEED``); ``MPC_Z_VEL_MAX_UP`` / ``_DN`` only cap them (PX4 1.15
+``MulticopterPositionControl``: an auto speed above its cap is lowered to the cap and saved, "Ascent speed has been
+constrained by max speed").  So the climb and descent rates go to all of them, the cap first: set in
+:data:`PX4_PARAMETERS`' order, no speed is clamped by the vehicle's old cap, and reading them back
+(:meth:`VehicleProfile.from_parameters`) takes the auto speed, the one flown.
 """
 from __future__ import annotations
 
@@ -56,8 +63,11 @@ PX4_PARAMETERS = {
     "MPC_JERK_AUTO": ("wpnav_jerk_mps3", 1.0),
     "MPC_TILTMAX_AIR": ("angle_max_cdeg", 0.01),
     "NAV_ACC_RAD": ("wpnav_radius_cm", 0.01),
-    "MPC_Z_VEL_MAX_UP": ("wpnav_speed_up_cms", 0.01),
+    "MPC_Z_VEL_MAX_UP": ("wpnav_speed_up_cms", 0.01),   # the caps before the speeds they cap (module docstring)
+    "MPC_TKO_SPEED": ("wpnav_speed_up_cms", 0.01),
+    "MPC_Z_V_AUTO_UP": ("wpnav_speed_up_cms", 0.01),
     "MPC_Z_VEL_MAX_DN": ("wpnav_speed_dn_cms", 0.01),
+    "MPC_Z_V_AUTO_DN": ("wpnav_speed_dn_cms", 0.01),
     "MPC_LAND_SPEED": ("land_speed_cms", 0.01),
 }
 #: The parameters whose value changes how a plan is flown, with the tolerance of a read-back check.

@@ -102,3 +102,18 @@ def test_set_params_sends_a_px4_vehicle_px4_names_even_beside_an_ardupilot_file(
         assert "WPNAV_SPEED" not in vehicle.service.values
     finally:
         vehicle.close()
+
+
+def test_px4_parameters_set_the_climb_and_descent_speeds_px4_flies_a_mission_at_cap_first():
+    """PX4 climbs and descends in a mission at MPC_Z_V_AUTO_UP / _DN (MPC_TKO_SPEED near the ground), and
+    MPC_Z_VEL_MAX_UP / _DN only cap them; it lowers an auto speed above a new cap to it and saves that, so each
+    cap is set before the speeds it caps, and reading a vehicle back takes the auto speed."""
+    params = VehicleProfile(autopilot="px4", wpnav_speed_up_cms=500.0, wpnav_speed_dn_cms=200.0).parameters()
+    assert (params["MPC_Z_V_AUTO_UP"], params["MPC_TKO_SPEED"], params["MPC_Z_V_AUTO_DN"]) == (5.0, 5.0, 2.0)
+    names = list(params)
+    assert names.index("MPC_Z_VEL_MAX_UP") < min(names.index("MPC_TKO_SPEED"), names.index("MPC_Z_V_AUTO_UP"))
+    assert names.index("MPC_Z_VEL_MAX_DN") < names.index("MPC_Z_V_AUTO_DN")
+    assert names.index("MPC_XY_VEL_MAX") < names.index("MPC_XY_CRUISE")
+    flown = VehicleProfile.from_parameters({**params, "MPC_Z_VEL_MAX_UP": 8.0, "MPC_Z_VEL_MAX_DN": 4.0},
+                                           autopilot="px4")
+    assert (flown.wpnav_speed_up_cms, flown.wpnav_speed_dn_cms) == (500.0, 200.0)
