@@ -244,6 +244,7 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
     monitor = MissionMonitor(len(items), on_change=lambda m: report("flying", m.last_reached + 1))
     recorder = TlogRecorder(tlog)
     started = time.monotonic()
+    session = None
     try:
         if options.client == "mavsdk":
             from .mavsdk_client import MavsdkVehicle
@@ -285,11 +286,12 @@ def fly_vehicle(uav_id: str, address: str, items: Sequence[MissionItemLike], tlo
                 outcome.error = (f"vehicle {uav_id}: mission not finished within "
                                  f"{options.deadline_s(expected_mission_s):.0f} s of the vehicle's clock "
                                  f"(item {monitor.last_reached} of {outcome.items_total - 1})")
-        outcome.messages = session.messages_received  # after close: the reader thread has stopped
     except EbtasError as exc:
         outcome.status = STATUS_FAILED
         outcome.error = str(exc)
     finally:
+        if session is not None:  # also after a failure; after close: the reader thread has stopped
+            outcome.messages = session.messages_received
         recorder.close()
         outcome.last_item_reached = monitor.last_reached
         outcome.wall_s = time.monotonic() - started

@@ -117,3 +117,14 @@ def test_px4_parameters_set_the_climb_and_descent_speeds_px4_flies_a_mission_at_
     flown = VehicleProfile.from_parameters({**params, "MPC_Z_VEL_MAX_UP": 8.0, "MPC_Z_VEL_MAX_DN": 4.0},
                                            autopilot="px4")
     assert (flown.wpnav_speed_up_cms, flown.wpnav_speed_dn_cms) == (500.0, 200.0)
+
+
+def test_a_vehicle_that_refuses_the_mission_still_counts_the_messages_it_sent(ardupilot_plan, tmp_path):
+    """A failed vehicle's outcome says how much it was heard (the spline mission PX4 refuses: 'failed', yet a
+    vehicle that answered), not 0 messages."""
+    missions = {k: m.items for k, m in build_missions(ardupilot_plan).items() if k == "a"}
+    with MockFleet(1, base_port=0, speedup=SPEEDUP, autopilot="px4") as fleet:
+        (outcome,) = fly_fleet(missions, {"a": fleet.addresses[0]}, tmp_path, FlightOptions(speedup=SPEEDUP),
+                               {"a": 100.0})
+    assert outcome.status == "failed" and "UNSUPPORTED" in outcome.error
+    assert outcome.messages > 0
