@@ -138,3 +138,29 @@ def test_plan_for_px4_from_the_command_line(tmp_path):
     assert (out / "uav-a.params").exists() and not (out / "uav-a.parm").exists()
     speeds = [it.param2 for it in read_waypoints(out / "uav-a.waypoints") if it.command == 178]
     assert 0 < min(speeds) and max(speeds) <= plan.params.v_max_mps + 1e-9       # capped at what PX4 holds
+
+
+def test_px4_parameters_set_the_climb_and_descent_speeds_px4_flies_a_mission_at_cap_first():
+    """PX4 climbs and descends in a mission at MPC_Z_V_AUTO_UP / _DN (MPC_TKO_SPEED near the ground), and
+    MPC_Z_VEL_MAX_UP / _DN only cap them; it lowers an auto speed above a new cap to it and saves that, so each
+    cap is set before the speeds it caps, and reading a vehicle back takes the auto speed."""
+    params = VehicleProfile(autopilot="px4", wpnav_speed_up_cms=500.0, wpnav_speed_dn_cms=200.0).parameters()
+    assert (params["MPC_Z_V_AUTO_UP"], params["MPC_TKO_SPEED"], params["MPC_Z_V_AUTO_DN"]) == (5.0, 5.0, 2.0)
+    names = list(params)
+    assert names.index("MPC_Z_VEL_MAX_UP") < min(names.index("MPC_TKO_SPEED"), names.index("MPC_Z_V_AUTO_UP"))
+    assert names.index("MPC_Z_VEL_MAX_DN") < names.index("MPC_Z_V_AUTO_DN")
+    assert names.index("MPC_XY_VEL_MAX") < names.index("MPC_XY_CRUISE")
+    flown = VehicleProfile.from_parameters({**params, "MPC_Z_VEL_MAX_UP": 8.0, "MPC_Z_VEL_MAX_DN": 4.0},
+                                           autopilot="px4")
+    assert (flown.wpnav_speed_up_cms, flown.wpnav_speed_dn_cms) == (500.0, 200.0)
+
+
+def test_a_vehicle_that_refuses_the_mission_still_counts_the_messages_it_sent(ardupilot_plan, tmp_path):
+    """A failed vehicle's outcome says how much it was heard (the spline mission PX4 refuses: 'failed', yet a
+    vehicle that answered), not 0 messages."""
+    missions = {k: m.items for k, m in build_missions(ardupilot_plan).items() if k == "a"}
+    with MockFleet(1, base_port=0, speedup=SPEEDUP, autopilot="px4") as fleet:
+        (outcome,) = fly_fleet(missions, {"a": fleet.addresses[0]}, tmp_path, FlightOptions(speedup=SPEEDUP),
+                               {"a": 100.0})
+    assert outcome.status == "failed" and "UNSUPPORTED" in outcome.error
+    assert outcome.messages > 0
