@@ -22,6 +22,7 @@ from mission_export.param_file import read_param_file
 from mission_export.qgc_wpl import read_waypoints
 from mission_export.report import build_report
 from sitl_mock import MockFleet
+from sitl_mock.fleet import MockFleetProcess
 from sitl_mock.param_vehicle import ParamOnlyVehicle
 
 pytestmark = pytest.mark.timeout(120)
@@ -81,14 +82,18 @@ def test_the_px4_mock_refuses_spline_items_and_keeps_its_mission(px4_plan, ardup
 @pytest.mark.parametrize("client", ["pymavlink", "mavsdk"])
 def test_both_clients_fly_a_px4_plan_as_px4_numbers_it(px4_plan, tmp_path, client):
     missions = {k: m.items for k, m in build_missions(px4_plan).items()}
-    with MockFleet(len(px4_plan.uavs), base_port=0, scenario=px4_plan.scenario, speedup=SPEEDUP, autopilot="px4",
-                   nav_model="point-mass") as fleet:
+    # the vehicles in a process of their own, as ebtas fly runs them (MAVSDK's threads and in-process mocks
+    # compete for one interpreter)
+    with MockFleetProcess(len(px4_plan.uavs), scenario=px4_plan.scenario, speedup=SPEEDUP, autopilot="px4",
+                          nav_model="point-mass") as fleet:
         addresses = dict(zip([u.id for u in px4_plan.scenario.uavs], fleet.addresses))
         outcomes = fly_fleet(missions, addresses, tmp_path, FlightOptions(client=client, speedup=SPEEDUP),
                              {u.id: u.time_s + 200 for u in px4_plan.uavs})
         assert [o.status for o in outcomes] == ["completed", "completed"], [o.error for o in outcomes]
-        for vehicle, (uav_id, items) in zip(fleet.vehicles, missions.items()):
-            stored = vehicle.missions.mission
+        for uav_id, items in missions.items():
+            with VehicleLink(addresses[uav_id], name=uav_id) as link:
+                link.wait_heartbeat(5)
+                stored = link.download_mission()
             assert len(stored) == len(items) - 1                       # the home row was not sent
             assert stored[0].command == NAV_TAKEOFF and [s.seq for s in stored] == list(range(len(stored)))
             assert all(s.frame == FRAME_GLOBAL_RELATIVE_ALT_INT for s in stored if s.command == NAV_WAYPOINT)
