@@ -289,7 +289,72 @@ class _Run:
         self.spline_legs_list = self.spline_legs.tolist()
 
 
-class Navigator:
+class MissionStepper:
+    """What the navigators of both autopilots share (:class:`Navigator`, :class:`ebtas_mav.vehicle.px4
+    .Px4Navigator`): the mission's items flown one phase at a time.  A subclass sets ``items``, ``index``,
+    ``phase``, ``time``, ``done``, ``v_east``, ``v_north`` and defines ``_begin`` (start the item at ``index``,
+    setting ``phase``; ``"next"`` when it completed at once) and one ``_step_<phase>(dt)`` per phase."""
+
+    @property
+    def speed(self) -> float:
+        return math.hypot(self.v_east, self.v_north)
+
+    def step(self, dt: float) -> list[int]:
+        """Advance ``dt`` seconds; the seqs of the items reached in it."""
+        reached: list[int] = []
+        self.time += dt
+        if self.done:
+            return reached
+        guard = 0
+        while self.phase == "next" and not self.done and guard < 10_000:
+            guard += 1
+            reached += self._begin()
+        if self.done:
+            self.v_east = self.v_north = 0.0
+            return reached
+        handler = getattr(self, "_step_" + self.phase)
+        reached += handler(dt)
+        while self.phase == "next" and not self.done and guard < 10_000:  # items that complete at once
+            guard += 1
+            reached += self._begin()
+        return reached
+
+    def _item(self) -> NavItem | None:
+        return self.items[self.index] if self.index < len(self.items) else None
+
+    def _index_of(self, seq: int) -> int:
+        return next(k for k, it in enumerate(self.items) if it.seq == seq)
+
+    def _item_by_seq(self, seq: int) -> NavItem:
+        return self.items[self._index_of(seq)]
+
+
+def record_flight(nav: MissionStepper, dt: float, sample_s: float, max_time_s: float,
+                  fast_run=None) -> FlownTrack:
+    """Step ``nav`` to the end of its mission (or ``max_time_s``) and return its track, sampled every
+    ``sample_s`` (and at the end), with the first time each seq was reached.  ``fast_run(nav, every, n, rows,
+    reached)``, where given, may fly a stretch at once (returning the new step count) or return None."""
+    every = max(1, int(round(sample_s / dt)))
+    rows: list = []
+    reached: dict[int, float] = {}
+    n = 0
+    while not nav.done and nav.time < max_time_s:
+        if fast_run is not None:
+            done = fast_run(nav, every, n, rows, reached)
+            if done is not None:
+                n = done
+                continue
+        for seq in nav.step(dt):
+            reached.setdefault(seq, nav.time)
+        n += 1
+        if n % every == 0 or nav.done:
+            rows.append((nav.time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+    data = np.array(rows, float).reshape(-1, 6)
+    return FlownTrack(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], data[:, 5], reached,
+                      nav.time if nav.landed else None)
+
+
+class Navigator(MissionStepper):
     """Flies a mission item list step by step (the mock vehicle's autopilot; :func:`fly_mission` runs it through).
 
     ``start``: the vehicle's ``(east, north, up)`` when the mission starts; ``vertical_speed``: its climb rate
@@ -340,37 +405,10 @@ class Navigator:
         return None
 
     @property
-    def speed(self) -> float:
-        return math.hypot(self.v_east, self.v_north)
-
-    @property
     def climb(self) -> float:
         return self.vertical.v
 
     # ------------------------------------------------------------------ stepping
-    def step(self, dt: float) -> list[int]:
-        """Advance ``dt`` seconds; the seqs of the items reached in it."""
-        reached: list[int] = []
-        self.time += dt
-        if self.done:
-            return reached
-        guard = 0
-        while self.phase == "next" and not self.done and guard < 10_000:
-            guard += 1
-            reached += self._begin()
-        if self.done:
-            self.v_east = self.v_north = 0.0
-            return reached
-        handler = getattr(self, "_step_" + self.phase)
-        reached += handler(dt)
-        while self.phase == "next" and not self.done and guard < 10_000:  # items that complete at once
-            guard += 1
-            reached += self._begin()
-        return reached
-
-    def _item(self) -> NavItem | None:
-        return self.items[self.index] if self.index < len(self.items) else None
-
     def _begin(self) -> list[int]:
         """Start the item at ``index`` (DO items run at once); sets ``phase``."""
         it = self._item()
@@ -747,13 +785,6 @@ class Navigator:
         else:
             self.v_east = self.v_north = 0.0
 
-    def _index_of(self, seq: int) -> int:
-        return next(k for k, it in enumerate(self.items) if it.seq == seq)
-
-    def _item_by_seq(self, seq: int) -> NavItem:
-        return self.items[self._index_of(seq)]
-
-
 def _curvature(xy: np.ndarray, s: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
     """The curvature [1/m] of a dense polyline at its inner vertices (their along-track positions, the
     curvatures): the turn at the vertex over the mean length of its two edges, or with ``window > 0`` the turn over
@@ -967,20 +998,11 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
     ``items`` start with the first item to fly (for ArduPilot: without item 0, home).
     """
     nav = Navigator(items, profile or VehicleProfile(), start, vertical_speed, fit, home=home)
-    every = max(1, int(round(sample_s / dt)))
-    rows = []
-    reached: dict[int, float] = {}
-    n = 0
-    while not nav.done and nav.time < max_time_s:
+
+    def fast_run(nav: Navigator, every: int, n: int, rows: list, reached: dict) -> int | None:
         if (nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending
                 and nav._fast_path()):
-            n = _fly_run(nav, dt, every, n, rows, reached, max_time_s)
-            continue
-        for seq in nav.step(dt):
-            reached.setdefault(seq, nav.time)
-        n += 1
-        if n % every == 0 or nav.done:
-            rows.append((nav.time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
-    data = np.array(rows, float).reshape(-1, 6)
-    return FlownTrack(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], data[:, 5], reached,
-                      nav.time if nav.landed else None)
+            return _fly_run(nav, dt, every, n, rows, reached, max_time_s)
+        return None
+
+    return record_flight(nav, dt, sample_s, max_time_s, fast_run)

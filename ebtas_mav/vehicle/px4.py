@@ -59,7 +59,8 @@ import numpy as np
 from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
                        NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 from .items import NavItem
-from .navigation import ARRIVE_M, Axis, FlownTrack, braking_distance, jerk_dt, leg_peak_speed
+from .navigation import (ARRIVE_M, Axis, FlownTrack, MissionStepper, braking_distance, jerk_dt,
+                         leg_peak_speed, record_flight)
 from .profile import PX4_TILT_SPEED_EXPONENT, PX4_TILT_SPEED_MPS, VehicleProfile
 
 
@@ -227,7 +228,7 @@ class _Run:
         self.caps_s = [c[0] for c in self.caps]
 
 
-class Px4Navigator:
+class Px4Navigator(MissionStepper):
     """Flies a mission item list step by step as PX4 would (the interface of
     :class:`~ebtas_mav.vehicle.navigation.Navigator`).
 
@@ -282,33 +283,7 @@ class Px4Navigator:
             return self.items[self.index].seq
         return None
 
-    @property
-    def speed(self) -> float:
-        return math.hypot(self.v_east, self.v_north)
-
-    # ------------------------------------------------------------------ stepping
-    def step(self, dt: float) -> list[int]:
-        """Advance ``dt`` seconds; the seqs of the items reached in it."""
-        reached: list[int] = []
-        self.time += dt
-        if self.done:
-            return reached
-        guard = 0
-        while self.phase == "next" and not self.done and guard < 10_000:
-            guard += 1
-            reached += self._begin()
-        if self.done:
-            self.v_east = self.v_north = 0.0
-            return reached
-        reached += getattr(self, "_step_" + self.phase)(dt)
-        while self.phase == "next" and not self.done and guard < 10_000:  # items that complete at once
-            guard += 1
-            reached += self._begin()
-        return reached
-
-    def _item(self) -> NavItem | None:
-        return self.items[self.index] if self.index < len(self.items) else None
-
+    # ------------------------------------------------------------------ stepping (MissionStepper.step)
     def _begin(self) -> list[int]:
         """Start the item at ``index`` (DO items run at once); sets ``phase``."""
         it = self._item()
@@ -508,7 +483,7 @@ class Px4Navigator:
             if not self._reached_stop and ax.s >= stop_s - run.stop_reach:
                 self._reached_stop = True
                 self._wait_until = self.time + max(run.hold, 0.0) - 1e-9
-                if run.hold < 0 and self._item_at(run.seqs[j]).command not in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
+                if run.hold < 0 and self._item_by_seq(run.seqs[j]).command not in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
                     reached.append(run.seqs[j])
             if ax.s >= stop_s and ax.v <= 0.0 and self._reached_stop and self.time >= self._wait_until:
                 if run.hold >= 0:  # a waypoint with a hold is reported reached when the hold is over
@@ -528,7 +503,7 @@ class Px4Navigator:
     def _finish_run(self, j: int) -> None:
         run = self._run
         seq = run.seqs[j]
-        it = self._item_at(seq)
+        it = self._item_by_seq(seq)
         if run.speeds[j] is not None:
             self.cruise = run.speeds[j]
         self.index = self._index_of(seq)
@@ -561,11 +536,6 @@ class Px4Navigator:
         else:
             self.v_east = self.v_north = 0.0
 
-    def _index_of(self, seq: int) -> int:
-        return next(k for k, it in enumerate(self.items) if it.seq == seq)
-
-    def _item_at(self, seq: int) -> NavItem:
-        return self.items[self._index_of(seq)]
 
 
 def fly_mission(items: Sequence[NavItem], profile: Px4Parameters | VehicleProfile | None = None,
@@ -576,17 +546,5 @@ def fly_mission(items: Sequence[NavItem], profile: Px4Parameters | VehicleProfil
     model and return the track (see the module docstring).  ``profile``: the vehicle's PX4 parameters (a
     :class:`~ebtas_mav.vehicle.profile.VehicleProfile` is read through :meth:`Px4Parameters.from_profile`;
     ``None``: PX4's defaults)."""
-    nav = Px4Navigator(items, profile, start, vertical_speed, fit, home=home)
-    every = max(1, int(round(sample_s / dt)))
-    rows = []
-    reached: dict[int, float] = {}
-    n = 0
-    while not nav.done and nav.time < max_time_s:
-        for seq in nav.step(dt):
-            reached.setdefault(seq, nav.time)
-        n += 1
-        if n % every == 0 or nav.done:
-            rows.append((nav.time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
-    data = np.array(rows, float).reshape(-1, 6)
-    return FlownTrack(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], data[:, 5], reached,
-                      nav.time if nav.landed else None)
+    return record_flight(Px4Navigator(items, profile, start, vertical_speed, fit, home=home), dt, sample_s,
+                         max_time_s)
