@@ -115,7 +115,7 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
     figures are the same as in this process (``None``).
     """
     plan = replace(plan, flyable=None)
-    profile = plan_vehicle(plan) or VehicleProfile()
+    profile = plan_vehicle(plan)
     options = (options or ExportOptions()).for_autopilot(profile.autopilot)
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
 

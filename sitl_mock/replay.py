@@ -19,6 +19,13 @@ from .vehicle import MockVehicle
 REACHED = re.compile(r"Reached command #(\d+)")
 
 
+def _stored(items, renumber: bool = False) -> tuple[StoredItem, ...]:
+    """Mission items (x/y in degrees) as the mock stores them; ``renumber``: from seq 0 (PX4's numbering)."""
+    return tuple(StoredItem(k if renumber else it.seq, it.frame, it.command, int(renumber and k == 0), 1, it.param1,
+                            it.param2, it.param3, it.param4, int(round(it.x * 1e7)), int(round(it.y * 1e7)), it.z)
+                 for k, it in enumerate(items))
+
+
 def mock_reach_times(flight, profile: VehicleProfile | None = None, nav_model: str = "ardupilot",
                      max_s: float = 2000.0) -> dict[int, float]:
     """seq -> seconds since AUTO for ``flight`` flown on the mock: anything with ``items`` (the mission, item 0
@@ -29,9 +36,7 @@ def mock_reach_times(flight, profile: VehicleProfile | None = None, nav_model: s
     v = MockVehicle(VehicleConfig(port=0, home=(home.x, home.y, home.z), profile=profile or CALIBRATION_VEHICLE,
                                   nav_model=nav_model))
     try:
-        v.missions.lists[0] = tuple(
-            StoredItem(it.seq, it.frame, it.command, 0, 1, it.param1, it.param2, it.param3, it.param4,
-                        int(round(it.x * 1e7)), int(round(it.y * 1e7)), it.z) for it in flight.items)
+        v.missions.lists[0] = _stored(flight.items)
         log: list[tuple[float, str]] = []
         original = v.statustext
 
@@ -70,9 +75,7 @@ def mock_px4_reach_times(flight, max_s: float = 2000.0) -> dict[int, float]:
     profile = VehicleProfile.from_parameters(flight.params, autopilot="px4")
     v = MockVehicle(VehicleConfig(port=0, home=(home.x, home.y, home.z), profile=profile, autopilot="px4"))
     try:
-        v.missions.lists[0] = tuple(
-            StoredItem(k, it.frame, it.command, int(k == 0), 1, it.param1, it.param2, it.param3, it.param4,
-                        int(round(it.x * 1e7)), int(round(it.y * 1e7)), it.z) for k, it in enumerate(flight.items[1:]))
+        v.missions.lists[0] = _stored(flight.items[1:], renumber=True)
         reached: dict[int, float] = {}
         original = v.send
 

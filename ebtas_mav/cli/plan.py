@@ -92,9 +92,8 @@ class PlanRequest:
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "PlanRequest":
         """The request of a command line (the options a command does not have keep their defaults)."""
-        fields = {"seed": "seed", "workers": "workers", "data_margin": "data_margin", "waypoints": "waypoints",
-                  "figures": "figures", "rebalance": "rebalance"}
-        given = {name: getattr(args, attr) for name, attr in fields.items() if getattr(args, attr, None) is not None}
+        names = ("seed", "workers", "data_margin", "waypoints", "figures", "rebalance")
+        given = {name: getattr(args, name) for name in names if getattr(args, name, None) is not None}
         return cls(outer_loop=not getattr(args, "no_outer_loop", False), **given)
 
 

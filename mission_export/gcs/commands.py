@@ -133,9 +133,13 @@ class CommandClient:
         started = time.monotonic()
         self.arm(started)
 
+        attempts = 0
+
         def mission_mode() -> None:
-            # arm again first: ArduCopter disarms a vehicle idle on the ground (a no-op while armed)
-            self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            nonlocal attempts
+            attempts += 1
+            if attempts > 1:  # ArduCopter disarms a vehicle left idle on the ground while it refused AUTO
+                self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             self.set_mission_mode()
 
         self._retrying("the mission mode", mission_mode, started)
