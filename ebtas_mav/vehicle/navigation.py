@@ -129,7 +129,7 @@ def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: fl
     d0 = 0.0
     if a > 0.0:
         t0 = a / jerk
-        d0 = v * t0 + 0.5 * a * t0 * t0 - jerk * t0 ** 3 / 6.0
+        d0 = v * t0 + 0.5 * a * t0 * t0 - jerk * (t0 * t0 * t0) / 6.0
         v = v + 0.5 * a * a / jerk
         a = 0.0
     b = -a  # current deceleration, >= 0
@@ -137,7 +137,7 @@ def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: fl
     if b * b / (2.0 * jerk) >= drop:  # ramping back to zero at once already gets there
         disc = b * b - 2.0 * jerk * drop
         tau = (b - math.sqrt(0.0 if 0.0 > disc else disc)) / jerk  # max(disc, 0.0), without the call
-        return d0 + v * tau - 0.5 * b * tau * tau + jerk * tau ** 3 / 6.0
+        return d0 + v * tau - 0.5 * b * tau * tau + jerk * (tau * tau * tau) / 6.0
     a_p = math.sqrt(0.5 * (2.0 * jerk * drop + b * b))
     t2 = 0.0
     if a_p > accel:
@@ -145,12 +145,12 @@ def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: fl
         t2 = (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p
         t2 = t2 if t2 > 0.0 else 0.0                                      # max(0.0, t2)
     t1 = (a_p - b) / jerk
-    d1 = v * t1 - 0.5 * b * t1 * t1 - jerk * t1 ** 3 / 6.0
+    d1 = v * t1 - 0.5 * b * t1 * t1 - jerk * (t1 * t1 * t1) / 6.0
     v1 = v - (a_p * a_p - b * b) / (2.0 * jerk)
     d2 = v1 * t2 - 0.5 * a_p * t2 * t2
     v2 = v1 - a_p * t2
     t3 = a_p / jerk
-    d3 = v2 * t3 - 0.5 * a_p * t3 * t3 + jerk * t3 ** 3 / 6.0
+    d3 = v2 * t3 - 0.5 * a_p * t3 * t3 + jerk * (t3 * t3 * t3) / 6.0
     return d0 + d1 + d2 + d3
 
 
@@ -287,6 +287,22 @@ class _Run:
         self.s_points_list = self.s_points.tolist()
         self.ups_list = self.ups.tolist()
         self.spline_legs_list = self.spline_legs.tolist()
+        self._kernel_arrays: tuple | None = None
+        self.limits: np.ndarray | None = None    #: (straight, spline) x (accel, decel, jerk): set by the navigator
+
+    def kernel_arrays(self) -> tuple:
+        """The run as :func:`ebtas_mav.vehicle.run_kernel.fly_run` takes it (from ``s_points`` to ``limits``)."""
+        if self._kernel_arrays is None:
+            caps = np.asarray(self.caps, float).reshape(-1, 2)
+            speeds = np.array([math.nan if v is None else v for v in self.speeds], float)
+            self._kernel_arrays = (
+                np.ascontiguousarray(self.s_points, float), np.asarray(self.holds, float),
+                np.ascontiguousarray(self.leg_caps, float), np.ascontiguousarray(self.spline_legs, bool), speeds,
+                self.stop_index, np.ascontiguousarray(caps[:, 0]), np.ascontiguousarray(caps[:, 1]),
+                np.ascontiguousarray(self.geom_s, float), np.ascontiguousarray(self.geom_xy[:, 0], float),
+                np.ascontiguousarray(self.geom_xy[:, 1], float), np.ascontiguousarray(self.ups, float),
+                self.limits)
+        return self._kernel_arrays
 
 
 class MissionStepper:
@@ -567,6 +583,7 @@ class Navigator(MissionStepper):
         caps.sort()
         self._run = _Run(points, np.asarray(ups, float), seqs, s_points, caps, leg_caps, spline_legs, speeds, holds,
                          stop_index, geom_xy, geom_s)
+        self._run.limits = np.array([self._limits(False), self._limits(True)], float)
         self._axis = Axis(0.0, self.speed, 0.0)
         self._next_wp = 0
         self._leg = 0
@@ -651,14 +668,9 @@ class Navigator(MissionStepper):
             pieces.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
         xy = np.vstack(pieces)
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-        # the points are the polyline vertices that equal them, in order
-        s_points = [0.0]
-        k = 0
-        for j in range(1, n + 1):
-            while k < len(xy) - 1 and np.hypot(*(xy[k] - points[j])) > 1e-6:
-                k += 1
-            s_points.append(s[k])
-        return xy, s, np.asarray(s_points)
+        # each piece ends at its leg's end point (at u = 1 the Hermite basis is exactly (0, 0, 1, 0))
+        ends = np.cumsum([len(piece) for piece in pieces]) - 1
+        return xy, s, s[ends]
 
     def _step_run(self, dt: float) -> list[int]:
         run, ax = self._run, self._axis
@@ -718,11 +730,9 @@ class Navigator(MissionStepper):
                 self.jerk * fit.spline_jerk_factor)
 
     def _fast_path(self) -> bool:
-        """Whether :func:`_fly_run` may fly the current run on: not on the last leg of a spline run (where an
-        overrun may begin: only :meth:`_step_run` flies that) nor past its stop."""
-        run = self._run
-        leg = min(self._leg, len(run.leg_caps) - 1)
-        return not self._passed and not (run.spline_legs_list[leg] and self._next_wp >= run.stop_index)
+        """Whether :func:`_fly_run` may fly the current run on: not once an overrun of a spline run's stop has
+        begun (only :meth:`_step_run` flies that; the kernel hands back where it would begin)."""
+        return not self._passed and not self._overrun
 
     def _return_to_stop(self) -> None:
         """After an overrun: a straight run from here back to the stop that was passed."""
@@ -829,164 +839,37 @@ def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
-def _caps_pass(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> bool:
-    """The caps part of ``Axis._feasible``: every cap ``(s, v)`` within ``reach`` of ``s1`` can still be met."""
-    for s_cap, v_cap in caps:
-        gap = s_cap - s1
-        if gap > reach:
-            break
-        if v1 > v_cap and braking_distance(v1, a_next, v_cap, accel, jerk) > (0.0 if 0.0 > gap else gap) + 1e-6:
-            return False
-    return True
-
-
-def _check(v: float, a: float, s: float, x: float, dt: float, stop_tol: float, caps, accel: float,
-           jerk: float) -> tuple[bool, float, float, float]:
-    """``Axis._feasible(x)`` from the state ``(s, v, a)``: whether the step's acceleration ``x`` keeps the stop
-    (at ``stop_tol``, its tolerance included) and every cap of ``caps`` reachable; with the step's end speed,
-    position and full-stop braking distance (``v1``, ``s1``, ``r1``; zeros where the step would stop)."""
-    v1 = v + 0.5 * (a + x) * dt
-    if v1 < 0.0:
-        return True, 0.0, 0.0, 0.0
-    s1 = s + 0.5 * (v + v1) * dt
-    r1 = braking_distance(v1, x, 0.0, accel, jerk)
-    return s1 + r1 <= stop_tol and (not caps or _caps_pass(v1, s1, x, r1, caps, accel, jerk)), v1, s1, r1
-
-
-def _suspects(v1: float, s1: float, a_next: float, reach: float, caps, accel: float, jerk: float) -> list:
-    """At a step's first infeasible acceleration: the caps whose check does not pass with room to spare.  The
-    braking distance grows with the speed and the acceleration, so every other cap passes at any smaller
-    acceleration of the step: the bisection below it need only look at these (``_fly_run``)."""
-    out = []
-    for cap in caps:
-        gap = cap[0] - s1
-        if gap > reach + _ROOM_M:
-            break
-        if v1 > cap[1] and braking_distance(v1, a_next, cap[1], accel, jerk) > ((0.0 if 0.0 > gap else gap)
-                                                                               + 1e-6 - _ROOM_M):
-            out.append(cap)
-    return out
-
-
 def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
              max_time_s: float) -> int:
-    """Steps ``nav`` through its current horizontal run as ``n``-th and later steps of :func:`fly_mission` would
-    (the same arithmetic in the same order, so the track is the same to the last bit), without the per-step
-    overhead of :meth:`Navigator.step`: the run's state lives in local variables, the position is interpolated
-    only where a sample is taken or the run hands back, and the bisection for a feasible acceleration looks only
-    at the caps that could fail it.  Returns the step count; hands back to :meth:`Navigator.step` where a step
-    would do anything but move along the run (its end, a pending item, the time limit).
+    """Flies ``nav``'s current horizontal run as ``n``-th and later steps of :func:`fly_mission` would, in the
+    compiled kernel (:func:`ebtas_mav.vehicle.run_kernel.fly_run`: the same arithmetic in the same order, so the
+    track is :meth:`Navigator.step`'s to the last bit).  Returns the step count; hands back to
+    :meth:`Navigator.step` where a step would do anything but move along the run (its end, a pending item, the
+    time limit)."""
+    from .run_kernel import ROW_BUFFER, ROW_FIELDS, fly_run
 
-    ``max(x, y)`` is written ``y if y > x else x`` and ``min(x, y)`` ``y if y < x else x``: the same values
-    (the builtins keep the first of equals), without a call."""
     run, ax, fit = nav._run, nav._axis, nav.fit
-    seqs, holds, s_points = run.seqs, run.holds, run.s_points_list
-    leg_caps, spline_legs = run.leg_caps.tolist(), run.spline_legs.tolist()
-    caps, caps_s = run.caps, run.caps_s
-    n_seq, last_leg = len(seqs), len(leg_caps) - 1
-    stop_s = s_points[run.stop_index + 1]
-    stop_tol = stop_s + 1e-6
-    tau, brake, check = fit.speed_tau_s, braking_distance, _check
-    limits = (nav._limits(False), nav._limits(True))
-    half_dt, quarter_dt2 = -0.5 * dt, 0.25 * dt * dt
-    left, right = bisect.bisect_left, bisect.bisect_right
-    s, v, a, time = ax.s, ax.v, ax.a, nav.time
-    next_wp = nav._next_wp
-
-    def leg_state():
-        """The leg's cruise speed, acceleration, whether the stop is in view (with its tolerance) and how far
-        ahead the caps are (``spline_horizon``)."""
-        leg = nav._leg if nav._leg < last_leg else last_leg
-        cap = leg_caps[leg]
-        stop_at, horizon = spline_horizon(run, next_wp, leg)
-        accel, decel, jerk = limits[spline_legs[leg]]
-        return ((cap if cap < nav.cruise else nav.cruise), accel, decel, jerk, jerk_dt(jerk, dt), jerk * dt,
-                stop_at is not None, (stop_tol if stop_at is not None else math.inf), horizon,
-                (fit.spline_lookahead_m if spline_legs[leg] else math.inf))
-
-    v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon, look = leg_state()
-    next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
-    pending = nav._pending
-    moved = False
-    while next_wp < n_seq and not pending and time < max_time_s and nav._fast_path():
-        time += dt
-        # Navigator._step_run: the caps within reach of this step and a full stop
-        av = abs(a)
-        reach = s + (v + av * dt) * dt + brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, decel, jerk) + 1.0
-        seen = horizon if horizon < reach else reach
-        ahead = s + look
-        step_caps = caps[left(caps_s, s - 1e-9):right(caps_s, (ahead if ahead < seen else seen))]
-        # Axis.step
-        lo = a - jdt
-        if lo < -decel:
-            lo = -decel
-        hi = a + jdt
-        if hi > accel:
-            hi = accel
-        sign = 1.0 if v_cruise >= v else -1.0
-        gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
-        disc = quarter_dt2 + 2.0 * gap / jerk
-        want = sign * jerk * (half_dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
-        if tau > 0.0 and sign * want > 0:
-            lag = abs(v_cruise - v) / tau
-            want = sign * (lag if lag < sign * want else sign * want)
-        a_next = lo if lo > want else want
-        if hi < a_next:
-            a_next = hi
-        ok, v1, s1, r1 = check(v, a, s, a_next, dt, stop_lim, step_caps, decel, jerk)
-        if not ok:
-            stop_room = s1 + r1 <= stop_lim - _ROOM_M
-            suspects = _suspects(v1, s1, a_next, r1, step_caps, decel, jerk)
-            good, bad = lo, a_next
-            x = lo
-            for k in range(11):             # lo, then ten halvings of [good, bad]
-                if k:
-                    x = 0.5 * (good + bad)
-                ok = (stop_room and not suspects) or check(v, a, s, x, dt, stop_lim, suspects, decel, jerk)[0]
-                if not k:
-                    if not ok:
-                        break
-                elif ok:
-                    good = x
-                else:
-                    bad = x
-            a_next = good
-        v_next = v + 0.5 * (a + a_next) * dt
-        if v_next < 0.0:
-            v_next, a_next = 0.0, 0.0
-        s += 0.5 * (v + v_next) * dt
-        v, a = v_next, a_next
-        if stop_seen and (s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05)):
-            s, v, a = stop_s, 0.0, 0.0
-        moved = True
-        n += 1
-        if s >= next_s:  # passed waypoints
-            settled = False
-            while next_wp < n_seq and s >= s_points[next_wp + 1] - ARRIVE_M:
-                j = next_wp
-                if holds[j] >= 0:  # the stop
-                    settled = v <= 0.0
-                    break
-                reached.setdefault(seqs[j], time)
-                nav._advance_leg(j)
-                next_wp = j + 1
-                v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon, look = leg_state()
-            next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
-            if settled:
-                ax.s, ax.v, ax.a, nav.time = s, v, a, time
-                nav._set_position(s, 0.0)
-                nav._stop_reached_at = time + fit.stop_settle_s
-                nav.phase = "settle"
-                if n % every == 0:
-                    rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
-                return n
-        if n % every == 0:
-            nav._set_position(s, v)
-            rows.append((time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
+    state = np.array([ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav._leg, nav.cruise, n], float)
+    buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
+    passed = np.empty((len(run.seqs), 2))
+    status, n_rows, n_passed = fly_run(state, *run.kernel_arrays(), fit.speed_tau_s, fit.spline_lookahead_m, dt,
+                                       every, max_time_s, buffer, passed)
+    for j, time in passed[:n_passed].tolist():
+        reached.setdefault(run.seqs[int(j)], time)
+        nav._advance_leg(int(j))
+    climb = nav.climb
+    rows.extend((time, east, north, up, math.hypot(ve, vn), climb)
+                for time, east, north, up, ve, vn in buffer[:n_rows].tolist())
+    s, v, a, time = state[:4].tolist()
     ax.s, ax.v, ax.a, nav.time = s, v, a, time
-    if moved:
+    steps = int(state[7])
+    if status == 1:       # stopped at the run's stop: settling
+        nav._set_position(s, 0.0)
+        nav._stop_reached_at = time + fit.stop_settle_s
+        nav.phase = "settle"
+    elif steps > n:
         nav._set_position(s, v)
-    return n
+    return steps
 
 
 def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
@@ -1002,7 +885,8 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
     def fast_run(nav: Navigator, every: int, n: int, rows: list, reached: dict) -> int | None:
         if (nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending
                 and nav._fast_path()):
-            return _fly_run(nav, dt, every, n, rows, reached, max_time_s)
+            steps = _fly_run(nav, dt, every, n, rows, reached, max_time_s)
+            return steps if steps > n else None     # no step flown (an overrun begins): Navigator.step flies on
         return None
 
     return record_flight(nav, dt, sample_s, max_time_s, fast_run)

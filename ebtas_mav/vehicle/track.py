@@ -202,10 +202,11 @@ def achievable_bits(plan: FleetPlan, track: "TrackLike", t0: float, t1: float, q
 
     It maximises ``sum I + sum O``.  Compared with the vehicle's own figure it tells a vehicle's scheduling policy
     apart from a path or timing that made the data impossible.
-    """
-    from scipy.optimize import linprog
-    from scipy.sparse import coo_matrix
 
+    Where a simple schedule already processes all of ``q_bits`` (:func:`greedy_bits`: feasible for the same
+    program, so the optimum can only be higher, and the answer is ``q_bits`` either way) the program is not
+    solved: the flyable figures ask for a little more than each point's data, and most legs have it.
+    """
     if t1 <= t0 or q_bits <= 0:
         return 0.0
     p = plan.params
@@ -213,6 +214,39 @@ def achievable_bits(plan: FleetPlan, track: "TrackLike", t0: float, t1: float, q
     dt = (t1 - t0) / n
     mid = t0 + (np.arange(n) + 0.5) * dt
     rates = rate_per_gbs(track.position_at(mid), plan.scenario.gbs_xy, p)          # (n, M)
+    if greedy_bits(rates, dt, q_bits, p) >= q_bits:
+        return float(q_bits)
+    return _slot_program_bits(rates, dt, q_bits, p, nearest_gbs)
+
+
+def greedy_bits(rates: np.ndarray, dt: float, q_bits: float, params) -> float:
+    """Bits (at most ``q_bits``) a simple schedule processes, one that :func:`achievable_bits`' program allows:
+    the on-board CPU busy in every slot, the rest of the data sent as early as it can go, in each slot to that
+    slot's best GBS (``rates``: ``(slots, GBSs)`` [bit/s], slots of ``dt``), each GBS processing what it has
+    received at its CPU's rate (eq. 4: never before it arrives).  A lower bound of the program's optimum."""
+    local = params.uav_bits_per_s_max * dt * len(rates)
+    if local >= q_bits:
+        return float(q_bits)
+    best = np.argmax(rates, axis=1)
+    sent = np.minimum(np.cumsum(rates[np.arange(len(rates)), best] * dt), q_bits - local)
+    arrived = np.diff(np.concatenate([[0.0], sent]))
+    capacity = params.gbs_bits_per_s_max * dt
+    backlog = np.zeros(rates.shape[1])
+    done = 0.0
+    for g, bits in zip(best.tolist(), arrived.tolist()):   # each GBS a fluid queue served at its CPU's rate
+        backlog[g] += bits
+        served = np.minimum(backlog, capacity)
+        backlog -= served
+        done += float(served.sum())
+    return min(float(q_bits), local + done)
+
+
+def _slot_program_bits(rates: np.ndarray, dt: float, q_bits: float, p, nearest_gbs: int) -> float:
+    """:func:`achievable_bits`' linear program, solved (HiGHS)."""
+    from scipy.optimize import linprog
+    from scipy.sparse import coo_matrix
+
+    n = len(rates)
     k = min(nearest_gbs, rates.shape[1])
     idx = np.argsort(-rates, axis=1)[:, :k]                                      # the k best GBSs per slot
     used = np.unique(idx)
