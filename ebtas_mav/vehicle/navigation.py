@@ -55,9 +55,10 @@ What the recordings show, and how the model reproduces it:
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -282,27 +283,50 @@ class _Run:
 
     def __post_init__(self) -> None:
         self.caps_s = [c[0] for c in self.caps]     # for bisection
-        self.geom_s_list = self.geom_s.tolist()
-        self.geom_list = self.geom_xy.tolist()
         self.s_points_list = self.s_points.tolist()
         self.ups_list = self.ups.tolist()
         self.spline_legs_list = self.spline_legs.tolist()
-        self._kernel_arrays: tuple | None = None
+        self._kernel_arrays: RunArrays | None = None
         self.limits: np.ndarray | None = None    #: (straight, spline) x (accel, decel, jerk): set by the navigator
 
-    def kernel_arrays(self) -> tuple:
-        """The run as :func:`ebtas_mav.vehicle.run_kernel.fly_run` takes it (from ``s_points`` to ``limits``)."""
+    @functools.cached_property
+    def geom_s_list(self) -> list[float]:
+        return self.geom_s.tolist()
+
+    @functools.cached_property
+    def geom_list(self) -> list[list[float]]:
+        return self.geom_xy.tolist()
+
+    def kernel_arrays(self) -> "RunArrays":
+        """The run as :func:`ebtas_mav.vehicle.run_kernel.fly_run` takes it."""
         if self._kernel_arrays is None:
             caps = np.asarray(self.caps, float).reshape(-1, 2)
             speeds = np.array([math.nan if v is None else v for v in self.speeds], float)
-            self._kernel_arrays = (
-                np.ascontiguousarray(self.s_points, float), np.asarray(self.holds, float),
-                np.ascontiguousarray(self.leg_caps, float), np.ascontiguousarray(self.spline_legs, bool), speeds,
-                self.stop_index, np.ascontiguousarray(caps[:, 0]), np.ascontiguousarray(caps[:, 1]),
-                np.ascontiguousarray(self.geom_s, float), np.ascontiguousarray(self.geom_xy[:, 0], float),
-                np.ascontiguousarray(self.geom_xy[:, 1], float), np.ascontiguousarray(self.ups, float),
-                self.limits)
+            contiguous = np.ascontiguousarray
+            self._kernel_arrays = RunArrays(
+                contiguous(self.s_points, float), np.asarray(self.holds, float), contiguous(self.leg_caps, float),
+                contiguous(self.spline_legs, bool), speeds, self.stop_index, contiguous(caps[:, 0]),
+                contiguous(caps[:, 1]), contiguous(self.geom_s, float), contiguous(self.geom_xy[:, 0], float),
+                contiguous(self.geom_xy[:, 1], float), contiguous(self.ups, float), self.limits)
         return self._kernel_arrays
+
+
+class RunArrays(NamedTuple):
+    """A :class:`_Run` as arrays, in the order :func:`ebtas_mav.vehicle.run_kernel.fly_run` takes them."""
+
+    s_points: np.ndarray
+    holds: np.ndarray
+    leg_caps: np.ndarray
+    spline_legs: np.ndarray
+    speeds: np.ndarray         #: NaN: no speed change
+    stop_index: int
+    caps_s: np.ndarray
+    caps_v: np.ndarray
+    geom_s: np.ndarray
+    geom_x: np.ndarray
+    geom_y: np.ndarray
+    ups: np.ndarray
+    limits: np.ndarray
 
 
 class MissionStepper:
@@ -848,6 +872,8 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
     time limit)."""
     from .run_kernel import ROW_BUFFER, ROW_FIELDS, fly_run
 
+    from .run_kernel import position
+
     run, ax, fit = nav._run, nav._axis, nav.fit
     state = np.array([ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav._leg, nav.cruise, n], float)
     buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
@@ -863,12 +889,13 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
     s, v, a, time = state[:4].tolist()
     ax.s, ax.v, ax.a, nav.time = s, v, a, time
     steps = int(state[7])
+    if status == 1 or steps > n:      # Navigator._set_position, compiled
+        k = run.kernel_arrays()
+        nav.east, nav.north, nav.up, nav.v_east, nav.v_north = position(
+            s, 0.0 if status == 1 else v, k.geom_s, k.geom_x, k.geom_y, k.s_points, k.ups)
     if status == 1:       # stopped at the run's stop: settling
-        nav._set_position(s, 0.0)
         nav._stop_reached_at = time + fit.stop_settle_s
         nav.phase = "settle"
-    elif steps > n:
-        nav._set_position(s, v)
     return steps
 
 

@@ -85,7 +85,7 @@ def _check(v, a, s, x, dt, stop_tol, caps_s, caps_v, ids, m, accel, jerk):
 
 
 @njit(cache=True)
-def _position(s, v, geom_s, geom_x, geom_y, s_points, ups):
+def position(s, v, geom_s, geom_x, geom_y, s_points, ups):
     """``Navigator._set_position``: east, north, up and the velocity at along-track position ``s``."""
     n_g = geom_s.shape[0]
     j = _bisect_right(geom_s, s, 0, n_g) - 1
@@ -244,7 +244,7 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
                  look) = leg_state(next_wp, leg, cruise)
             next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
         if n % every == 0:
-            east, north, up, ve, vn = _position(s, 0.0 if settled else v, geom_s, geom_x, geom_y, s_points, ups)
+            east, north, up, ve, vn = position(s, 0.0 if settled else v, geom_s, geom_x, geom_y, s_points, ups)
             rows[n_rows, 0] = time
             rows[n_rows, 1] = east
             rows[n_rows, 2] = north

@@ -187,6 +187,11 @@ def processing_capacity_bits(plan: FleetPlan, track: "TrackLike", t0: float, t1:
     return float(np.trapezoid(rate, ts))
 
 
+#: Relative shortfall of :func:`greedy_bits` that is its own rounding (its sums fall short of a target they reach
+#: by 1e-16..1e-15; the program's answer is no closer): within it, the target counts as reached.
+GREEDY_ROUNDING = 1e-9
+
+
 def achievable_bits(plan: FleetPlan, track: "TrackLike", t0: float, t1: float, q_bits: float,
                     slot_s: float = 0.25, nearest_gbs: int = 4) -> float:
     """The most of ``q_bits`` any scheduler could process between t0 and t1 along the *flown* track: a linear
@@ -214,7 +219,7 @@ def achievable_bits(plan: FleetPlan, track: "TrackLike", t0: float, t1: float, q
     dt = (t1 - t0) / n
     mid = t0 + (np.arange(n) + 0.5) * dt
     rates = rate_per_gbs(track.position_at(mid), plan.scenario.gbs_xy, p)          # (n, M)
-    if greedy_bits(rates, dt, q_bits, p) >= q_bits:
+    if greedy_bits(rates, dt, q_bits, p) >= q_bits * (1.0 - GREEDY_ROUNDING):
         return float(q_bits)
     return _slot_program_bits(rates, dt, q_bits, p, nearest_gbs)
 
