@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from concurrent.futures import Executor
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 from .errors import EbtasError
 from .plan import FleetPlan, UavPlan, p0_objective
@@ -131,9 +131,30 @@ def over_budget(plan: FleetPlan, kind: str = "flyable") -> list[BatteryUse]:
     return sorted((b for b in battery_use(plan, kind) if not b.fits), key=lambda b: -b.excess_j)
 
 
-def least_battery_wh(need_j: float, reserve_fraction: float) -> float:
-    """The smallest whole-Wh battery whose budget (less ``reserve_fraction``) covers ``need_j``."""
-    return float(math.ceil(need_j / (1.0 - reserve_fraction) / 3600.0 - 1e-9))
+#: ``scenario new`` screens a scenario first with the planner's straight-leg estimate of each UAV's route (EBTAS
+#: assignment, seed 0, P2 order) times this, plus take-off and landing: where that fits the vehicle's battery the
+#: battery stays and nothing is planned.  The flyable energy of the planned routes came out 0.84-1.13 x that
+#: estimate on the scenarios measured (docs/DECISIONS.md, "Batteries a generated scenario gets"); the outer
+#: loop may load one UAV more than the first assignment does.
+SCREEN_FACTOR = 1.25
+#: Where the screen does not settle it the scenario is planned as ``ebtas plan`` plans it by default, and the
+#: battery must carry the largest need (flyable E_i + take-off and landing) with this share to spare, for what
+#: that plan does not cover (another ``--autopilot``, strategy or ``--data-margin``, a later flight model) ...
+SIZING_MARGIN = 0.05
+#: ... rounded up to a multiple of this [Wh].
+SIZING_STEP_WH = 5.0
+
+
+def least_battery_wh(need_j: float, reserve_fraction: float, step_wh: float = 1.0) -> float:
+    """The smallest battery, a multiple of ``step_wh`` [Wh], whose budget (less ``reserve_fraction``) covers
+    ``need_j``: a plan needing ``need_j`` passes :func:`check_battery` with it."""
+    per_wh = 3600.0 * (1.0 - reserve_fraction)
+    k = max(1, math.ceil(need_j / per_wh / step_wh))
+    while k > 1 and (k - 1) * step_wh * per_wh >= need_j:
+        k -= 1
+    while k * step_wh * per_wh < need_j:
+        k += 1
+    return float(k * step_wh)
 
 
 def check_battery(plan: FleetPlan, hint: str | None = None, kind: str = "flyable") -> None:
@@ -148,39 +169,11 @@ def check_battery(plan: FleetPlan, hint: str | None = None, kind: str = "flyable
         raise BatteryError("battery: " + "; ".join(b.describe() for b in over) + (f"; {hint}" if hint else ""))
 
 
-#: ``scenario new`` sizes the battery for the straight-leg estimate of each UAV's route (EBTAS assignment, P2
-#: order) times this: the flyable energy of the planned routes came out 4-13 % above that estimate on the
-#: scenarios measured (docs/DECISIONS.md, "Batteries a generated scenario gets"), and the outer loop may load
-#: one UAV more than the first assignment does.
-SIZING_FACTOR = 1.25
-#: ... rounded up to a multiple of this [Wh].
-SIZING_STEP_WH = 10.0
-
-
-@dataclass(frozen=True)
-class BatterySizing:
-    """What :func:`size_battery` found: the battery [Wh] to write and why."""
-
-    battery_wh: float    #: the scenario's battery, raised where its vehicle's would not do
-    need_j: float        #: the largest estimated need of a UAV (E_i x SIZING_FACTOR + take-off and landing) [J]
-    uav_id: str          #: that UAV
-    raised: bool         #: whether battery_wh is more than the vehicle profile's
-
-    def describe(self, before_wh: float) -> str:
-        if not self.raised:
-            return (f"battery {self.battery_wh:g} Wh: the largest estimated need (UAV {self.uav_id}, "
-                    f"{self.need_j / 1e3:.0f} kJ with {100 * (SIZING_FACTOR - 1):.0f} % to spare) fits")
-        return (f"battery_wh = {self.battery_wh:g} (the default {before_wh:g} Wh is too small: UAV {self.uav_id} "
-                f"needs about {self.need_j / 1e3:.0f} kJ with {100 * (SIZING_FACTOR - 1):.0f} % to spare, by the "
-                f"straight-leg estimate of its route)")
-
-
-def size_battery(scenario) -> BatterySizing:
-    """The battery a scenario's UAVs need so that it plans as written: every UAV's route by the EBTAS assignment
-    (seed 0) in its P2 order, costed with the planner's straight-leg estimate, times :data:`SIZING_FACTOR`,
-    plus take-off and landing, less the reserve; the vehicle profile's battery where that covers it, else the
-    need rounded up to :data:`SIZING_STEP_WH`.  Raises :class:`BatteryError` where a route's estimate is not
-    finite (a leg whose data no flight can process): no battery makes such a scenario plan."""
+def estimated_needs(scenario) -> dict[str, float]:
+    """UAV id -> the screen's need [J]: the straight-leg estimate of the UAV's route (the EBTAS assignment, seed
+    0, in its P2 order) times :data:`SCREEN_FACTOR`, plus take-off and landing.  Raises :class:`BatteryError`
+    where an estimate is not finite (a leg whose data no flight can process): no battery makes such a scenario
+    plan."""
     from .assignment import get_strategy
     from .planner import LegEstimator
 
@@ -193,14 +186,84 @@ def size_battery(scenario) -> BatterySizing:
         if not math.isfinite(energy):
             raise BatteryError(f"battery: UAV {uav.id}: a leg of its route cannot process its data at any speed "
                                f"(estimate {energy!r} J), so no battery makes the scenario plan")
-        needs[uav.id] = energy * SIZING_FACTOR + vertical
+        needs[uav.id] = energy * SCREEN_FACTOR + vertical
+    return needs
+
+
+@dataclass(frozen=True)
+class BatterySizing:
+    """What :func:`size_battery` found: the battery [Wh] to write and why."""
+
+    battery_wh: float        #: the scenario's battery: the vehicle's, or the least that carries the need
+    vehicle_wh: float        #: the vehicle profile's battery
+    reserve_fraction: float  #: the vehicle profile's reserve
+    need_j: float            #: the largest need of a UAV [J] (the screen's estimate, or the plan's)
+    uav_id: str              #: that UAV
+    planned: bool            #: need_j is the plan's (else the screen's estimate)
+    figures: str = ""        #: what the plan's E_i are (plan_figures' label)
+    seconds: float | None = None  #: how long the planning took [s] (not in :meth:`describe`: the file's note)
+
+    @property
+    def margin(self) -> float:
+        """The share of the need kept to spare: :data:`SIZING_MARGIN` on a plan's need (the screen's factor
+        is its own)."""
+        return SIZING_MARGIN if self.planned else 0.0
+
+    @property
+    def raised(self) -> bool:
+        """Whether the battery is more than the vehicle profile's."""
+        return self.battery_wh > self.vehicle_wh
+
+    @property
+    def exact_wh(self) -> float:
+        """The battery that carries the need with the margin exactly, before rounding [Wh]."""
+        return self.need_j * (1.0 + self.margin) / (1.0 - self.reserve_fraction) / 3600.0
+
+    def describe(self) -> str:
+        budget_kj = self.vehicle_wh * 3.6 * (1.0 - self.reserve_fraction)
+        reserve = f"{100 * self.reserve_fraction:g} %"
+        if not self.planned:
+            what = (f"UAV {self.uav_id}'s {self.need_j / 1e3:.1f} kJ (the straight-leg estimate of its route x "
+                    f"{SCREEN_FACTOR:g} + take-off and landing)")
+            if not self.raised:
+                return (f"battery {self.battery_wh:g} Wh: the largest estimated need, {what}, fits its "
+                        f"{budget_kj:.1f} kJ budget; not planned")
+            return (f"battery_wh = {self.battery_wh:g}: the largest estimated need, {what}, with the {reserve} "
+                    f"reserve is {self.exact_wh:.1f} Wh, rounded up to {SIZING_STEP_WH:g} Wh (not planned; the "
+                    f"vehicle's {self.vehicle_wh:g} Wh is too small)")
+        what = (f"UAV {self.uav_id} needs {self.need_j / 1e3:.1f} kJ (E_i {self.figures} + take-off and landing, "
+                f"planned as `ebtas plan` plans it)")
+        margin = f"{100 * SIZING_MARGIN:g} %"
+        if not self.raised:
+            return (f"battery {self.battery_wh:g} Wh: {what}, which fits its {budget_kj:.1f} kJ budget with {margin} "
+                    "to spare")
+        spare = budget_kj * 1e3 / self.need_j - 1.0
+        vehicle = (f"the vehicle's {self.vehicle_wh:g} Wh is too small" if spare < 0 else
+                   f"the vehicle's {self.vehicle_wh:g} Wh would leave {100 * spare:.1f} % to spare")
+        return (f"battery_wh = {self.battery_wh:g}: {what}; with {margin} to spare and the {reserve} reserve that "
+                f"is {self.exact_wh:.1f} Wh, rounded up to {SIZING_STEP_WH:g} Wh ({vehicle})")
+
+
+def size_battery(scenario, needs: Mapping[str, float] | None = None, figures: str = "",
+                 seconds: float | None = None) -> BatterySizing:
+    """The battery a scenario's UAVs need so that it plans as written.  ``needs`` (UAV id -> J) are those of a
+    plan of the scenario (:attr:`BatteryUse.need_j`; ``figures``: what its E_i are, ``seconds``: how long it took):
+    the battery must carry the largest with :data:`SIZING_MARGIN` to spare; without them the screen's
+    :func:`estimated_needs`, which must fit as they are (:data:`SCREEN_FACTOR` is their margin).  The vehicle
+    profile's battery where that holds, else the least multiple of :data:`SIZING_STEP_WH` for which it does."""
+    planned = needs is not None
+    needs = dict(needs) if planned else estimated_needs(scenario)
+    if not needs:
+        raise BatteryError("battery: the scenario has no UAVs to size a battery for")
     uav_id = max(needs, key=needs.get)
     vehicle = scenario.vehicle
-    need = needs[uav_id]
-    if need <= vehicle.energy_budget_j:
-        return BatterySizing(float(vehicle.battery_wh), need, uav_id, False)
-    wh = SIZING_STEP_WH * math.ceil(need / (1.0 - vehicle.reserve_fraction) / 3600.0 / SIZING_STEP_WH)
-    return BatterySizing(float(wh), need, uav_id, True)
+    need = float(needs[uav_id])
+    want = need * (1.0 + (SIZING_MARGIN if planned else 0.0))
+    wh = float(vehicle.battery_wh)
+    if want > vehicle.energy_budget_j:
+        wh = max(wh, least_battery_wh(want, vehicle.reserve_fraction, SIZING_STEP_WH))
+    return BatterySizing(wh, float(vehicle.battery_wh), float(vehicle.reserve_fraction), need, uav_id, planned,
+                         figures, seconds)
 
 
 def battery_summary(plan: FleetPlan, kind: str = "flyable") -> str:

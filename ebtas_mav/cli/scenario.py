@@ -39,6 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     new.add_argument("--autopilot", choices=["ardupilot", "px4"], default=None,
                      help="the autopilot the UAVs fly: its default vehicle goes in [vehicle] (default ardupilot: "
                           "the ArduCopter calibration vehicle; px4: PX4 1.15.4's defaults)")
+    new.add_argument("--battery-wh", type=float, default=None,
+                     help="usable battery per UAV [Wh], written as it is (default: sized so that the scenario "
+                          "plans: the vehicle's 100 Wh where the route estimate x 1.25 fits it, else the least "
+                          "5 Wh step that carries the largest need of the scenario's plan with 5 %% to spare)")
+    new.add_argument("--reserve-fraction", type=float, default=None,
+                     help="share of the battery kept in reserve (default 0.2); the battery is sized with it")
     new.add_argument("-o", "--output", required=True, type=Path, help="file to write (.toml or .json)")
     new.set_defaults(func=cmd_new)
 
@@ -110,31 +116,79 @@ def cmd_new(args: argparse.Namespace) -> int:
                                    args.q_range, args.map_m, spacing)
     else:
         scenario = preset_scenario(args.preset, args.map_m, spacing, args.seed)
-    if args.autopilot is not None:
-        from .plan import with_vehicle
+    from .plan import with_vehicle
 
-        scenario = with_vehicle(scenario, autopilot=args.autopilot)
-    scenario, battery_note = _with_sized_battery(scenario)
+    scenario = with_vehicle(scenario, args.battery_wh, args.reserve_fraction, args.autopilot)
+    if args.battery_wh is not None:
+        battery_note, took = (f"battery_wh = {args.battery_wh:g} (given with --battery-wh, not sized: `ebtas plan` "
+                              "says if a UAV needs more)"), ""
+    else:
+        fmt = "json" if args.output.suffix.lower() == ".json" else "toml"
+        scenario, sizing = _with_sized_battery(scenario, fmt)
+        battery_note = sizing.describe()
+        took = "" if sizing.seconds is None else f" (planned in {sizing.seconds:.0f} s)"
     command = "ebtas " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "ebtas scenario new"
-    header = f"{scenario.description}\n{provenance(command, spacing)}"
+    header = f"{scenario.description}\n{provenance(command, spacing)}\nBattery: {battery_note}."
     save_scenario(scenario, args.output, header=header)
     print(f"wrote {args.output}: {scenario.n_points} cruise points, {len(scenario.gbs)} GBSs, "
-          f"{scenario.n_uavs} UAVs; {battery_note}")
+          f"{scenario.n_uavs} UAVs; {battery_note}{took}")
     return 0
 
 
-def _with_sized_battery(scenario):
-    """The scenario with a battery its plan fits (``battery.size_battery``), and a note saying which."""
+def _with_sized_battery(scenario, fmt: str = "toml"):
+    """The scenario with a battery it plans with, and the :class:`~ebtas_mav.battery.BatterySizing` saying which
+    and why.
+
+    The screen (each UAV's estimated route energy x ``SCREEN_FACTOR``) settles most scenarios in a second or
+    two; where it does not, the scenario as it will be read back from its ``fmt`` file is planned exactly as
+    ``ebtas plan`` plans it by default (strategy ebtas, seed 0, the flyable figures; per-leg progress on a
+    terminal) and the battery sized for that plan's largest need.  The planner does not look at the battery,
+    so ``ebtas plan`` of the written file plans the same routes and figures and fits them."""
     import dataclasses
+    import time
 
     from ..battery import size_battery
 
     sizing = size_battery(scenario)
-    note = sizing.describe(scenario.vehicle.battery_wh)
+    if sizing.raised:
+        vehicle = scenario.vehicle
+        print(f"sizing the battery: the estimate puts UAV {sizing.uav_id} at {sizing.need_j / 1e3:.0f} kJ, more "
+              f"than the {vehicle.energy_budget_j / 1e3:.1f} kJ the vehicle's {vehicle.battery_wh:g} Wh allows; "
+              f"planning its {scenario.n_points} points and {scenario.n_uavs} UAVs as `ebtas plan` does to size it",
+              file=sys.stderr, flush=True)
+        start = time.perf_counter()
+        needs, figures = _planned_needs(_read_back(scenario, fmt))
+        sizing = size_battery(scenario, needs, figures, time.perf_counter() - start)
     if sizing.raised:
         vehicle = dataclasses.replace(scenario.vehicle, battery_wh=sizing.battery_wh)
         scenario = dataclasses.replace(scenario, vehicle=vehicle)
-    return scenario, note
+    return scenario, sizing
+
+
+def _read_back(scenario, fmt: str):
+    """The scenario as ``ebtas plan`` will read it from its written file (floats round-trip exactly; the check
+    is cheap and keeps the sizing's plan the very one of the file)."""
+    import json
+    import tomllib
+
+    from ..scenario import dumps_scenario, scenario_from_dict
+
+    text = dumps_scenario(scenario, fmt)
+    return scenario_from_dict(json.loads(text) if fmt == "json" else tomllib.loads(text), scenario.name)
+
+
+def _planned_needs(scenario) -> tuple[dict[str, float], str]:
+    """UAV id -> need [J] of the plan ``ebtas plan`` makes of ``scenario`` by default, and what its E_i are."""
+    from ..battery import battery_use
+    from ..executors import open_executor
+    from .plan import PlanRequest, load_flyable, plan_scenario
+
+    request = PlanRequest()
+    load_flyable()
+    with open_executor() as executor:
+        plan = plan_scenario(scenario, "ebtas", request, executor)
+    uses = battery_use(plan, request.figures)
+    return {b.uav_id: b.need_j for b in uses}, uses[0].figures
 
 
 def cmd_import(args: argparse.Namespace) -> int:
