@@ -217,33 +217,25 @@ def test_cli_refuses_a_plan_over_the_battery_and_rebalances_on_request(tmp_path,
     assert code == 2 and "vehicle.battery_wh: must be a number > 0 [Wh], got -3.0" in err
 
 
-# ------------------------------------------------------------------------------------------- sizing
-def test_the_battery_a_scenario_is_sized_for_fits_its_plan_where_its_own_did_not():
-    from mission_export.flyable import attach_flyable
-
-    from ebtas_mav.battery import size_battery
-
-    sizing = size_battery(small_scenario())          # 12.2 Wh: the plain plan is over it (SMALL's comment)
-    assert sizing.raised and sizing.battery_wh % 10 == 0 and sizing.battery_wh > BATTERY_WH
-    options = PlannerOptions(outer_loop=False)
-    before = attach_flyable(plan_fleet(small_scenario(), "ebtas", workers=1, options=options))
-    after = attach_flyable(plan_fleet(small_scenario(sizing.battery_wh), "ebtas", workers=1, options=options))
-    assert over_budget(before) and not over_budget(after)
-    # and not far more than it needs: within the sizing factor and one step of the least battery that fits
-    need = max(b.need_j for b in battery_use(after))
-    assert sizing.battery_wh * 3600 * 0.8 <= need * 1.25 + 10 * 3600 * 0.8 + 1e-6
-
-
-def test_scenario_new_writes_the_battery_its_scenario_needs_and_says_so(tmp_path, capsys):
-    big, small = tmp_path / "big.toml", tmp_path / "small.toml"
-    assert main(["scenario", "new", "--preset", "random", "--points", "12", "--uavs", "1", "--map-m", "9000",
-                 "--seed", "3", "-o", str(big)]) == 0
-    said = capsys.readouterr().out
-    written = load_scenario(big).vehicle.battery_wh
-    assert written > 100 and f"battery_wh = {written:g} (the default 100 Wh is too small: UAV a needs" in said
-    assert main(["scenario", "new", "--preset", "random", "--points", "4", "--uavs", "2", "-o", str(small)]) == 0
-    assert "battery 100 Wh: the largest estimated need" in capsys.readouterr().out
-    assert "[vehicle]" not in small.read_text()     # a scenario the default battery carries keeps the default
+def test_the_battery_the_refusal_names_plans_and_one_wh_less_is_refused(tmp_path, capsys):
+    """`ebtas plan`'s refusal names its two ways out, --battery-wh N and --rebalance; with N the same command
+    plans (N - 1 is refused again: N is the least), and --rebalance is the other test's."""
+    src = save_scenario(scenario_from_dict(SMALL), tmp_path / "s.toml")
+    common = ("plan", src, "--no-outer-loop", "--workers", 1, "--no-plots", "--no-missions", "--out",
+              tmp_path / "plan")
+    code, _, err = _cli(capsys, *common, "--battery-wh", 13.5)
+    assert code == 2 and err.count("\n") == 1
+    m = re.search(r"; plan with --battery-wh (\d+) \(the least battery that fits; or battery_wh in the scenario's "
+                  r"\[vehicle\] table\), or with --rebalance to move points to other UAVs$", err.strip())
+    assert m, err
+    least = int(m.group(1))
+    code, stdout, err = _cli(capsys, *common, "--battery-wh", least)
+    assert code == 0, err
+    assert f"battery {least:g} Wh" in stdout and " OVER" not in stdout
+    needs, budget = independent_needs(tmp_path / "plan" / "plan.json")
+    assert max(needs.values()) <= budget < max(needs.values()) + 0.8 * 3600   # within one Wh of the need
+    code, _, err = _cli(capsys, *common, "--battery-wh", least - 1)
+    assert code == 2 and "more than its battery allows" in err
 
 
 def test_the_refusal_names_the_battery_that_fits_and_the_rebalance():
