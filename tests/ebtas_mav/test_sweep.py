@@ -234,6 +234,58 @@ def test_cli_sweep_on_an_unreachable_scheduler_fails_in_one_line_and_writes_no_t
     assert not out.exists()     # no header-only table
 
 
+def _free_loopback_port() -> int:
+    import socket
+
+    with socket.socket() as s:  # a free port on loopback that nobody listens on
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+TINY_TOML = ('strategies = ["region"]\n[planner]\nouter_loop = false\n[trajectory]\nmax_iterations = 6\n'
+             '[[scenarios]]\nname = "k5-n2"\npoints = 5\nuavs = 2\nq_range = [50, 200]\nmap_m = 800\n'
+             'gbs_spacing_m = 400\n')
+
+
+def test_an_unreachable_scheduler_leaves_the_earlier_results_as_they_were(tmp_path, capsys):
+    """`ebtas sweep --dask` at a loopback port nobody listens on, over a results table of an earlier run with a
+    cell still to do: the process exits non-zero with one line naming the address, and the table is unchanged
+    (byte for byte: not rewritten, no header or row appended)."""
+    import os
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text("seeds = [0]\n" + TINY_TOML)
+    out = tmp_path / "r.csv"
+    assert main(["sweep", str(cfg), "--out", str(out), "--workers", "1"]) == 0
+    capsys.readouterr()
+    before = out.read_bytes()
+    cfg.write_text("seeds = [0, 1]\n" + TINY_TOML)          # seed 1 still to do
+    address = f"tcp://127.0.0.1:{_free_loopback_port()}"
+    proc = subprocess.run([sys.executable, "-m", "ebtas_mav.cli", "sweep", str(cfg), "--out", str(out), "--dask",
+                           address], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                          env={**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"})
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout == "" and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith(f"ebtas: error: --dask {address}: cannot connect to the scheduler")
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.csv", "sweep.toml"]
+
+
+def test_sweep_dask_without_dask_installed_is_one_line_and_writes_no_table(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "distributed", None)     # `import distributed` raises ImportError
+    out = tmp_path / "r.csv"
+    code = main(["sweep", str(EXAMPLES / "sweep-small.toml"), "--out", str(out), "--dask",
+                 f"tcp://127.0.0.1:{_free_loopback_port()}"])
+    err = capsys.readouterr().err
+    assert code == 2 and err == 'ebtas: error: --dask needs the dask distributed package (pip install ' \
+                                '"dask[distributed]")\n'
+    assert not out.exists()
+
+
 # ------------------------------------------------------------------------------------------ CLI
 def test_cli_sweep_writes_the_table_and_resumes(tmp_path, capsys):
     cfg = tmp_path / "sweep.toml"
