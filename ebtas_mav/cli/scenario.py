@@ -41,8 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                           "the ArduCopter calibration vehicle; px4: PX4 1.15.4's defaults)")
     new.add_argument("--battery-wh", type=float, default=None,
                      help="usable battery per UAV [Wh], written as it is (default: sized so that the scenario "
-                          "plans: the vehicle's 100 Wh where the route estimate x 1.25 fits it, else the least "
-                          "5 Wh step that carries the largest need of the scenario's plan with 5 %% to spare)")
+                          "plans: the vehicle's 100 Wh where it carries the estimated routes x 1.25, or else the "
+                          "largest need of the scenario's plan with 5 %% to spare; else the least 5 Wh step that "
+                          "carries that need so)")
     new.add_argument("--reserve-fraction", type=float, default=None,
                      help="share of the battery kept in reserve (default 0.2); the battery is sized with it")
     new.add_argument("-o", "--output", required=True, type=Path, help="file to write (.toml or .json)")
