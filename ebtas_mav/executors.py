@@ -59,8 +59,11 @@ def open_executor(workers: int | None = None, dask_address: str | None = None,
 
 def process_pool(n: int) -> ProcessPoolExecutor:
     """A pool of ``n`` worker processes, each set up by :func:`init_worker` (one BLAS thread,
-    the leg solver loaded)."""
-    return ProcessPoolExecutor(max_workers=n, initializer=init_worker)
+    the leg solver loaded).  The workers are forked at once (a no-op job launches them all, as the first job of a
+    fork pool does), before this process starts threads of its own (the flight model's warm-up)."""
+    pool = ProcessPoolExecutor(max_workers=n, initializer=init_worker)
+    pool.submit(os.getpid)
+    return pool
 
 
 @contextmanager

@@ -125,7 +125,10 @@ def plan_scenario(scenario, strategy: str, request: PlanRequest, executor=None, 
     """Plan ``scenario`` with ``strategy`` and attach the flyable figures; ``on_planned(plan)`` is called with the
     idealised plan before its missions are flown (e.g. to draw its figures meanwhile)."""
     from ..planner import PlannerOptions, plan_fleet
+    from ..vehicle.models import COMPILED, warm_up_in_background
 
+    if COMPILED[scenario.vehicle.autopilot] and (executor is not None or request.workers == 1):
+        warm_up_in_background()   # no pool is forked after this: plan_fleet gets one, or plans here
     progress = _Progress(strategy)
     try:
         plan = plan_fleet(scenario, strategy, seed=request.seed, workers=request.workers, executor=executor,
@@ -200,10 +203,15 @@ class BackgroundFigures:
 def with_flyable(plan, waypoints: str | None = None, executor=None):
     """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), its
     missions written with ``waypoints`` ("spline", "waypoint"; None: the default of the vehicle's autopilot);
-    the UAVs are flown on ``executor`` (the planner's pool) where given."""
-    from mission_export.export import ExportOptions
+    the UAVs are flown on ``executor`` (the planner's pool) where given, unless the autopilot's model is compiled
+    (``vehicle.models.COMPILED``): those flights are flown here, where a worker would first pay numba's start."""
+    from mission_export.export import ExportOptions, plan_vehicle
     from mission_export.flyable import attach_flyable
 
+    from ..vehicle.models import COMPILED
+
+    if COMPILED[plan_vehicle(plan).autopilot]:
+        executor = None
     return attach_flyable(plan, ExportOptions(waypoint_kind=waypoints), executor=executor)
 
 

@@ -4,6 +4,7 @@
 :func:`fly` for the flight prediction behind the plan's flyable figures."""
 from __future__ import annotations
 
+import threading
 from typing import Sequence
 
 from . import navigation, px4
@@ -13,6 +14,23 @@ from .profile import VehicleProfile
 #: What the plan's flyable figures say flew them, per autopilot.
 MODEL_NAMES = {"ardupilot": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)",
                "px4": "ebtas_mav.vehicle.px4 (PX4 1.15.4 fit)"}
+
+
+#: Per autopilot, whether its model's flight is compiled (:mod:`.run_kernel`): fast in this process, where a
+#: pool worker would first pay numba's start (1-2 s, more than the flights of a plan take); fly those here.
+COMPILED = {"ardupilot": True, "px4": False}
+
+
+def warm_up_in_background() -> threading.Thread:
+    """Start loading the compiled flight model (:func:`.run_kernel.warm_up`) in a daemon thread, so that it is
+    ready when the plan's missions are flown.  Call it only once any process pool has forked its workers
+    (:func:`ebtas_mav.executors.process_pool` forks them at once): a child forked while the thread is inside
+    numba could inherit its locks held."""
+    from . import run_kernel
+
+    thread = threading.Thread(target=run_kernel.warm_up, name="ebtas-flight-model", daemon=True)
+    thread.start()
+    return thread
 
 
 def navigator(items: Sequence[NavItem], profile: VehicleProfile, start: tuple[float, float, float],

@@ -258,3 +258,18 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
     state[0], state[1], state[2], state[3] = s, v, a, time
     state[4], state[5], state[6], state[7] = next_wp, leg, cruise, n
     return status, n_rows, n_passed
+
+
+def warm_up() -> None:
+    """Load (or, on a fresh install, compile) every compiled function by flying a small mission: straight legs, a
+    speed change and a spline run; the first flight of a process otherwise pays it (1-2 s)."""
+    from .commands import DO_CHANGE_SPEED, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT
+    from .items import NavItem
+    from .navigation import fly_mission
+
+    items = [NavItem(1, NAV_TAKEOFF, up=10.0), NavItem(2, NAV_WAYPOINT, east=60.0, north=0.0, up=10.0),
+             NavItem(3, DO_CHANGE_SPEED, param1=1.0, param2=8.0),
+             NavItem(4, NAV_WAYPOINT, east=120.0, north=40.0, up=10.0),
+             NavItem(5, NAV_SPLINE_WAYPOINT, east=180.0, north=0.0, up=10.0),
+             NavItem(6, NAV_SPLINE_WAYPOINT, east=240.0, north=60.0, up=10.0)]
+    fly_mission(items)
