@@ -125,9 +125,9 @@ def plan_scenario(scenario, strategy: str, request: PlanRequest, executor=None, 
     """Plan ``scenario`` with ``strategy`` and attach the flyable figures; ``on_planned(plan)`` is called with the
     idealised plan before its missions are flown (e.g. to draw its figures meanwhile)."""
     from ..planner import PlannerOptions, plan_fleet
-    from ..vehicle.models import COMPILED, warm_up_in_background
+    from ..vehicle.models import warm_up_in_background
 
-    if COMPILED[scenario.vehicle.autopilot] and (executor is not None or request.workers == 1):
+    if executor is not None or request.workers == 1:
         warm_up_in_background()   # no pool is forked after this: plan_fleet gets one, or plans here
     progress = _Progress(strategy)
     try:
@@ -138,13 +138,7 @@ def plan_scenario(scenario, strategy: str, request: PlanRequest, executor=None, 
         progress.close()
     if on_planned is not None:
         on_planned(plan)
-    return with_flyable(plan, request.waypoints, executor)
-
-
-def load_flyable() -> None:
-    """Import the flyable figures' code before the pool starts: workers forked afterwards have it already
-    (each would spend about half a second importing it for its first flight otherwise)."""
-    import mission_export.flyable  # noqa: F401
+    return with_flyable(plan, request.waypoints)
 
 
 def plan_figures(plan) -> dict[str, bytes]:
@@ -200,19 +194,15 @@ class BackgroundFigures:
         return self._png
 
 
-def with_flyable(plan, waypoints: str | None = None, executor=None):
+def with_flyable(plan, waypoints: str | None = None):
     """The plan with the figures of the flight the vehicle really flies (``mission_export.flyable``), its
-    missions written with ``waypoints`` ("spline", "waypoint"; None: the default of the vehicle's autopilot);
-    the UAVs are flown on ``executor`` (the planner's pool) where given, unless the autopilot's model is compiled
-    (``vehicle.models.COMPILED``): those flights are flown here, where a worker would first pay numba's start."""
-    from mission_export.export import ExportOptions, plan_vehicle
+    missions written with ``waypoints`` ("spline", "waypoint"; None: the default of the vehicle's autopilot).
+    The missions are flown in this process: the flight models are compiled (``vehicle/run_kernel.py``), and a
+    pool worker would first pay numba's start, more than the flights take."""
+    from mission_export.export import ExportOptions
     from mission_export.flyable import attach_flyable
 
-    from ..vehicle.models import COMPILED
-
-    if COMPILED[plan_vehicle(plan).autopilot]:
-        executor = None
-    return attach_flyable(plan, ExportOptions(waypoint_kind=waypoints), executor=executor)
+    return attach_flyable(plan, ExportOptions(waypoint_kind=waypoints))
 
 
 def plan_summary_rows(plan) -> list[list]:
@@ -313,7 +303,7 @@ def check_or_rebalance(plan, request: PlanRequest, stream=None, executor=None):
         progress = _Progress("rebalance")
         try:
             result = rebalance(plan, workers=request.workers, executor=executor, progress=progress, kind=kind,
-                               refigure=lambda p: with_flyable(p, request.waypoints, executor))  # new routes' figures
+                               refigure=lambda p: with_flyable(p, request.waypoints))  # new routes' figures
         finally:
             progress.close()
         plan = result.plan
@@ -334,7 +324,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     scenario = with_vehicle(load_scenario(args.scenario), args.battery_wh, args.reserve_fraction, args.autopilot)
     figures = None if args.no_plots else BackgroundFigures()
-    load_flyable()
     # one pool (or the Dask cluster) for the legs, the flyable figures' flights and --rebalance's legs
     try:
         with open_executor(workers=args.workers, dask_address=args.dask) as executor:
@@ -402,7 +391,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ..executors import open_executor
 
     scenario = with_vehicle(load_scenario(args.scenario), autopilot=args.autopilot)
-    load_flyable()
     with open_executor(workers=args.workers) as executor:  # one pool for every strategy's legs and flights
         request = PlanRequest.from_args(args)
         plans = {name: plan_scenario(scenario, name, request, executor) for name in COMPARE_STRATEGIES}
@@ -436,7 +424,6 @@ def cmd_sweep_q(args: argparse.Namespace) -> int:
     from ..executors import open_executor
 
     results = {name: [] for name in COMPARE_STRATEGIES}
-    load_flyable()
     request = PlanRequest.from_args(args)
     with open_executor(workers=args.workers) as executor:
         for q in qs:

@@ -182,10 +182,9 @@ def _planned_needs(scenario) -> tuple[dict[str, float], str]:
     """UAV id -> need [J] of the plan ``ebtas plan`` makes of ``scenario`` by default, and what its E_i are."""
     from ..battery import battery_use
     from ..executors import open_executor
-    from .plan import PlanRequest, load_flyable, plan_scenario
+    from .plan import PlanRequest, plan_scenario
 
     request = PlanRequest()
-    load_flyable()
     with open_executor() as executor:
         plan = plan_scenario(scenario, "ebtas", request, executor)
     uses = battery_use(plan, request.figures)

@@ -16,19 +16,28 @@ MODEL_NAMES = {"ardupilot": "ebtas_mav.vehicle.navigation (ArduCopter 4.5.6 fit)
                "px4": "ebtas_mav.vehicle.px4 (PX4 1.15.4 fit)"}
 
 
-#: Per autopilot, whether its model's flight is compiled (:mod:`.run_kernel`): fast in this process, where a
-#: pool worker would first pay numba's start (1-2 s, more than the flights of a plan take); fly those here.
-COMPILED = {"ardupilot": True, "px4": False}
+def warm_up() -> None:
+    """Load (or, on a fresh install, compile) every compiled function by flying a small mission with both
+    autopilots' models: straight legs, a speed change and (ArduPilot) a spline run; the first flight of a process
+    otherwise pays it (1-2 s)."""
+    from .commands import DO_CHANGE_SPEED, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT
+
+    items = [NavItem(1, NAV_TAKEOFF, up=10.0), NavItem(2, NAV_WAYPOINT, east=60.0, north=0.0, up=10.0),
+             NavItem(3, DO_CHANGE_SPEED, param1=1.0, param2=8.0),
+             NavItem(4, NAV_WAYPOINT, east=120.0, north=40.0, up=10.0),
+             NavItem(5, NAV_SPLINE_WAYPOINT, east=180.0, north=0.0, up=10.0),
+             NavItem(6, NAV_SPLINE_WAYPOINT, east=240.0, north=60.0, up=10.0)]
+    navigation.fly_mission(items)
+    px4.fly_mission([it for it in items if it.command != NAV_SPLINE_WAYPOINT])
 
 
 def warm_up_in_background() -> threading.Thread:
-    """Start loading the compiled flight model (:func:`.run_kernel.warm_up`) in a daemon thread, so that it is
-    ready when the plan's missions are flown.  Call it only once any process pool has forked its workers
+    """Start loading the compiled flight models (:func:`warm_up`) in a daemon thread, so that they
+    are ready when the plan's missions are flown (here: a pool worker would pay numba's start, 1-2 s, more than
+    the flights of a plan take).  Call it only once any process pool has forked its workers
     (:func:`ebtas_mav.executors.process_pool` forks them at once): a child forked while the thread is inside
     numba could inherit its locks held."""
-    from . import run_kernel
-
-    thread = threading.Thread(target=run_kernel.warm_up, name="ebtas-flight-model", daemon=True)
+    thread = threading.Thread(target=warm_up, name="ebtas-flight-model", daemon=True)
     thread.start()
     return thread
 

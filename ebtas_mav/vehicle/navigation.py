@@ -65,17 +65,13 @@ import numpy as np
 from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
                        NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 from .items import NavItem, commanded_speed, hold_time_s, is_stop, is_waypoint
+from .kinematics import ARRIVE_M, braking_distance, jerk_dt
 from .profile import VehicleProfile
 
 NAV_COMMANDS = frozenset({NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF,
                           NAV_SPLINE_WAYPOINT, NAV_DELAY})
 #: Altitude [m] below which ArduCopter lands at LAND_SPEED instead of WPNAV_SPEED_DN (LAND_ALT_LOW default).
 LAND_ALT_LOW_M = 10.0
-#: Along-track distance [m] below which a stop target counts as arrived.
-ARRIVE_M = 1e-3
-#: Room [m] far above the rounding of a braking distance: a check passed with it still passes at a smaller
-#: acceleration, whatever the rounding (``_fly_run``).
-_ROOM_M = 1e-9
 #: Length [m] of the straight past a spline run's stop on which an overrun brakes to a halt (far more than any
 #: braking distance).
 OVERRUN_EXTENSION_M = 1000.0
@@ -116,50 +112,6 @@ DEFAULT_FIT = Fit()
 
 
 # ------------------------------------------------------------------------------------------------ 1-D kinematics
-def braking_distance(v: float, a: float, v_target: float, accel: float, jerk: float) -> float:
-    """Shortest distance [m] in which a vehicle at speed ``v`` and acceleration ``a`` can slow to ``v_target``
-    with ``|da/dt| <= jerk`` and ``|a| <= accel`` (0 if it is already slower).
-
-    With ``a > 0`` the acceleration is first taken back to zero.  From ``a <= 0`` the fastest way down is: jerk
-    ``-J`` to a peak deceleration ``a_p`` (``<= A``, held as long as needed), then ``+J`` back to zero, with
-    ``a_p`` such that the speed ends at ``v_target``; if even an immediate ramp back to zero ends below the target
-    (it is braking harder than needed), the distance is where that ramp crosses ``v_target``.
-    """
-    if v <= v_target:
-        return 0.0
-    d0 = 0.0
-    if a > 0.0:
-        t0 = a / jerk
-        d0 = v * t0 + 0.5 * a * t0 * t0 - jerk * (t0 * t0 * t0) / 6.0
-        v = v + 0.5 * a * a / jerk
-        a = 0.0
-    b = -a  # current deceleration, >= 0
-    drop = v - v_target
-    if b * b / (2.0 * jerk) >= drop:  # ramping back to zero at once already gets there
-        disc = b * b - 2.0 * jerk * drop
-        tau = (b - math.sqrt(0.0 if 0.0 > disc else disc)) / jerk  # max(disc, 0.0), without the call
-        return d0 + v * tau - 0.5 * b * tau * tau + jerk * (tau * tau * tau) / 6.0
-    a_p = math.sqrt(0.5 * (2.0 * jerk * drop + b * b))
-    t2 = 0.0
-    if a_p > accel:
-        a_p = b if b > accel else accel                                   # max(accel, b)
-        t2 = (drop - (2.0 * a_p * a_p - b * b) / (2.0 * jerk)) / a_p
-        t2 = t2 if t2 > 0.0 else 0.0                                      # max(0.0, t2)
-    t1 = (a_p - b) / jerk
-    d1 = v * t1 - 0.5 * b * t1 * t1 - jerk * (t1 * t1 * t1) / 6.0
-    v1 = v - (a_p * a_p - b * b) / (2.0 * jerk)
-    d2 = v1 * t2 - 0.5 * a_p * t2 * t2
-    v2 = v1 - a_p * t2
-    t3 = a_p / jerk
-    d3 = v2 * t3 - 0.5 * a_p * t3 * t3 + jerk * (t3 * t3 * t3) / 6.0
-    return d0 + d1 + d2 + d3
-
-
-def jerk_dt(jerk: float, dt: float) -> float:
-    """The most a speed can grow in one step from the acceleration's own growth (``J dt^2 / 2``)."""
-    return 0.5 * jerk * dt * dt
-
-
 def leg_peak_speed(length_m: float, accel: float, jerk: float) -> float:
     """Peak speed [m/s] of a rest-to-rest jerk-limited S-curve over ``length_m``: the most a straight leg of that
     length is flown at.  Jerk-limited (``v < A^2/J``): ``L = 2 v sqrt(v/J)``; else ``L = v (v/A + A/J)``."""
@@ -878,7 +830,7 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
     state = np.array([ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav._leg, nav.cruise, n], float)
     buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
     passed = np.empty((len(run.seqs), 2))
-    status, n_rows, n_passed = fly_run(state, *run.kernel_arrays(), fit.speed_tau_s, fit.spline_lookahead_m, dt,
+    status, n_rows, n_passed = fly_run(state, *run.kernel_arrays(), fit.speed_tau_s, fit.spline_lookahead_m, OVERRUN_MARGIN_M, dt,
                                        every, max_time_s, buffer, passed)
     for j, time in passed[:n_passed].tolist():
         reached.setdefault(run.seqs[int(j)], time)

@@ -59,8 +59,8 @@ import numpy as np
 from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH,
                        NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 from .items import NavItem
-from .navigation import (ARRIVE_M, Axis, FlownTrack, MissionStepper, braking_distance, jerk_dt,
-                         leg_peak_speed, record_flight)
+from .kinematics import ARRIVE_M, braking_distance, jerk_dt
+from .navigation import Axis, FlownTrack, MissionStepper, leg_peak_speed, record_flight
 from .profile import PX4_TILT_SPEED_EXPONENT, PX4_TILT_SPEED_MPS, VehicleProfile
 
 
@@ -226,6 +226,20 @@ class _Run:
 
     def __post_init__(self) -> None:
         self.caps_s = [c[0] for c in self.caps]
+        self._kernel_arrays: tuple | None = None
+
+    def kernel_arrays(self) -> tuple:
+        """The run as :func:`ebtas_mav.vehicle.run_kernel.fly_px4_run` takes it, from ``s_points`` to
+        ``before_land``."""
+        if self._kernel_arrays is None:
+            pts = np.asarray(self.points, float).reshape(-1, 2)
+            caps = np.asarray(self.caps, float).reshape(-1, 2)
+            self._kernel_arrays = (
+                np.asarray(self.s_points, float), np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]),
+                np.asarray(self.ups, float), np.array([math.nan if v is None else v for v in self.speeds], float),
+                np.ascontiguousarray(caps[:, 0]), np.ascontiguousarray(caps[:, 1]),
+                np.asarray(self.zones, float).reshape(-1, 3), float(self.stop_reach), bool(self.before_land))
+        return self._kernel_arrays
 
 
 class Px4Navigator(MissionStepper):
@@ -547,4 +561,40 @@ def fly_mission(items: Sequence[NavItem], profile: Px4Parameters | VehicleProfil
     :class:`~ebtas_mav.vehicle.profile.VehicleProfile` is read through :meth:`Px4Parameters.from_profile`;
     ``None``: PX4's defaults)."""
     return record_flight(Px4Navigator(items, profile, start, vertical_speed, fit, home=home), dt, sample_s,
-                         max_time_s)
+                         max_time_s, lambda nav, every, n, rows, reached: _fly_run(nav, dt, every, n, rows, reached,
+                                                                                  max_time_s))
+
+
+def _fly_run(nav: Px4Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
+             max_time_s: float) -> int | None:
+    """``record_flight``'s fast path: the current run flown by the compiled kernel
+    (:func:`ebtas_mav.vehicle.run_kernel.fly_px4_run`: :meth:`Px4Navigator._step_run`'s arithmetic in the same
+    order, so the track is the per-tick one to the last bit) up to the stop, which :meth:`Px4Navigator.step`
+    flies.  Returns the new step count, or None where it flies no step (not in a run, turning before it, at the
+    stop)."""
+    run = nav._run
+    if nav.phase != "run" or run is None or nav._reached_stop or nav.time < nav._depart_at:
+        return None
+    from .run_kernel import ROW_BUFFER, ROW_FIELDS, fly_px4_run, position
+
+    ax, fit = nav._axis, nav.fit
+    arrays = run.kernel_arrays()
+    state = np.array([ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav.cruise, nav.settled, n], float)
+    buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
+    passed = np.empty((len(run.seqs), 2))
+    n_rows, n_passed = fly_px4_run(state, *arrays, nav.params.nav_acc_rad, nav.accel, nav.decel, nav.decel_land,
+                                   nav.jerk, fit.creep_fraction, fit.creep_tau_s, nav.tilt_speed, dt, every,
+                                   max_time_s, buffer, passed)
+    steps = int(state[7])
+    if steps == n:
+        return None
+    for j, time in passed[:n_passed].tolist():
+        reached.setdefault(run.seqs[int(j)], time)
+    rows.extend((time, east, north, up, math.hypot(ve, vn), 0.0)
+                for time, east, north, up, ve, vn in buffer[:n_rows].tolist())
+    s, v, a, time, next_wp, cruise, settled = state[:7].tolist()
+    ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav.cruise, nav.settled = s, v, a, time, int(next_wp), cruise, settled
+    nav.east, nav.north, nav.up, nav.v_east, nav.v_north = position(s, v, arrays[0], arrays[1], arrays[2],
+                                                                    arrays[0], arrays[3])
+    nav.climb = 0.0
+    return steps

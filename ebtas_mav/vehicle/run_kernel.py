@@ -1,15 +1,16 @@
-"""The navigation model's horizontal run, compiled: :func:`fly_run` flies :class:`~.navigation.Navigator`'s
-current run as :meth:`Navigator.step <ebtas_mav.vehicle.navigation.MissionStepper.step>` would, step for step
-and to the last bit (the same arithmetic in the same order), some 50 times faster.
+"""The navigation models' horizontal runs, compiled: :func:`fly_run` flies :class:`~.navigation.Navigator`'s
+current run and :func:`fly_px4_run` :class:`~.px4.Px4Navigator`'s as their ``step`` would, step for step and to
+the last bit (the same arithmetic in the same order), 10-50 times faster.
 
-:func:`ebtas_mav.vehicle.navigation.fly_mission` (the flyable figures, the flight prediction) flies every run
-through here; the mock vehicle, which steps one tick at a time, keeps :meth:`Navigator.step`.  The kernel is
-written once, in the model's own terms: :func:`~.navigation.braking_distance` and
-:func:`~.navigation.jerk_dt` are the navigation module's own functions, compiled by numba; the caps, the stop
-and the bisection for a feasible acceleration are those of :meth:`Axis.step <.navigation.Axis.step>` /
-:meth:`Navigator._step_run <.navigation.Navigator._step_run>`, with the caps as arrays instead of tuples, and
-the bisection looking only at the caps that could fail it (``_suspects``: the braking distance grows with the
-speed and the acceleration, so a cap that passes with room to spare passes at any smaller acceleration).
+Both models' ``fly_mission`` (the flyable figures, the flight prediction) fly every run through here; the mock
+vehicle, which steps one tick at a time, keeps the navigators' ``step``.  The kernels are written in the models'
+own terms: :func:`~.navigation.braking_distance` and :func:`~.navigation.jerk_dt` are the navigation module's
+own functions, compiled by numba; :func:`_axis_step` is :meth:`Axis.step <.navigation.Axis.step>` (both models'
+along-track mover), with the caps as arrays instead of tuples and the bisection for a feasible acceleration
+looking only at the caps that could fail it (the braking distance grows with the speed and the acceleration,
+so a cap that passes with room to spare passes at any smaller acceleration); what is left in each kernel is its
+navigator's ``_step_run``.  ``tests/ebtas_mav/test_navigation.py`` and ``test_px4_navigation.py`` hold every
+flight to the per-tick one, bit for bit.
 
 Compiled code is cached beside the module (numba ``cache=True``): the first flight on a fresh install compiles
 it (a few seconds, once per machine); ``NUMBA_DISABLE_JIT=1`` runs the same code as plain Python.
@@ -24,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .navigation import ARRIVE_M, OVERRUN_MARGIN_M, _ROOM_M, braking_distance, jerk_dt
+from .kinematics import ARRIVE_M, ROOM_M, braking_distance, jerk_dt
 
 _brake = njit(cache=True)(braking_distance)
 _jerk_dt = njit(cache=True)(jerk_dt)
@@ -118,8 +119,64 @@ def position(s, v, geom_s, geom_x, geom_y, s_points, ups):
 
 
 @njit(cache=True)
+def _axis_step(s, v, a, v_cruise, dt, accel, decel, brake, jerk, tau, stop_lim, caps_s, caps_v, ids, m, suspects):
+    """:meth:`Axis.step <.navigation.Axis.step>` without its stop snap: the new ``(s, v, a)``.  ``decel`` bounds
+    the acceleration from below, ``brake`` is what the braking for the stop (at ``stop_lim``, its tolerance
+    included) and for the caps ``ids[:m]`` is planned with; ``suspects``: room for the caps' indices."""
+    jdt = jerk * dt
+    lo = a - jdt
+    if lo < -decel:
+        lo = -decel
+    hi = a + jdt
+    if hi > accel:
+        hi = accel
+    sign = 1.0 if v_cruise >= v else -1.0
+    gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
+    disc = 0.25 * dt * dt + 2.0 * gap / jerk
+    want = sign * jerk * (-0.5 * dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
+    if tau > 0.0 and sign * want > 0:
+        lag = abs(v_cruise - v) / tau
+        want = sign * (lag if lag < sign * want else sign * want)
+    a_next = lo if lo > want else want
+    if hi < a_next:
+        a_next = hi
+    ok, v1, s1, r1 = _check(v, a, s, a_next, dt, stop_lim, caps_s, caps_v, ids, m, brake, jerk)
+    if not ok:
+        stop_room = s1 + r1 <= stop_lim - ROOM_M
+        n_sus = 0      # the caps whose check does not pass with room to spare
+        for k in range(m):
+            i = ids[k]
+            gap_c = caps_s[i] - s1
+            if gap_c > r1 + ROOM_M:
+                break
+            if v1 > caps_v[i] and _brake(v1, a_next, caps_v[i], brake, jerk) > (
+                    (0.0 if 0.0 > gap_c else gap_c) + 1e-6 - ROOM_M):
+                suspects[n_sus] = i
+                n_sus += 1
+        good, bad = lo, a_next
+        x = lo
+        for k in range(11):             # lo, then ten halvings of [good, bad]
+            if k:
+                x = 0.5 * (good + bad)
+            ok = (stop_room and n_sus == 0) or _check(v, a, s, x, dt, stop_lim, caps_s, caps_v, suspects, n_sus,
+                                                      brake, jerk)[0]
+            if not k:
+                if not ok:
+                    break
+            elif ok:
+                good = x
+            else:
+                bad = x
+        a_next = good
+    v_next = v + 0.5 * (a + a_next) * dt
+    if v_next < 0.0:
+        v_next, a_next = 0.0, 0.0
+    return s + 0.5 * (v + v_next) * dt, v_next, a_next
+
+
+@njit(cache=True)
 def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, caps_s, caps_v,
-            geom_s, geom_x, geom_y, ups, limits, tau, lookahead, dt, every, max_time_s, rows, passed):
+            geom_s, geom_x, geom_y, ups, limits, tau, lookahead, overrun_margin, dt, every, max_time_s, rows, passed):
     """Fly the run from ``state`` = ``[s, v, a, time, next_wp, leg, cruise, n]`` (updated in place) until it
     hands back: at the run's stop (returns 1: settled there), where an overrun of a spline run's stop begins
     (only :meth:`Navigator._step_run` flies it), at ``max_time_s``, or with ``rows`` full (0).
@@ -135,7 +192,6 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
     n_caps = caps_s.shape[0]
     stop_s = s_points[stop_index + 1]
     stop_tol = stop_s + 1e-6
-    half_dt, quarter_dt2 = -0.5 * dt, 0.25 * dt * dt
     ids = np.empty(n_caps + 1, np.int64)
     suspects = np.empty(n_caps + 1, np.int64)
     n_rows, n_passed, status = 0, 0, 0
@@ -152,14 +208,14 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
             top = next_wp + 2
             horizon = s_points[top if top < s_points.shape[0] - 1 else s_points.shape[0] - 1]
             stop_seen = next_wp >= stop_index or not spline_legs[stop_index]
-        return ((cap if cap < cruise else cruise), accel, decel, jerk, _jerk_dt(jerk, dt), jerk * dt, stop_seen,
+        return ((cap if cap < cruise else cruise), accel, decel, jerk, _jerk_dt(jerk, dt), stop_seen,
                 (stop_tol if stop_seen else math.inf), horizon, (lookahead if spline else math.inf))
 
-    v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon, look = leg_state(next_wp, leg, cruise)
+    v_cruise, accel, decel, jerk, grow, stop_seen, stop_lim, horizon, look = leg_state(next_wp, leg, cruise)
     next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
     while next_wp < n_seq and time < max_time_s and n_rows < rows.shape[0]:
         if stop_seen and spline_legs[leg if leg < last_leg else last_leg] and _brake(
-                v, a, 0.0, decel, jerk) > stop_s - s + OVERRUN_MARGIN_M:
+                v, a, 0.0, decel, jerk) > stop_s - s + overrun_margin:
             break   # too fast to stop at the spline run's stop: Navigator._step_run flies the overrun
         time += dt
         # Navigator._step_run: the caps within reach of this step and a full stop
@@ -173,56 +229,8 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
         for i in range(i0, i1):
             ids[m] = i
             m += 1
-        # Axis.step
-        lo = a - jdt
-        if lo < -decel:
-            lo = -decel
-        hi = a + jdt
-        if hi > accel:
-            hi = accel
-        sign = 1.0 if v_cruise >= v else -1.0
-        gap = sign * (v_cruise - v) - 0.5 * sign * a * dt
-        disc = quarter_dt2 + 2.0 * gap / jerk
-        want = sign * jerk * (half_dt + math.sqrt(disc)) if disc > 0 else -sign * jerk * dt
-        if tau > 0.0 and sign * want > 0:
-            lag = abs(v_cruise - v) / tau
-            want = sign * (lag if lag < sign * want else sign * want)
-        a_next = lo if lo > want else want
-        if hi < a_next:
-            a_next = hi
-        ok, v1, s1, r1 = _check(v, a, s, a_next, dt, stop_lim, caps_s, caps_v, ids, m, decel, jerk)
-        if not ok:
-            stop_room = s1 + r1 <= stop_lim - _ROOM_M
-            n_sus = 0      # the caps whose check does not pass with room to spare
-            for k in range(m):
-                i = ids[k]
-                gap_c = caps_s[i] - s1
-                if gap_c > r1 + _ROOM_M:
-                    break
-                if v1 > caps_v[i] and _brake(v1, a_next, caps_v[i], decel, jerk) > (
-                        (0.0 if 0.0 > gap_c else gap_c) + 1e-6 - _ROOM_M):
-                    suspects[n_sus] = i
-                    n_sus += 1
-            good, bad = lo, a_next
-            x = lo
-            for k in range(11):             # lo, then ten halvings of [good, bad]
-                if k:
-                    x = 0.5 * (good + bad)
-                ok = (stop_room and n_sus == 0) or _check(v, a, s, x, dt, stop_lim, caps_s, caps_v, suspects,
-                                                          n_sus, decel, jerk)[0]
-                if not k:
-                    if not ok:
-                        break
-                elif ok:
-                    good = x
-                else:
-                    bad = x
-            a_next = good
-        v_next = v + 0.5 * (a + a_next) * dt
-        if v_next < 0.0:
-            v_next, a_next = 0.0, 0.0
-        s += 0.5 * (v + v_next) * dt
-        v, a = v_next, a_next
+        s, v, a = _axis_step(s, v, a, v_cruise, dt, accel, decel, decel, jerk, tau, stop_lim, caps_s, caps_v,
+                             ids, m, suspects)
         if stop_seen and (s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05)):
             s, v, a = stop_s, 0.0, 0.0
         n += 1
@@ -240,7 +248,7 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
                 leg = j + 1
                 if j + 1 < speeds.shape[0] and not math.isnan(speeds[j + 1]):
                     cruise = speeds[j + 1]
-                (v_cruise, accel, decel, jerk, grow, jdt, stop_seen, stop_lim, horizon,
+                (v_cruise, accel, decel, jerk, grow, stop_seen, stop_lim, horizon,
                  look) = leg_state(next_wp, leg, cruise)
             next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
         if n % every == 0:
@@ -260,16 +268,74 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
     return status, n_rows, n_passed
 
 
-def warm_up() -> None:
-    """Load (or, on a fresh install, compile) every compiled function by flying a small mission: straight legs, a
-    speed change and a spline run; the first flight of a process otherwise pays it (1-2 s)."""
-    from .commands import DO_CHANGE_SPEED, NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT
-    from .items import NavItem
-    from .navigation import fly_mission
-
-    items = [NavItem(1, NAV_TAKEOFF, up=10.0), NavItem(2, NAV_WAYPOINT, east=60.0, north=0.0, up=10.0),
-             NavItem(3, DO_CHANGE_SPEED, param1=1.0, param2=8.0),
-             NavItem(4, NAV_WAYPOINT, east=120.0, north=40.0, up=10.0),
-             NavItem(5, NAV_SPLINE_WAYPOINT, east=180.0, north=0.0, up=10.0),
-             NavItem(6, NAV_SPLINE_WAYPOINT, east=240.0, north=60.0, up=10.0)]
-    fly_mission(items)
+@njit(cache=True)
+def fly_px4_run(state, s_points, points_x, points_y, ups, speeds, caps_s, caps_v, zones, stop_reach, before_land,
+                nav_acc_rad, accel, decel, decel_land, jerk, creep_fraction, creep_tau_s, tilt_speed, dt, every,
+                max_time_s, rows, passed):
+    """:meth:`Px4Navigator._step_run <.px4.Px4Navigator._step_run>`, step for step, from ``state`` = ``[s, v, a,
+    time, next_wp, cruise, settled, n]`` (updated in place) until the vehicle would come within ``stop_reach`` of
+    the run's stop (that step is not flown: :meth:`Px4Navigator.step` flies it and the rest of the stop), at
+    ``max_time_s`` or with ``rows`` full.  ``speeds``: per waypoint, the DO_CHANGE_SPEED run on reaching it (NaN:
+    none); ``zones``: ``(s0, s1, v)`` rows, the turns after the corners.  Fills ``rows`` and ``passed`` as
+    :func:`fly_run` does; returns ``(r, p)``."""
+    s, v, a, time = state[0], state[1], state[2], state[3]
+    next_wp, cruise, settled, n = int(state[4]), state[5], state[6], int(state[7])
+    n_wp = s_points.shape[0] - 1
+    n_caps = caps_s.shape[0]
+    stop_s = s_points[n_wp]
+    ids = np.empty(n_caps + 1, np.int64)
+    suspects = np.empty(n_caps + 1, np.int64)
+    grow = _jerk_dt(jerk, dt)
+    creep = dt / creep_tau_s
+    creep = creep if creep < 1.0 else 1.0
+    n_rows, n_passed = 0, 0
+    while time < max_time_s and n_rows < rows.shape[0]:
+        before = (s, v, a, time, next_wp, cruise, settled, n_passed)
+        time += dt
+        # the cruise target: the part c of a speed-up above the settled speed is left to the creep
+        target = cruise - creep_fraction * (cruise - settled) if cruise > settled else cruise
+        target = tilt_speed if tilt_speed < target else target
+        for z in range(zones.shape[0]):   # in a turn
+            if zones[z, 0] - 1e-9 <= s <= zones[z, 1]:
+                target = zones[z, 2] if zones[z, 2] < target else target
+        brake = decel_land if before_land and next_wp == n_wp - 1 else decel
+        av = abs(a)
+        reach = s + (v + av * dt) * dt + _brake(v + av * dt + grow, (0.0 if 0.0 > a else a), 0.0, brake, jerk) + 1.0
+        i0 = _bisect_left(caps_s, s - 1e-9, 0, n_caps)
+        i1 = _bisect_right(caps_s, reach, 0, n_caps)
+        m = 0
+        for i in range(i0, i1):
+            ids[m] = i
+            m += 1
+        s, v, a = _axis_step(s, v, a, target, dt, accel, accel, brake, jerk, 0.0, stop_s + 1e-6, caps_s, caps_v,
+                             ids, m, suspects)
+        if s >= stop_s - ARRIVE_M or (v < 0.05 and stop_s - s < 0.05):
+            s, v, a = stop_s, 0.0, 0.0
+        if v < settled:
+            settled = v
+        else:
+            settled += (v - settled) * creep
+        # passed waypoints: pass-through ones at NAV_ACC_RAD
+        while next_wp < n_wp - 1 and s >= s_points[next_wp + 1] - nav_acc_rad:
+            passed[n_passed, 0] = next_wp
+            passed[n_passed, 1] = time
+            n_passed += 1
+            if not math.isnan(speeds[next_wp]):      # Px4Navigator._pass
+                cruise = speeds[next_wp]
+            next_wp += 1
+        if next_wp == n_wp - 1 and s >= stop_s - stop_reach:   # the stop: not in here
+            s, v, a, time, next_wp, cruise, settled, n_passed = before
+            break
+        n += 1
+        if n % every == 0:
+            east, north, up, ve, vn = position(s, v, s_points, points_x, points_y, s_points, ups)
+            rows[n_rows, 0] = time
+            rows[n_rows, 1] = east
+            rows[n_rows, 2] = north
+            rows[n_rows, 3] = up
+            rows[n_rows, 4] = ve
+            rows[n_rows, 5] = vn
+            n_rows += 1
+    state[0], state[1], state[2], state[3] = s, v, a, time
+    state[4], state[5], state[6], state[7] = next_wp, cruise, settled, n
+    return n_rows, n_passed

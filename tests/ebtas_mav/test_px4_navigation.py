@@ -165,3 +165,25 @@ def test_fly_mission_is_the_per_tick_navigator(params):
     assert np.array_equal(flown, rows)
     assert track.reached == reached and track.landed_s == landed
     assert sorted(reached) == [it.seq for it in items if it.command != DO_CHANGE_SPEED]
+
+
+def test_fly_mission_flies_exported_px4_plans_exactly_as_the_per_tick_navigator():
+    """The compiled run (``run_kernel.fly_px4_run``) on what the exporter writes for PX4: many speed changes,
+    corners of every angle, a hold at each point, a landing."""
+    from dataclasses import replace
+
+    from ebtas_mav.handmade import synthetic_plan
+    from ebtas_mav.vehicle import VehicleProfile
+    from mission_export.export import ExportOptions, build_missions
+    from mission_export.flown import nav_items, predict_flight
+
+    base = synthetic_plan(5, points=6, uavs=2, waits=True)
+    px4 = VehicleProfile.for_autopilot("px4")
+    plan = replace(base, scenario=replace(base.scenario, vehicle=px4))
+    for mission in build_missions(plan, ExportOptions().for_autopilot("px4")).values():
+        nav, _ = nav_items(mission.items)
+        track = predict_flight(mission.items, px4)
+        rows, reached, landed = _fly_by_steps(nav, px4)
+        flown = np.column_stack([track.t, track.east, track.north, track.up, track.speed, track.climb])
+        assert flown.shape == rows.shape and np.array_equal(flown, rows)
+        assert track.reached == reached and track.landed_s == landed
