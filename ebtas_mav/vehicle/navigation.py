@@ -324,15 +324,24 @@ class MissionStepper:
 def record_flight(nav: MissionStepper, dt: float, sample_s: float, max_time_s: float,
                   fast_run=None) -> FlownTrack:
     """Step ``nav`` to the end of its mission (or ``max_time_s``) and return its track, sampled every
-    ``sample_s`` (and at the end), with the first time each seq was reached.  ``fast_run(nav, every, n, rows,
-    reached)``, where given, may fly a stretch at once (returning the new step count) or return None."""
+    ``sample_s`` (and at the end), with the first time each seq was reached.  ``fast_run(nav, every, n, emit,
+    reached)``, where given, may fly a stretch at once (handing its samples to ``emit`` as rows of
+    :func:`samples`, returning the new step count) or return None."""
     every = max(1, int(round(sample_s / dt)))
-    rows: list = []
+    rows: list = []                    # the per-tick samples since the last stretch
+    blocks: list[np.ndarray] = []
     reached: dict[int, float] = {}
+
+    def emit(block: np.ndarray) -> None:
+        if rows:
+            blocks.append(np.array(rows, float).reshape(-1, 6))
+            rows.clear()
+        blocks.append(block)
+
     n = 0
     while not nav.done and nav.time < max_time_s:
         if fast_run is not None:
-            done = fast_run(nav, every, n, rows, reached)
+            done = fast_run(nav, every, n, emit, reached)
             if done is not None:
                 n = done
                 continue
@@ -341,9 +350,19 @@ def record_flight(nav: MissionStepper, dt: float, sample_s: float, max_time_s: f
         n += 1
         if n % every == 0 or nav.done:
             rows.append((nav.time, nav.east, nav.north, nav.up, nav.speed, nav.climb))
-    data = np.array(rows, float).reshape(-1, 6)
+    emit(np.zeros((0, 6)))
+    data = np.vstack(blocks)
     return FlownTrack(data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4], data[:, 5], reached,
                       nav.time if nav.landed else None)
+
+
+def samples(buffer: np.ndarray, climb: float) -> np.ndarray:
+    """A compiled stretch's samples (time, east, north, up, v_east, v_north) as track rows (time, east, north,
+    up, speed, climb); the speed is ``MissionStepper.speed``'s ``math.hypot`` (numpy's differs in the last bit)."""
+    out = buffer.copy()
+    out[:, 4] = np.fromiter(map(math.hypot, buffer[:, 4].tolist(), buffer[:, 5].tolist()), float, len(buffer))
+    out[:, 5] = climb
+    return out
 
 
 class Navigator(MissionStepper):
@@ -597,10 +616,10 @@ class Navigator(MissionStepper):
         caps = []
         hold = self.profile.hold_speed_mps
         for where, k in zip(at, bends):
-            for i in np.flatnonzero(k > 0):
-                v = max(math.sqrt(self.lateral_accel / float(k[i])), self.fit.spline_min_speed_mps)
-                if v < hold:
-                    caps.append((float(where[i]), v))
+            bent = np.flatnonzero(k > 0)
+            v = np.maximum(np.sqrt(self.lateral_accel / k[bent]), self.fit.spline_min_speed_mps)
+            slow = v < hold
+            caps.extend(zip(where[bent][slow].tolist(), v[slow].tolist()))
         return xy, s, s_points, caps
 
     def _curve(self, points: np.ndarray, spline_legs: np.ndarray, gain: float):
@@ -815,7 +834,7 @@ def _turn(d0: np.ndarray, d1: np.ndarray) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
-def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
+def _fly_run(nav: Navigator, dt: float, every: int, n: int, emit, reached: dict[int, float],
              max_time_s: float) -> int:
     """Flies ``nav``'s current horizontal run as ``n``-th and later steps of :func:`fly_mission` would, in the
     compiled kernel (:func:`ebtas_mav.vehicle.run_kernel.fly_run`: the same arithmetic in the same order, so the
@@ -835,9 +854,8 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, rows: list, reached:
     for j, time in passed[:n_passed].tolist():
         reached.setdefault(run.seqs[int(j)], time)
         nav._advance_leg(int(j))
-    climb = nav.climb
-    rows.extend((time, east, north, up, math.hypot(ve, vn), climb)
-                for time, east, north, up, ve, vn in buffer[:n_rows].tolist())
+    if n_rows:
+        emit(samples(buffer[:n_rows], nav.climb))
     s, v, a, time = state[:4].tolist()
     ax.s, ax.v, ax.a, nav.time = s, v, a, time
     steps = int(state[7])
@@ -861,10 +879,10 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
     """
     nav = Navigator(items, profile or VehicleProfile(), start, vertical_speed, fit, home=home)
 
-    def fast_run(nav: Navigator, every: int, n: int, rows: list, reached: dict) -> int | None:
+    def fast_run(nav: Navigator, every: int, n: int, emit, reached: dict) -> int | None:
         if (nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending
                 and nav._fast_path()):
-            steps = _fly_run(nav, dt, every, n, rows, reached, max_time_s)
+            steps = _fly_run(nav, dt, every, n, emit, reached, max_time_s)
             return steps if steps > n else None     # no step flown (an overrun begins): Navigator.step flies on
         return None
 

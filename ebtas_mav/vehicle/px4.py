@@ -60,7 +60,7 @@ from .commands import (DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_LOITER_TIME, NA
                        NAV_SPLINE_WAYPOINT, NAV_TAKEOFF, NAV_WAYPOINT)
 from .items import NavItem
 from .kinematics import ARRIVE_M, braking_distance, jerk_dt
-from .navigation import Axis, FlownTrack, MissionStepper, leg_peak_speed, record_flight
+from .navigation import Axis, FlownTrack, MissionStepper, leg_peak_speed, record_flight, samples
 from .profile import PX4_TILT_SPEED_EXPONENT, PX4_TILT_SPEED_MPS, VehicleProfile
 
 
@@ -561,11 +561,11 @@ def fly_mission(items: Sequence[NavItem], profile: Px4Parameters | VehicleProfil
     :class:`~ebtas_mav.vehicle.profile.VehicleProfile` is read through :meth:`Px4Parameters.from_profile`;
     ``None``: PX4's defaults)."""
     return record_flight(Px4Navigator(items, profile, start, vertical_speed, fit, home=home), dt, sample_s,
-                         max_time_s, lambda nav, every, n, rows, reached: _fly_run(nav, dt, every, n, rows, reached,
+                         max_time_s, lambda nav, every, n, emit, reached: _fly_run(nav, dt, every, n, emit, reached,
                                                                                   max_time_s))
 
 
-def _fly_run(nav: Px4Navigator, dt: float, every: int, n: int, rows: list, reached: dict[int, float],
+def _fly_run(nav: Px4Navigator, dt: float, every: int, n: int, emit, reached: dict[int, float],
              max_time_s: float) -> int | None:
     """``record_flight``'s fast path: the current run flown by the compiled kernel
     (:func:`ebtas_mav.vehicle.run_kernel.fly_px4_run`: :meth:`Px4Navigator._step_run`'s arithmetic in the same
@@ -590,8 +590,8 @@ def _fly_run(nav: Px4Navigator, dt: float, every: int, n: int, rows: list, reach
         return None
     for j, time in passed[:n_passed].tolist():
         reached.setdefault(run.seqs[int(j)], time)
-    rows.extend((time, east, north, up, math.hypot(ve, vn), 0.0)
-                for time, east, north, up, ve, vn in buffer[:n_rows].tolist())
+    if n_rows:
+        emit(samples(buffer[:n_rows], 0.0))
     s, v, a, time, next_wp, cruise, settled = state[:7].tolist()
     ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav.cruise, nav.settled = s, v, a, time, int(next_wp), cruise, settled
     nav.east, nav.north, nav.up, nav.v_east, nav.v_north = position(s, v, arrays[0], arrays[1], arrays[2],

@@ -86,7 +86,7 @@ def closest_on_segments(xy: np.ndarray, target: np.ndarray) -> tuple[np.ndarray,
 
 
 def arrival_time(track: "TrackLike", target: np.ndarray, after_s: float, reach_m: float,
-                 closing_mps: float = 0.2) -> float | None:
+                 closing_mps: float = 0.2, xy: np.ndarray | None = None) -> float | None:
     """Time of the first pass within ``reach_m`` of ``target`` after ``after_s``, at its closest approach.
 
     Between two samples ``a``, ``b`` (``dt`` apart) the track is the straight chord, and the pass ends where the
@@ -96,28 +96,54 @@ def arrival_time(track: "TrackLike", target: np.ndarray, after_s: float, reach_m
     ``GLOBAL_POSITION_INT``), so a segment also counts when the vehicle *could* have flown through the target in
     ``dt``: ``|a - p| + |p - b| <= max(v_a, v_b) dt + reach_m`` (an ellipse with foci a and b); the arrival is
     then interpolated by distance along ``a -> p -> b``.
+
+    The segments are searched from ``after_s`` on in growing windows (every figure is per segment, so a window
+    finds what the whole track would); ``xy``: ``track.xy``, where the caller has it.
     """
-    t, xy = track.t_s, track.xy
+    t = track.t_s
     if len(t) < 2:
         return None
+    xy = track.xy if xy is None else xy
     p = np.asarray(target, float)
-    d, u = closest_on_segments(xy, p)
-    da = np.linalg.norm(xy[:-1] - p, axis=1)
-    db = np.linalg.norm(xy[1:] - p, axis=1)
-    dt = np.diff(t)
-    v = np.maximum(track.speed_mps[:-1], track.speed_mps[1:]) if len(track.speed_mps) == len(t) else np.zeros(len(dt))
+    first = int(np.searchsorted(t[1:], after_s, side="left"))   # the segments before it end before after_s
+    span = 512
+    while first < len(t) - 1:
+        stop = min(len(t) - 1, first + span)
+        found = _first_pass(track, t, xy, p, after_s, reach_m, closing_mps, first, stop)
+        if found is not None:
+            return found
+        if stop == len(t) - 1:
+            return None
+        span *= 4
+    return None
+
+
+def _first_pass(track, t, xy, p, after_s, reach_m, closing_mps, first, stop):
+    """:func:`arrival_time` on segments ``first .. stop - 1``: the time, or None where the pass is not found in
+    them (or its end is not: it may go on past ``stop``)."""
+    seg = slice(first, stop)
+    pts = xy[first:stop + 1]
+    d, u = closest_on_segments(pts, p)
+    da = np.linalg.norm(pts[:-1] - p, axis=1)
+    db = np.linalg.norm(pts[1:] - p, axis=1)
+    tt = t[first:stop + 1]
+    dt = np.diff(tt)
+    speed = track.speed_mps
+    v = np.maximum(speed[:-1][seg], speed[1:][seg]) if len(speed) == len(t) else np.zeros(len(dt))
     near = d <= reach_m
     could = da + db <= v * dt + reach_m
-    candidates = np.nonzero((near | could) & (t[1:] >= after_s))[0]
+    candidates = np.nonzero((near | could) & (tt[1:] >= after_s))[0]
     if len(candidates) == 0:
         return None
     s = int(candidates[0])
     while s + 1 < len(d) and near[s + 1] and d[s + 1] < d[s] - closing_mps * dt[s + 1]:
         s += 1
+    if s + 1 == len(d) and stop < len(t) - 1:   # the pass may go on past the window
+        return None
     if near[s]:
-        when = t[s] + u[s] * dt[s]
+        when = tt[s] + u[s] * dt[s]
     else:
-        when = t[s] + da[s] / max(da[s] + db[s], 1e-9) * dt[s]
+        when = tt[s] + da[s] / max(da[s] + db[s], 1e-9) * dt[s]
     return float(max(when, after_s))
 
 
@@ -130,11 +156,12 @@ def node_times(track: "TrackLike", plan: FleetPlan, uav_plan: UavPlan, reach_m: 
     t_alt = altitude_time(track, plan.params.h_uav_m - altitude_tol_m)
     times: list[float | None] = [t_alt]
     after = t_alt
+    xy = track.xy
     for node in uav_plan.route[1:]:
         if after is None:
             times.append(None)
             continue
-        t = arrival_time(track, plan.scenario.node_xy(uav, node), after, reach_m)
+        t = arrival_time(track, plan.scenario.node_xy(uav, node), after, reach_m, xy=xy)
         times.append(t)
         after = t
     return times
