@@ -86,36 +86,40 @@ def _check(v, a, s, x, dt, stop_tol, caps_s, caps_v, ids, m, accel, jerk):
 
 
 @njit(cache=True)
+def _locate(knots, s):
+    """The piece ``j`` of the increasing ``knots`` that holds ``s`` (the first or last beyond them) and the
+    fraction of it at ``s``, clipped to [0, 1] (0 on a piece of no length)."""
+    n = knots.shape[0]
+    j = _bisect_right(knots, s, 0, n) - 1
+    j = 0 if j < 0 else j
+    j = n - 2 if j > n - 2 else j
+    span = knots[j + 1] - knots[j]
+    if span <= 0:
+        return j, 0.0, span
+    f = (s - knots[j]) / span
+    f = 0.0 if 0.0 > f else f
+    return j, (1.0 if 1.0 < f else f), span
+
+
+@njit(cache=True)
 def position(s, v, geom_s, geom_x, geom_y, s_points, ups):
     """``Navigator._set_position``: east, north, up and the velocity at along-track position ``s``."""
-    n_g = geom_s.shape[0]
-    j = _bisect_right(geom_s, s, 0, n_g) - 1
-    j = 0 if j < 0 else j
-    j = n_g - 2 if j > n_g - 2 else j
-    length = geom_s[j + 1] - geom_s[j]
-    if length <= 0:
-        f = 0.0
-    else:
-        f = (s - geom_s[j]) / length
-        f = 0.0 if 0.0 > f else f
-        f = 1.0 if 1.0 < f else f
+    j, f, length = _locate(geom_s, s)
     x0, y0, x1, y1 = geom_x[j], geom_y[j], geom_x[j + 1], geom_y[j + 1]
     east, north = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
-    n_p = s_points.shape[0]
-    k = _bisect_right(s_points, s, 0, n_p) - 1
-    k = 0 if k < 0 else k
-    k = n_p - 2 if k > n_p - 2 else k
-    span = s_points[k + 1] - s_points[k]
-    if span <= 0:
-        g = 0.0
-    else:
-        g = (s - s_points[k]) / span
-        g = 0.0 if 0.0 > g else g
-        g = 1.0 if 1.0 < g else g
+    k, g, _ = _locate(s_points, s)
     up = ups[k] + g * (ups[k + 1] - ups[k])
     if length > 0:
         return east, north, up, v * (x1 - x0) / length, v * (y1 - y0) / length
     return east, north, up, 0.0, 0.0
+
+
+@njit(cache=True)
+def _sample(rows, i, time, at):
+    """Row ``i`` of ``rows``: the time and :func:`position`'s east, north, up, v_east, v_north."""
+    rows[i, 0] = time
+    for c in range(5):
+        rows[i, c + 1] = at[c]
 
 
 @njit(cache=True)
@@ -252,13 +256,7 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
                  look) = leg_state(next_wp, leg, cruise)
             next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
         if n % every == 0:
-            east, north, up, ve, vn = position(s, 0.0 if settled else v, geom_s, geom_x, geom_y, s_points, ups)
-            rows[n_rows, 0] = time
-            rows[n_rows, 1] = east
-            rows[n_rows, 2] = north
-            rows[n_rows, 3] = up
-            rows[n_rows, 4] = ve
-            rows[n_rows, 5] = vn
+            _sample(rows, n_rows, time, position(s, 0.0 if settled else v, geom_s, geom_x, geom_y, s_points, ups))
             n_rows += 1
         if settled:
             status = 1
@@ -328,13 +326,7 @@ def fly_px4_run(state, s_points, points_x, points_y, ups, speeds, caps_s, caps_v
             break
         n += 1
         if n % every == 0:
-            east, north, up, ve, vn = position(s, v, s_points, points_x, points_y, s_points, ups)
-            rows[n_rows, 0] = time
-            rows[n_rows, 1] = east
-            rows[n_rows, 2] = north
-            rows[n_rows, 3] = up
-            rows[n_rows, 4] = ve
-            rows[n_rows, 5] = vn
+            _sample(rows, n_rows, time, position(s, v, s_points, points_x, points_y, s_points, ups))
             n_rows += 1
     state[0], state[1], state[2], state[3] = s, v, a, time
     state[4], state[5], state[6], state[7] = next_wp, cruise, settled, n

@@ -19,6 +19,7 @@ from ebtas_mav.battery import (SCREEN_FACTOR, SIZING_MARGIN, SIZING_STEP_WH, Bat
 from ebtas_mav.cli import build_parser, main
 from ebtas_mav.cli import scenario as scenario_cli
 from ebtas_mav.cli.plan import PlanRequest
+from test_battery import independent_vertical_j
 from ebtas_mav.generate import random_scenario
 from ebtas_mav.scenario import load_scenario
 
@@ -26,13 +27,8 @@ from ebtas_mav.scenario import load_scenario
 def planned_needs_from_plan_json(path: Path) -> tuple[dict[str, float], float, float]:
     """UAV id -> need [J] by plan.json alone (flyable legs + take-off and landing), the reserve and battery."""
     data = json.loads(Path(path).read_text())
-    params, vehicle = data["params"], data["scenario"].get("vehicle", {})
-    hover = params["p0_w"] + params["pi_w"]
-    up = vehicle.get("wpnav_speed_up_cms", 250.0) / 100
-    dn = vehicle.get("wpnav_speed_dn_cms", 150.0) / 100
-    land = vehicle.get("land_speed_cms", 50.0) / 100
-    h = params["h_uav_m"]
-    vertical = (hover + params["uav_weight_newtons"] * up) * h / up + hover * ((h - 10) / dn + 10 / land)
+    vehicle = data["scenario"].get("vehicle", {})
+    vertical = independent_vertical_j(data)
     needs = {u["id"]: sum(leg["energy_j"] for leg in u["legs"]) + vertical for u in data["flyable"]["uavs"]}
     return needs, vehicle.get("reserve_fraction", 0.2), vehicle.get("battery_wh", 100.0)
 
