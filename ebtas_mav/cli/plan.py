@@ -157,19 +157,23 @@ def plan_figures(plan) -> dict[str, bytes]:
 
 
 class BackgroundFigures:
-    """The figures of a plan drawn in a thread while its missions are flown on the pool (this process only waits
-    for the workers then), so that they cost the command next to nothing; :meth:`result` returns them for the
-    final plan, drawing them again if it is not the plan they were started with (``--rebalance`` moved points).
-    The figures depend only on the idealised plan, which the flyable figures do not change."""
+    """The figures of a plan drawn beside the flights of its missions: on ``executor`` (the planner's pool, idle
+    by then: another core) where given, else in a thread; :meth:`result` returns them for the final plan,
+    drawing them again if it is not the plan they were started with (``--rebalance`` moved points), or if the
+    job did not run (the pool was shut down first).  The figures depend only on the idealised plan, which the
+    flyable figures do not change."""
 
     def __init__(self):
-        self._plan = self._thread = self._error = None
+        self._plan = self._thread = self._error = self._job = None
         self._png: dict[str, bytes] = {}
 
-    def start(self, plan) -> None:
+    def start(self, plan, executor=None) -> None:
         import threading
 
         self._plan = plan
+        if executor is not None:
+            self._job = executor.submit(plan_figures, plan)
+            return
         self._thread = threading.Thread(target=self._draw, name="ebtas-figures", daemon=True)
         self._thread.start()
 
@@ -186,11 +190,19 @@ class BackgroundFigures:
             self._thread.join()
 
     def result(self, plan) -> dict[str, bytes]:
+        from concurrent.futures import CancelledError
+        from concurrent.futures.process import BrokenProcessPool
+
         self.wait()
         if self._error is not None:
             raise self._error
         if self._plan is None or plan.uavs is not self._plan.uavs:
             return plan_figures(plan)
+        if self._job is not None:
+            try:
+                return self._job.result()
+            except (CancelledError, BrokenProcessPool):
+                return plan_figures(plan)
         return self._png
 
 
@@ -328,7 +340,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     try:
         with open_executor(workers=args.workers, dask_address=args.dask) as executor:
             request = PlanRequest.from_args(args)
-            plan = plan_scenario(scenario, args.strategy, request, executor, on_planned=figures and figures.start)
+            plan = plan_scenario(scenario, args.strategy, request, executor,
+                                 on_planned=figures and (lambda p: figures.start(p, executor)))
             plan = check_or_rebalance(plan, request, executor=executor)
     except BaseException:
         if figures is not None:

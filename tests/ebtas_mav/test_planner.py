@@ -121,6 +121,22 @@ def test_cli_plan_writes_outputs_and_keeps_them_on_bad_input(small, tmp_path, ca
 
 
 @pytest.mark.slow
+def test_cli_plan_draws_its_figures_on_the_pool_as_in_this_process(small, tmp_path):
+    """With a pool the figures are drawn by a worker beside the flights: the same PNG bytes as drawn here from
+    the plan the command wrote."""
+    from ebtas_mav.cli.plan import plan_figures
+    from ebtas_mav.scenario import save_scenario
+
+    scen = save_scenario(small, tmp_path / "s.toml")
+    out = tmp_path / "out"
+    assert main(["plan", str(scen), "--out", str(out), "--workers", "2", "--no-missions"]) == 0
+    here = plan_figures(load_plan(out / "plan.json"))
+    assert set(here) == {"trajectories.png", "speed-rate.png"}
+    for name, png in here.items():
+        assert (out / name).read_bytes() == png, name
+
+
+@pytest.mark.slow
 def test_cli_compare_and_sweep_q(small, tmp_path, capsys):
     from ebtas_mav.scenario import save_scenario
 
