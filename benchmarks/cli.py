@@ -12,8 +12,9 @@ every version shares are timed as stages (inclusive wall time, summed over calls
 * ``flyable`` — the exported missions flown by the navigation model (``mission_export.flyable.attach_flyable``);
 * ``export`` — ``plan.json``, ``summary.txt`` and the mission files (``save_plan``, ``write_summary``,
   ``export_plan``);
-* ``plots`` — the PNG figures (``ebtas_mav.plots``); where the command draws them in a thread beside the flights,
-  this overlaps ``flyable`` and is not on the critical path;
+* ``plots`` — the PNG figures (``ebtas_mav.plots``) drawn in this process; where the command draws them in a
+  thread beside the flights this overlaps ``flyable``, and where it draws them on a pool worker (``ebtas plan``
+  since the flights left the pool) they are not timed here (0) and only what waits for them shows in ``rest``;
 * ``rest`` — the rest: interpreter start, imports, reading the scenario, the battery check (and for ``demo``
   the mock flights).
 
