@@ -6,7 +6,9 @@ per flight the recorded and predicted time of the last waypoint, its error, the 
 reached waypoint (time since the mission start, as ``compare`` computes it) and the RMS error of the speed trace.
 The model's clock is aligned on the recorded end of the take-off (``model_px4_flight``): the recorded take-offs
 last 44.7-50.0 s, the model's one fixed time in that range; the last column, ``ground %``, is the worst error
-with the model's own take-off instead.  ``--fit`` refits the constants of ``px4.Px4Fit`` (least squares on the
+with the model's own take-off instead.  The first-leg table compares the first leg as a plan states it and the flight
+report measures it (``recorded_flights.px4_first_leg``: from the top of the climb, 0.5 m below the take-off's
+altitude, to the first pass within 5 m of the first waypoint).  ``--fit`` refits the constants of ``px4.Px4Fit`` (least squares on the
 relative reach-time errors, scipy) and prints them.
 
     python benchmarks/px4_navigation.py [--shared PATH] [--fit] [--out benchmarks/results/px4-navigation.txt]
@@ -20,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from ebtas_mav.vehicle.px4 import DEFAULT_PX4_FIT, Px4Fit
-from mission_export.recorded_flights import Px4Flight, compare, load_px4_flights, model_px4_flight, model_time
+from mission_export.recorded_flights import (Px4Flight, compare, load_px4_flights, model_px4_flight, model_time,
+                                              px4_first_leg)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SHARED = ROOT.parent / "shared" / "px4-sitl"
@@ -185,6 +188,22 @@ def takeoff_table(flights: list[Px4Flight], fit: Px4Fit) -> str:
     return "\n".join(lines)
 
 
+def first_leg_table(flights: list[Px4Flight], fit: Px4Fit) -> str:
+    rows = [px4_first_leg(f, model_px4_flight(f, fit)) for f in flights]
+    head = f"{'flight':<36} {'top rec s':>9} {'top model s':>11} {'leg rec s':>9} {'leg model s':>11} {'%':>7}"
+    lines = ["first leg, top of the climb -> first waypoint (as node_times states and measures it):", head,
+             "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r['flight']:<36} {r['rec_top_s']:>9.2f} {r['model_top_s']:>11.2f} {r['rec_s']:>9.2f} "
+                     f"{r['model_s']:>11.2f} {r['pct']:>+7.2f}")
+    pct = np.array([r["pct"] for r in rows])
+    tops = np.array([r["rec_top_s"] for r in rows])
+    lines.append(f"first leg: median |error| {np.median(np.abs(pct)):.2f} %, worst {pct[np.argmax(np.abs(pct))]:+.2f} % "
+                 f"(recorded top of the climb {tops.mean():.2f} s after the take-off's end on average, "
+                 f"{tops.min():.2f}-{tops.max():.2f} s; the model's {rows[0]['model_top_s']:.2f} s)")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shared", type=Path, default=DEFAULT_SHARED)
@@ -196,7 +215,8 @@ def main(argv=None) -> int:
     if args.fit:
         fit = fit_takeoff(flights, fit_constants(flights, fit))
         print(fit)
-    text = table(rows_for(flights, fit)) + "\n" + takeoff_table(flights, fit)
+    text = (table(rows_for(flights, fit)) + "\n" + takeoff_table(flights, fit) + "\n\n"
+            + first_leg_table(flights, fit))
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -246,3 +246,36 @@ def model_px4_flight(flight: Px4Flight, fit: Px4Fit = DEFAULT_PX4_FIT, dt: float
         track.reached = {k: v + shift for k, v in track.reached.items()}
         track.t = track.t + shift
     return track
+
+
+def px4_first_leg(flight: Px4Flight, track=None, reach_m: float = 5.0, altitude_tol_m: float = 0.5) -> dict:
+    """The first leg of a recorded PX4 flight as a plan states it and the flight report measures it
+    (:func:`ebtas_mav.vehicle.track.node_times`): from the top of the climb (the take-off's altitude less
+    ``altitude_tol_m`` first reached) to the first pass within ``reach_m`` of the first waypoint, on the recorded
+    track and on the model's ``track`` (default: :func:`model_px4_flight`).  Returns the recorded and model
+    figures: ``rec_top_s``/``model_top_s`` (top of the climb after the take-off's end [s]), ``rec_s``/``model_s``
+    (the leg [s]) and ``pct`` (the model's leg against the recorded one, %)."""
+    from ebtas_mav.vehicle.commands import NAV_WAYPOINT
+    from ebtas_mav.vehicle.track import Track, altitude_time, arrival_time
+
+    track = track if track is not None else model_px4_flight(flight)
+    home = flight.items[0]
+    takeoff = next(it for it in flight.items if it.command == NAV_TAKEOFF)
+    wp = next(it for it in flight.items if it.command == NAV_WAYPOINT and it.seq > 0)
+    lat0 = np.radians(float(home.x))
+    target = np.array([SPHERE_R_M * np.cos(lat0) * np.radians(float(wp.y) - float(home.y)),
+                       SPHERE_R_M * np.radians(float(wp.x) - float(home.x))])
+    height = float(takeoff.z) - altitude_tol_m
+    r = flight.track
+    rec = Track(r["t_s"], r["east_m"], r["north_m"], r["up_m"], r["speed_mps"], np.zeros(len(r)))
+    me, mn = to_track_frame(flight, track.east, track.north)
+    mod = Track(track.t, me, mn, track.up, track.speed, track.climb)
+    out = {"flight": flight.name}
+    for key, tr, t_end in (("rec", rec, flight.reached[takeoff.seq]), ("model", mod, track.reached[takeoff.seq])):
+        top = altitude_time(tr, height)
+        arrive = arrival_time(tr, target, top, reach_m) if top is not None else None
+        out[f"{key}_top_s"] = None if top is None else top - t_end
+        out[f"{key}_s"] = None if arrive is None else arrive - top
+    out["pct"] = (100 * (out["model_s"] / out["rec_s"] - 1) if out["rec_s"] and out["model_s"] is not None
+                  else float("nan"))
+    return out

@@ -11,9 +11,12 @@ What the recordings show, and how the model reproduces it:
 
 * **Take-off from the ground is part of the mission**: NAV_TAKEOFF spools up for ~4 s, climbs at
   ``MPC_TKO_SPEED`` (1.5 m/s) to ~10 m, then at up to ``MPC_Z_V_AUTO_UP`` (3 m/s, with random sags to 2 m/s),
-  and slows down over the last ~7 m in proportion to the height left; it is done ~0.6 m below the altitude.
+  and slows down over the last ~7 m in proportion to the height left; it is done ~0.75 m below the altitude.
   0 to 100 m takes 44.7-50.0 s (the sags: the same mission differs by 5 s).  The model climbs the same phases
   (rate-limited vertical speed at the fitted mean climb rate) and ends in the middle of that range (47.3 s).
+  The height still left is not flown along the first leg: the vehicle closes it while it sets off (0.5 m below
+  the altitude 0.81 s after the take-off's end on average, 0.06-2.1 s; within 0.2 m ~2.4 s after), as the model
+  does (``Px4Fit.level_gain``): the top of the climb (:func:`ebtas_mav.vehicle.track.node_times`) is there.
 * **Top speed** of a leg: the last DO_CHANGE_SPEED (param 2) executed before it, else ``MPC_XY_CRUISE``, capped
   by ``MPC_XY_VEL_MAX``, is the speed setpoint; the vehicle holds ``Px4Fit.speed_factor`` (97 %) of it, and
   never more than what the airframe holds at its tilt limit ``MPC_TILTMAX_AIR`` (:func:`tilt_speed`: 9.65 m/s at
@@ -163,6 +166,9 @@ class Px4Fit:
     climb_accel_mps2: float = 0.841     #: take-off: vertical acceleration limit [m/s^2]
     climb_gain: float = 0.437           #: take-off: the climb rate near the altitude = gain * height left [1/s]
     takeoff_accept_m: float = 0.81      #: take-off: done this far below the altitude [m]
+    #: after the take-off: the height still left to its altitude closes at gain * height left [1/s] (fitted to
+    #: the recorded mean time from the take-off's end to 0.5 m below the altitude, 0.81 s)
+    level_gain: float = 0.595
     land_slow_alt_m: float = 10.0       #: landing: below this height at MPC_LAND_SPEED [m] (not recorded)
 
 
@@ -272,6 +278,7 @@ class Px4Navigator(MissionStepper):
         self._wait_until = 0.0
         self._reached_stop = False
         self._depart_at = 0.0       # horizontal motion may begin (after a take-off or a stop)
+        self._level_left = 0.0      # after a take-off: the height still left to its altitude [m] (_level)
 
     # ------------------------------------------------------------------ state
     @property
@@ -345,7 +352,8 @@ class Px4Navigator(MissionStepper):
         self.up += 0.5 * (self.climb + new) * dt
         self.climb = new
         if self._climb_to - self.up <= fit.takeoff_accept_m:
-            self.climb = 0.0
+            self._level_left = self._climb_to - self.up     # closed while the vehicle sets off (_level)
+            self.climb = fit.level_gain * self._level_left
             seq = self._item().seq
             self.index += 1
             self.phase = "next"
@@ -353,8 +361,22 @@ class Px4Navigator(MissionStepper):
             return [seq]
         return []
 
+    def _level(self, dt: float) -> float:
+        """After a take-off: close part of the height still left to its altitude (``_level_left``) in ``dt``, at
+        ``Px4Fit.level_gain`` times what is left; returns the height closed [m] and sets the climb rate."""
+        left = self._level_left
+        if left == 0.0:
+            return 0.0
+        new = left * math.exp(-self.fit.level_gain * dt)
+        if abs(new) < 1e-3:
+            new = 0.0
+        self._level_left = new
+        self.climb = self.fit.level_gain * new
+        return left - new
+
     def _step_delay(self, dt: float) -> list[int]:
         self.v_east = self.v_north = 0.0
+        self.up += self._level(dt)
         if self.time >= self._wait_until:
             seq = self._item().seq
             self.index += 1
@@ -365,6 +387,7 @@ class Px4Navigator(MissionStepper):
     def _step_land(self, dt: float) -> list[int]:
         self.v_east = self.v_north = 0.0
         it = self._item()
+        self._level_left = 0.0
         rate = self.params.mpc_z_v_auto_dn if self.up > self.fit.land_slow_alt_m else self.params.mpc_land_speed
         self.up = max(0.0, self.up - rate * dt)
         self.climb = -rate
@@ -380,7 +403,7 @@ class Px4Navigator(MissionStepper):
         """Collect the waypoints from ``index`` up to the next stop into a :class:`_Run`."""
         fit = self.fit
         pts = [(self.east, self.north)]
-        ups = [self.up]
+        ups = [self.up + self._level_left]  # after a take-off the track starts at its altitude
         seqs: list[int] = []
         speeds: list[float | None] = []
         hold = -1.0
@@ -453,7 +476,9 @@ class Px4Navigator(MissionStepper):
         reached: list[int] = []
         if self.time < self._depart_at:  # turning towards the waypoint
             self.v_east = self.v_north = 0.0
+            self.up += self._level(dt)
             return reached
+        self._level(dt)
         stop_s = run.s_points[-1]
         # the cruise target: the part c of a speed-up above the settled speed is left to the creep
         c = self.fit.creep_fraction
@@ -529,8 +554,8 @@ class Px4Navigator(MissionStepper):
         f = 0.0 if span <= 0 else min(1.0, max(0.0, (s - sp[k]) / span))
         (x0, y0), (x1, y1) = run.points[k], run.points[k + 1]
         self.east, self.north = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
-        self.up = run.ups[k] + f * (run.ups[k + 1] - run.ups[k])
-        self.climb = 0.0
+        self.up = run.ups[k] + f * (run.ups[k + 1] - run.ups[k]) - self._level_left
+        self.climb = self.fit.level_gain * self._level_left
         if span > 0:
             self.v_east, self.v_north = v * (x1 - x0) / span, v * (y1 - y0) / span
         else:
