@@ -19,6 +19,15 @@ and ``MISSION_ACK`` frames, so a rejection is reported like the pymavlink client
 starting up: ``NO_SPACE`` / ``DENIED`` / ``ERROR``) is retried for ``startup_retry_s`` wall seconds, as by the
 pymavlink client.
 
+A PX4 vehicle asks for the items of its first upload after boot with the legacy ``MISSION_REQUEST``; MAVSDK answers
+each of those with ``MAV_MISSION_UNSUPPORTED`` to make it switch to ``MISSION_REQUEST_INT``, and PX4 toggles its
+mode at every such answer.  PX4 resends a request after 250 ms of *its* clock (50 ms of wall time in a SITL at 5x),
+so several of them are answered, the mode flips back and forth, no item is taken in and PX4 gives the transfer up
+("Operation timeout", 5 s of its clock): MAVSDK's first upload to a PX4 SITL at 5x failed so every time (at 1x it
+works).  PX4 takes ``MISSION_REQUEST_INT`` mode on any ``MISSION_REQUEST_INT`` it receives, so before the first
+upload to a PX4 vehicle the relay sends it one of its own (:data:`PX4_INT_MODE_WAIT_S`; PX4 ignores it as a request
+outside a transfer, with a STATUSTEXT): PX4 then asks with ``MISSION_REQUEST_INT`` from the first item on.
+
 Addresses (:func:`mission_export.gcs.connection.parse_address` with ``client="mavsdk"``): ``udp:HOST:PORT`` and its forms
 (the vehicle listens; :class:`~mission_export.gcs.tlog.TlogRelay` sends to it), ``udpin:HOST:PORT`` (the relay
 listens there and answers whoever sends) and ``tcp:HOST:PORT`` / ``tcp://`` / ``tcpout://`` (the relay is the TCP
@@ -43,6 +52,9 @@ from .tlog import RecordingRelay, TlogRelay, udp_socket
 
 #: Wall seconds to wait for a vehicle's TCP server to accept the connection.
 TCP_CONNECT_TIMEOUT_S = 3.0
+#: Wall seconds between the relay's MISSION_REQUEST_INT that puts a PX4 vehicle in int mode and MAVSDK's upload
+#: (whatever the vehicle answers to it has passed the relay by then and does not meet MAVSDK's transfer).
+PX4_INT_MODE_WAIT_S = 0.3
 
 
 def vehicle_endpoint(address: str) -> tuple[str, int]:
@@ -194,6 +206,7 @@ class MavsdkVehicle:
         self._mission = None
         self._action = None
         self.identity: VehicleIdentity | None = None
+        self._int_mode_sent = False
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> "MavsdkVehicle":
@@ -270,6 +283,7 @@ class MavsdkVehicle:
 
         self._require()
         plan = [self._to_mavsdk(it) for it in items]
+        self._px4_int_mode()
         timeouts = 0
         attempt = 0
         first_refusal: float | None = None
@@ -309,6 +323,17 @@ class MavsdkVehicle:
         tries = f", {attempt} attempts" if attempt > 1 else ""
         raise MissionUploadError(f"vehicle {self.name}: mission rejected at {where}: {vehicle_result} "
                                  f"(MAVSDK: {getattr(failure.result, 'name', failure.result)}{tries})")
+
+    def _px4_int_mode(self) -> None:
+        """Before the first upload to a PX4 vehicle: put it in MISSION_REQUEST_INT mode (module docstring)."""
+        ident = self.identity
+        if self._int_mode_sent or ident is None or ident.autopilot != mavlink.MAV_AUTOPILOT_PX4:
+            return
+        self._int_mode_sent = True
+        for _ in range(2):  # against loss
+            self._relay.send_to_vehicle("mission_request_int_send", ident.system_id, ident.component_id, 0,
+                                        mavlink.MAV_MISSION_TYPE_MISSION)
+        time.sleep(PX4_INT_MODE_WAIT_S)
 
     def download_mission(self) -> list[WireItem]:
         """Download through MAVSDK; a transfer it reports as ``TIMEOUT`` is started again as an upload is."""
