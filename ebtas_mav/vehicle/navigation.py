@@ -356,12 +356,12 @@ def record_flight(nav: MissionStepper, dt: float, sample_s: float, max_time_s: f
                       nav.time if nav.landed else None)
 
 
-def samples(buffer: np.ndarray, climb: float) -> np.ndarray:
-    """A compiled stretch's samples (time, east, north, up, v_east, v_north) as track rows (time, east, north,
-    up, speed, climb); the speed is ``MissionStepper.speed``'s ``math.hypot`` (numpy's differs in the last bit)."""
-    out = buffer.copy()
+def samples(buffer: np.ndarray) -> np.ndarray:
+    """A compiled stretch's samples (time, east, north, up, v_east, v_north, climb) as track rows (time, east,
+    north, up, speed, climb); the speed is ``MissionStepper.speed``'s ``math.hypot`` (numpy's differs in the last
+    bit)."""
+    out = np.delete(buffer, 5, axis=1)
     out[:, 4] = np.fromiter(map(math.hypot, buffer[:, 4].tolist(), buffer[:, 5].tolist()), float, len(buffer))
-    out[:, 5] = climb
     return out
 
 
@@ -849,13 +849,13 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, emit, reached: dict[
     state = np.array([ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav._leg, nav.cruise, n], float)
     buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
     passed = np.empty((len(run.seqs), 2))
-    status, n_rows, n_passed = fly_run(state, *run.kernel_arrays(), fit.speed_tau_s, fit.spline_lookahead_m, OVERRUN_MARGIN_M, dt,
+    status, n_rows, n_passed = fly_run(state, *run.kernel_arrays(), fit.speed_tau_s, fit.spline_lookahead_m, OVERRUN_MARGIN_M, nav.climb, dt,
                                        every, max_time_s, buffer, passed)
     for j, time in passed[:n_passed].tolist():
         reached.setdefault(run.seqs[int(j)], time)
         nav._advance_leg(int(j))
     if n_rows:
-        emit(samples(buffer[:n_rows], nav.climb))
+        emit(samples(buffer[:n_rows]))
     s, v, a, time = state[:4].tolist()
     ax.s, ax.v, ax.a, nav.time = s, v, a, time
     steps = int(state[7])

@@ -32,8 +32,8 @@ _jerk_dt = njit(cache=True)(jerk_dt)
 
 #: Sample rows a call fills before it hands back (and is called again).
 ROW_BUFFER = 4096
-#: What a row holds: time, east, north, up, v_east, v_north.
-ROW_FIELDS = 6
+#: What a row holds: time, east, north, up, v_east, v_north, climb.
+ROW_FIELDS = 7
 
 
 @njit(cache=True)
@@ -115,11 +115,16 @@ def position(s, v, geom_s, geom_x, geom_y, s_points, ups):
 
 
 @njit(cache=True)
-def _sample(rows, i, time, at):
-    """Row ``i`` of ``rows``: the time and :func:`position`'s east, north, up, v_east, v_north."""
+def _sample(rows, i, time, at, below, climb):
+    """Row ``i`` of ``rows``: the time, :func:`position`'s east, north, up (less ``below``), v_east, v_north, and
+    the climb rate."""
     rows[i, 0] = time
-    for c in range(5):
-        rows[i, c + 1] = at[c]
+    rows[i, 1] = at[0]
+    rows[i, 2] = at[1]
+    rows[i, 3] = at[2] - below
+    rows[i, 4] = at[3]
+    rows[i, 5] = at[4]
+    rows[i, 6] = climb
 
 
 @njit(cache=True)
@@ -180,7 +185,7 @@ def _axis_step(s, v, a, v_cruise, dt, accel, decel, brake, jerk, tau, stop_lim, 
 
 @njit(cache=True)
 def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, caps_s, caps_v,
-            geom_s, geom_x, geom_y, ups, limits, tau, lookahead, overrun_margin, dt, every, max_time_s, rows, passed):
+            geom_s, geom_x, geom_y, ups, limits, tau, lookahead, overrun_margin, climb, dt, every, max_time_s, rows, passed):
     """Fly the run from ``state`` = ``[s, v, a, time, next_wp, leg, cruise, n]`` (updated in place) until it
     hands back: at the run's stop (returns 1: settled there), where an overrun of a spline run's stop begins
     (only :meth:`Navigator._step_run` flies it), at ``max_time_s``, or with ``rows`` full (0).
@@ -256,7 +261,8 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
                  look) = leg_state(next_wp, leg, cruise)
             next_s = s_points[next_wp + 1] - ARRIVE_M if next_wp < n_seq else math.inf
         if n % every == 0:
-            _sample(rows, n_rows, time, position(s, 0.0 if settled else v, geom_s, geom_x, geom_y, s_points, ups))
+            _sample(rows, n_rows, time, position(s, 0.0 if settled else v, geom_s, geom_x, geom_y, s_points, ups),
+                    0.0, climb)
             n_rows += 1
         if settled:
             status = 1
@@ -268,16 +274,16 @@ def fly_run(state, s_points, holds, leg_caps, spline_legs, speeds, stop_index, c
 
 @njit(cache=True)
 def fly_px4_run(state, s_points, points_x, points_y, ups, speeds, caps_s, caps_v, zones, stop_reach, before_land,
-                nav_acc_rad, accel, decel, decel_land, jerk, creep_fraction, creep_tau_s, tilt_speed, dt, every,
-                max_time_s, rows, passed):
+                nav_acc_rad, accel, decel, decel_land, jerk, creep_fraction, creep_tau_s, tilt_speed, level_gain, dt,
+                every, max_time_s, rows, passed):
     """:meth:`Px4Navigator._step_run <.px4.Px4Navigator._step_run>`, step for step, from ``state`` = ``[s, v, a,
-    time, next_wp, cruise, settled, n]`` (updated in place) until the vehicle would come within ``stop_reach`` of
+    time, next_wp, cruise, settled, n, level_left]`` (updated in place) until the vehicle would come within ``stop_reach`` of
     the run's stop (that step is not flown: :meth:`Px4Navigator.step` flies it and the rest of the stop), at
     ``max_time_s`` or with ``rows`` full.  ``speeds``: per waypoint, the DO_CHANGE_SPEED run on reaching it (NaN:
     none); ``zones``: ``(s0, s1, v)`` rows, the turns after the corners.  Fills ``rows`` and ``passed`` as
     :func:`fly_run` does; returns ``(r, p)``."""
     s, v, a, time = state[0], state[1], state[2], state[3]
-    next_wp, cruise, settled, n = int(state[4]), state[5], state[6], int(state[7])
+    next_wp, cruise, settled, n, level_left = int(state[4]), state[5], state[6], int(state[7]), state[8]
     n_wp = s_points.shape[0] - 1
     n_caps = caps_s.shape[0]
     stop_s = s_points[n_wp]
@@ -288,8 +294,11 @@ def fly_px4_run(state, s_points, points_x, points_y, ups, speeds, caps_s, caps_v
     creep = creep if creep < 1.0 else 1.0
     n_rows, n_passed = 0, 0
     while time < max_time_s and n_rows < rows.shape[0]:
-        before = (s, v, a, time, next_wp, cruise, settled, n_passed)
+        before = (s, v, a, time, next_wp, cruise, settled, n_passed, level_left)
         time += dt
+        if level_left != 0.0:   # Px4Navigator._level: the height left after a take-off closes
+            left = level_left * math.exp(-level_gain * dt)
+            level_left = 0.0 if abs(left) < 1e-3 else left
         # the cruise target: the part c of a speed-up above the settled speed is left to the creep
         target = cruise - creep_fraction * (cruise - settled) if cruise > settled else cruise
         target = tilt_speed if tilt_speed < target else target
@@ -322,12 +331,13 @@ def fly_px4_run(state, s_points, points_x, points_y, ups, speeds, caps_s, caps_v
                 cruise = speeds[next_wp]
             next_wp += 1
         if next_wp == n_wp - 1 and s >= stop_s - stop_reach:   # the stop: not in here
-            s, v, a, time, next_wp, cruise, settled, n_passed = before
+            s, v, a, time, next_wp, cruise, settled, n_passed, level_left = before
             break
         n += 1
         if n % every == 0:
-            _sample(rows, n_rows, time, position(s, v, s_points, points_x, points_y, s_points, ups))
+            _sample(rows, n_rows, time, position(s, v, s_points, points_x, points_y, s_points, ups), level_left,
+                    level_gain * level_left)
             n_rows += 1
     state[0], state[1], state[2], state[3] = s, v, a, time
-    state[4], state[5], state[6], state[7] = next_wp, cruise, settled, n
+    state[4], state[5], state[6], state[7], state[8] = next_wp, cruise, settled, n, level_left
     return n_rows, n_passed
