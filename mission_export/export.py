@@ -27,6 +27,7 @@ import numpy as np
 from .errors import ExportError
 from ebtas_mav.geodesy import horizontal_to_geodetic
 from ebtas_mav.vehicle.items import commanded_speed
+from .corridor import TARGET_FRACTION, shape_path
 from .items import ItemOptions, MissionItem, build_items
 from .timing import (SpeedOptions, TimedPath, command_speeds, mission_timing, simplify_path,
                      timed_path_from_plan)
@@ -72,6 +73,9 @@ class ExportOptions:
     #: path items: "spline" (NAV_SPLINE_WAYPOINT) or "waypoint" (NAV_WAYPOINT); None: spline for ArduPilot,
     #: waypoint for PX4 (which has no spline items)
     waypoint_kind: str | None = None
+    #: spline missions: shape them (extra points, plain waypoints at sharp turns and stops) until the track the
+    #: navigation model predicts stays within this of the planned path [m] (:mod:`.corridor`); None: do not
+    corridor_m: float | None = 10.0
 
     def __post_init__(self):
         positive = ("tolerance_m", "min_speed_mps", "cruise_acceptance_m", "shape_acceptance_m")
@@ -95,6 +99,9 @@ class ExportOptions:
                               "waypoints (PX4 refuses the whole mission); use 'waypoint'")
         if not isinstance(self.item_budget, int) or self.item_budget < 4:
             raise ExportError(f"export option item_budget: must be an integer >= 4, got {self.item_budget!r}")
+        if self.corridor_m is not None and not (isinstance(self.corridor_m, (int, float)) and self.corridor_m > 0
+                                                and math.isfinite(self.corridor_m)):
+            raise ExportError(f"export option corridor_m: must be a positive number or None, got {self.corridor_m!r}")
         if self.fence_margin_m is not None and not (self.fence_margin_m >= 0):
             raise ExportError(f"export option fence_margin_m: must be >= 0 or None, got {self.fence_margin_m!r}")
 
@@ -154,7 +161,12 @@ def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
     for step in range(MAX_TIGHTEN_STEPS + 1):
         simplified = simplify_path(full, tolerance, options.speed_threshold_mps * scale)
         flown = command_speeds(simplified, params.v_max_mps, options.speed_options(scale))
-        items = build_items(flown, np.array(uav.start, float), params.h_uav_m, plan.origin, options.item_options())
+        plain = None
+        if options.corridor_m is not None and options.waypoint_kind == "spline":
+            flown, plain, shaped = shape_path(flown, [np.asarray(s.waypoints, float) for s in uav_plan.segments],
+                                              TARGET_FRACTION * options.corridor_m, plan_vehicle(plan))
+        items = build_items(flown, np.array(uav.start, float), params.h_uav_m, plan.origin, options.item_options(),
+                            plain)
         bare = len(simplified.xy) == len(simplified.route_vertex_indices)
         if len(items) <= options.item_budget or not options.fit_budget or bare:
             break

@@ -101,12 +101,13 @@ def renumber(items: Sequence[MissionItem]) -> list[MissionItem]:
     return [replace(it, seq=i, current=1 if i == 0 else 0) for i, it in enumerate(items)]
 
 
-def build_items(path: TimedPath, home_xy: np.ndarray, altitude_m: float, origin, options: ItemOptions) -> list[
-        MissionItem]:
+def build_items(path: TimedPath, home_xy: np.ndarray, altitude_m: float, origin, options: ItemOptions,
+                plain: Sequence[bool] | None = None) -> list[MissionItem]:
     """The mission for one timed path (flown from ``path.xy[0]``, which is the start point over home).
 
     ``altitude_m`` is the flight altitude above home (``params.h_uav_m``); ``origin`` the scenario origin, whose
-    ``alt_m`` is the ground altitude AMSL of home.
+    ``alt_m`` is the ground altitude AMSL of home.  ``plain`` (per vertex, with the spline kind): the vertices
+    written as plain NAV_WAYPOINTs all the same (:mod:`mission_export.corridor`).
     """
     xy = np.vstack([np.asarray(home_xy, float).reshape(1, 2), path.xy])
     lat, lon = horizontal_to_geodetic(xy, origin)
@@ -127,7 +128,8 @@ def build_items(path: TimedPath, home_xy: np.ndarray, altitude_m: float, origin,
         if i > 0:
             is_route_node = path.node_ids[i] is not None
             radius = options.cruise_acceptance_m if is_route_node else options.shape_acceptance_m
-            add(FRAME_GLOBAL_RELATIVE_ALT, path_command, p1=path.hold_s[i], p2=radius, x=lat[i], y=lon[i],
+            command = NAV_WAYPOINT if plain is not None and plain[i] else path_command
+            add(FRAME_GLOBAL_RELATIVE_ALT, command, p1=path.hold_s[i], p2=radius, x=lat[i], y=lon[i],
                 z=altitude_m)
         elif path.hold_s[0] > 0:  # a hold over the start point before the first leg
             add(FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT, p1=path.hold_s[0], p2=options.cruise_acceptance_m,

@@ -15,7 +15,7 @@ from ebtas_mav.plan import load_plan, save_plan
 from mission_export.export import ExportOptions, build_missions, export_plan
 from mission_export.flown import predict_flight
 from mission_export.flyable import attach_flyable
-from ebtas_mav.vehicle.commands import NAV_WAYPOINT
+from ebtas_mav.vehicle.commands import NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
 from mission_export.qgc_wpl import read_waypoints
 
 from ebtas_mav.handmade import synthetic_plan
@@ -35,7 +35,9 @@ def test_flyable_figures_are_the_exported_mission_flown(flyable, tmp_path):
     export_plan(flyable, tmp_path, formats=("waypoints",))
     for u in flyable.uavs:
         items = read_waypoints(tmp_path / f"uav-{u.id}.waypoints")
-        assert all(it.command != NAV_WAYPOINT for it in items[2:-1])  # the path is written as splines
+        # the path is written as splines; the stop before the landing (and sharp corners) as plain waypoints
+        nav = [it.command for it in items[2:-1] if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT)]
+        assert nav[-1] == NAV_WAYPOINT and nav.count(NAV_SPLINE_WAYPOINT) > 0.8 * len(nav)
         track = predict_flight(items, flyable.scenario.vehicle)
         fu = flyable.flyable.uav(u.id)
         # the mission's time from the top of the climb to the end point, and its propulsion energy
