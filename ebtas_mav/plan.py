@@ -120,12 +120,21 @@ class FlownLeg:
     q_bits: float
     spare_bits: float          #: processable beyond ``q_bits`` (the check ran up to ``(1 + spare) q_bits``)
     ok: bool                   #: the leg's data is processable on the flown track
+    #: largest distance of the flown track over the leg from the leg's planned path [m]
+    max_deviation_m: float = 0.0
+    #: why the speed iteration leaves the leg's flown time off its planned time ("" where it does not):
+    #: "v_max" (its commanded speeds are at V_max already), "max_scale" (raised by MAX_SPEED_SCALE already),
+    #: "data" (raising it would cost data its flown track must process: frozen)
+    not_raised: str = ""
     #: the numeric fields, in the order ``plan.json`` writes them
     NUMBERS = ("duration_s", "energy_j", "processable_bits", "q_bits", "spare_bits")
+    #: what the reasons of ``not_raised`` mean (summary.txt)
+    NOT_RAISED = {"v_max": "commanded at V_max already", "max_scale": "raised by the largest factor already",
+                  "data": "a speed-up would cost data its flown track must process (frozen)"}
 
     def to_dict(self) -> dict[str, Any]:
         return {"from": self.from_id, "to": self.to_id, **{k: getattr(self, k) for k in self.NUMBERS},
-                "ok": self.ok}
+                "ok": self.ok, "max_deviation_m": self.max_deviation_m, "not_raised": self.not_raised}
 
 
 @dataclass(frozen=True)
@@ -160,6 +169,15 @@ class FlyableFigures:
     speed_iterations: int                       #: rounds of the plan <-> model speed iteration run
     #: per UAV, the factor each leg's commanded speeds are raised by (what the exported missions command)
     speed_scales: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    #: the speed iteration ended because the predicted flight stopped changing (every leg matched or not raisable)
+    converged: bool = False
+    #: the corridor the export shaped the missions to [m] (None: not shaped)
+    corridor_m: float | None = None
+
+    @property
+    def max_deviation_m(self) -> float:
+        """Largest distance of any UAV's flown track from its planned path [m]."""
+        return max((l.max_deviation_m for u in self.uavs for l in u.legs), default=0.0)
 
     def uav(self, uav_id: str) -> FlownUav:
         for u in self.uavs:
@@ -172,7 +190,8 @@ class FlyableFigures:
                 "objective": self.objective, "total_energy_j": self.total_energy_j, "avg_time_s": self.avg_time_s,
                 "uavs": [u.to_dict() for u in self.uavs], "legs_ok": self.legs_ok,
                 "speed_iterations": self.speed_iterations,
-                "speed_scales": {k: list(v) for k, v in self.speed_scales.items()}}
+                "speed_scales": {k: list(v) for k, v in self.speed_scales.items()},
+                "converged": self.converged, "corridor_m": self.corridor_m}
 
 
 @dataclass(frozen=True)
@@ -351,7 +370,8 @@ def _flyable_from_dict(r: _Reader, f: Mapping[str, Any]) -> FlyableFigures:
         w = f"flyable.uavs[{i}]"
         legs = tuple(FlownLeg(
             from_id=str(r.get(l, "from", f"{w}.legs[{j}]")), to_id=str(r.get(l, "to", f"{w}.legs[{j}]")),
-            **{k: r.num(l, k, f"{w}.legs[{j}]") for k in FlownLeg.NUMBERS}, ok=bool(r.get(l, "ok", f"{w}.legs[{j}]")))
+            **{k: r.num(l, k, f"{w}.legs[{j}]") for k in FlownLeg.NUMBERS}, ok=bool(r.get(l, "ok", f"{w}.legs[{j}]")),
+            max_deviation_m=float(l.get("max_deviation_m", 0.0)), not_raised=str(l.get("not_raised", "")))
             for j, l in enumerate(r.get(u, "legs", w)))
         uavs.append(FlownUav(id=str(r.get(u, "id", w)), time_s=r.num(u, "time_s", w), energy_j=r.num(u, "energy_j", w),
                              legs=legs, items=int(r.num(u, "items", w)), flight_s=r.num(u, "flight_s", w)))
@@ -363,7 +383,9 @@ def _flyable_from_dict(r: _Reader, f: Mapping[str, Any]) -> FlyableFigures:
         uavs=tuple(uavs), legs_ok=bool(r.get(f, "legs_ok", "flyable")),
         speed_iterations=int(r.num(f, "speed_iterations", "flyable")),
         speed_scales={str(k): tuple(float(x) for x in r.array(scales, k, "flyable.speed_scales", 1))
-                      for k in scales})
+                      for k in scales},
+        converged=bool(f.get("converged", False)),
+        corridor_m=None if f.get("corridor_m") is None else float(f["corridor_m"]))
 
 
 def load_plan(path: str | Path) -> FleetPlan:

@@ -17,7 +17,10 @@ stepping) and measures its largest distance from the leg's planned path; while a
    (the model: along the chord; ArduCopter passes a plain waypoint within ~1 m), at the cost of the corner's
    speed cap.
 
-Every stop (a waypoint with a hold, and the last one) is a plain waypoint: a spline stop approached too fast is
+A turn of :data:`REVERSAL_DEG` or more is flown over plain waypoints from the start (the turn's point and the next:
+the spline leaving a plain waypoint starts along the leg before it), as ArduCopter SITL overshot the spline
+reversals of fig7 by 15-16 m where the model turns at the point.  Every stop (a waypoint with a hold, and the
+last one) is a plain waypoint: a spline stop approached too fast is
 passed and flown back to (the model's "overrun", up to 110 m on the recorded k16 plan).  The speeds into a turn
 are the model's: a shaped corner's curvature caps the speed there, so the plan's flyable figures — flown by the
 same model — state the time the slower corner costs.  The flight check (:mod:`mission_export.flyable`) measures
@@ -25,7 +28,8 @@ the deviation of the whole predicted track (``FlownLeg.max_deviation_m``).
 """
 from __future__ import annotations
 
-from dataclasses import replace
+import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -38,6 +42,9 @@ CORRIDOR_M = 10.0
 TARGET_FRACTION = 0.6
 #: Pieces at most this long are not split further [m] (twice the target of the default corridor).
 MIN_PIECE_M = 12.0
+#: A turn at least this sharp [deg] is flown over plain waypoints, the turn's and the next one: ArduCopter
+#: SITL passed a spline reversal (180 deg) 15-16 m straight on, where the model turns at the point (fig7).
+REVERSAL_DEG = 150.0
 #: Rounds of the shaping (each splits or straightens at least one piece, or ends it).
 MAX_ROUNDS = 200
 
@@ -68,38 +75,126 @@ def stops(path: TimedPath) -> np.ndarray:
     return out
 
 
-def piece_paths(path: TimedPath, plain: np.ndarray, profile=None) -> list[np.ndarray]:
-    """The model's flown path of every piece of ``path`` (vertex k -> k+1) as a dense polyline, with ``plain[k]``
-    saying vertex k is a plain waypoint (else a spline waypoint).  Each run from a stop to the next is one curve
-    of the model (``Navigator._curve``, the tangents of the run's waypoints), as the vehicle flies it."""
-    from ebtas_mav.vehicle import VehicleProfile
-    from ebtas_mav.vehicle.navigation import Navigator
+_NAV = None
 
-    nav = Navigator([], profile or VehicleProfile(), (0.0, 0.0, 0.0))
+
+def _navigator():
+    global _NAV
+    if _NAV is None:
+        from ebtas_mav.vehicle.navigation import Navigator
+        from ebtas_mav.vehicle import VehicleProfile
+
+        _NAV = Navigator([], VehicleProfile(), (0.0, 0.0, 0.0))   # its curve depends on the fit only
+    return _NAV
+
+
+@lru_cache(maxsize=65536)
+def _piece_curve(window: tuple[float, ...], spline: tuple[bool, ...], index: int) -> np.ndarray:
+    """The model's curve of piece ``index`` of the run stretch ``window`` (flattened points) whose legs are
+    ``spline``: a piece's curve depends only on its two points, the one before and the one after, and the kinds
+    of their legs, so a window of at most four points gives it exactly.  The cubic Hermite curve of
+    ``Navigator._curve`` (its tangents and their 4-chord bound, sampled as it samples them), evaluated for the one
+    piece (``Navigator._curve`` walks its whole polyline to find the points again: 100x slower);
+    ``tests/mission_export/test_corridor.py`` checks the two agree."""
+    points = np.asarray(window, float).reshape(-1, 2)
+    flags = spline
+    j, n = index, len(points) - 1
+    p0, p1 = points[j], points[j + 1]
+    chord = float(np.hypot(*(p1 - p0)))
+    if not flags[j] or chord <= 0:
+        return points[j:j + 2].copy()
+    fit = _navigator().fit
+    gain = fit.spline_tangent_gain
+    if j == 0:
+        m0 = 0.1 * (p1 - p0)
+    elif not flags[j - 1]:
+        m0 = points[j] - points[j - 1]
+    else:
+        m0 = gain * (p1 - points[j - 1])
+    if j + 1 >= n:
+        m1 = 0.1 * (p1 - p0)
+    elif not flags[j + 1]:
+        m1 = points[j + 2] - p1
+    else:
+        m1 = gain * (points[j + 2] - p0)
+    total = float(np.hypot(*m0) + np.hypot(*m1))
+    limit = fit.spline_tangent_scale * 4.0 * chord
+    if total > limit > 0:
+        m0, m1 = m0 * (limit / total), m1 * (limit / total)
+    u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[:, None]
+    h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
+    return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+
+
+def _piece_keys(path: TimedPath, plain: np.ndarray) -> list[tuple]:
+    """Per piece of ``path``: the arguments of :func:`_piece_curve` that give its curve — the piece's run
+    neighbourhood (the point before it and the one after it, where they are in the same run), their legs' kinds
+    and the piece's index in it."""
     is_stop = stops(path)
-    out: list[np.ndarray] = []
-    start = 0
-    for end in range(1, len(path.xy)):
-        if not is_stop[end]:
-            continue
-        points = path.xy[start:end + 1]
-        spline = ~np.asarray(plain[start + 1:end + 1], bool)
-        if spline.any():
-            xy, s, s_points = nav._curve(points, spline, nav.fit.spline_tangent_gain)
-            for j in range(len(points) - 1):
-                sel = (s >= s_points[j] - 1e-9) & (s <= s_points[j + 1] + 1e-9)
-                out.append(np.vstack([points[j], xy[sel], points[j + 1]]))
-        else:
-            out.extend(points[j:j + 2].copy() for j in range(len(points) - 1))
-        start = end
+    spline_end = ~np.asarray(plain, bool)       # the piece ending at vertex v is a spline leg
+    xy = path.xy.tolist()
+    out = []
+    start = 0                                   # the current run's first vertex
+    for k in range(len(xy) - 1):
+        lo = max(start, k - 1)
+        hi = k + 1 if is_stop[k + 1] else min(k + 2, len(xy) - 1)
+        window = tuple(c for v in xy[lo:hi + 1] for c in v)
+        out.append((window, tuple(bool(f) for f in spline_end[lo + 1:hi + 1]), k - lo))
+        if is_stop[k + 1]:
+            start = k + 1
     return out
 
 
-def piece_deviations(path: TimedPath, plain: np.ndarray, planned_legs: list[np.ndarray], profile=None) -> np.ndarray:
-    """Per piece: the largest distance of its predicted path (:func:`piece_paths`) from its leg's planned path."""
-    paths = piece_paths(path, plain, profile)
-    return np.array([float(polyline_distance(p, planned_legs[int(path.leg_index[k])]).max())
-                     for k, p in enumerate(paths)])
+def piece_paths(path: TimedPath, plain: np.ndarray) -> list[np.ndarray]:
+    """The model's flown path of every piece of ``path`` (vertex k -> k+1) as a dense polyline, with ``plain[k]``
+    saying vertex k is a plain waypoint (else a spline waypoint).  Each run from a stop to the next is one curve
+    of the model (``Navigator._curve``, the tangents of the run's waypoints), as the vehicle flies it; each piece
+    is computed from its neighbourhood in the run (:func:`_piece_curve`, cached)."""
+    return [_piece_curve(*key) for key in _piece_keys(path, plain)]
+
+
+@lru_cache(maxsize=65536)
+def _piece_deviation(window, spline, index, leg: bytes, within_m: float) -> float:
+    return _leg_distance(_piece_curve(window, spline, index), np.frombuffer(leg).reshape(-1, 2), within_m)
+
+
+def piece_deviations(path: TimedPath, plain: np.ndarray, planned_legs: list[np.ndarray],
+                     within_m: float = math.inf) -> np.ndarray:
+    """Per piece: the largest distance of its predicted path (:func:`piece_paths`) from its leg's planned path
+    (exact up to ``within_m``, see :func:`_leg_distance`; cached per piece)."""
+    legs = [np.ascontiguousarray(leg, float).tobytes() for leg in planned_legs]
+    return np.array([_piece_deviation(*key, legs[int(path.leg_index[k])], within_m)
+                     for k, key in enumerate(_piece_keys(path, plain))])
+
+
+def _leg_distance(points: np.ndarray, planned: np.ndarray, within_m: float) -> float:
+    """Largest distance of ``points`` from the polyline ``planned``, exact where it is at most ``within_m`` (only
+    the planned segments near the points are looked at; beyond it the result may be larger than the truth)."""
+    lo, hi = points.min(axis=0) - within_m, points.max(axis=0) + within_m
+    a, b = planned[:-1], planned[1:]
+    near = ~((np.maximum(a, b) < lo).any(axis=1) | (np.minimum(a, b) > hi).any(axis=1))
+    if len(planned) < 2 or not math.isfinite(within_m) or not near.any():
+        return float(polyline_distance(points, planned).max())
+    idx = np.flatnonzero(near)
+    seg = np.vstack([a[idx], b[idx][-1:]]) if np.all(np.diff(idx) == 1) else None
+    if seg is not None:
+        return float(polyline_distance(points, seg).max())
+    d = np.full(len(points), np.inf)
+    for i in idx:
+        d = np.minimum(d, polyline_distance(points, planned[i:i + 2]))
+    return float(d.max())
+
+
+def turn_angles_deg(xy: np.ndarray) -> np.ndarray:
+    """Per vertex of a polyline the turn of the path there [deg] (0 at the ends and straight on, 180 a reversal)."""
+    out = np.zeros(len(xy))
+    if len(xy) < 3:
+        return out
+    d = np.diff(np.asarray(xy, float), axis=0)
+    n = np.hypot(*d.T)
+    cos = np.einsum("ij,ij->i", d[:-1], d[1:]) / np.maximum(n[:-1] * n[1:], 1e-12)
+    out[1:-1] = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return out
 
 
 def split_pieces(path: TimedPath, pieces, plain: np.ndarray) -> tuple[TimedPath, np.ndarray]:
@@ -128,21 +223,26 @@ def split_pieces(path: TimedPath, pieces, plain: np.ndarray) -> tuple[TimedPath,
             np.array(flags, bool))
 
 
-def shape_path(path: TimedPath, planned_legs: list[np.ndarray], target_m: float, profile=None,
+def shape_path(path: TimedPath, planned_legs: list[np.ndarray], target_m: float,
                min_piece_m: float = MIN_PIECE_M, max_rounds: int = MAX_ROUNDS
                ) -> tuple[TimedPath, np.ndarray, dict]:
     """The mission path and which vertices are plain waypoints so that every piece's predicted path lies within
     ``target_m`` of its leg's planned path (``planned_legs[leg]``, the plan's waypoints); see the module
     docstring.  Returns the path, the per-vertex plain flags and a summary (``before_m``/``after_m``: the largest
-    predicted deviation before and after, ``split``/``plain``: how many points were added / made plain,
+    predicted deviation before and after, exact up to ``max(2 target, 20 m)`` (beyond, at least that), ``split``/``plain``: how many points were added / made plain,
     ``rounds``)."""
     plain = stops(path).copy()
     plain[0] = False
+    turns = turn_angles_deg(path.xy)
+    for v in np.flatnonzero(turns >= REVERSAL_DEG):
+        if not stops(path)[v]:
+            plain[v] = plain[v + 1] = True
+    within = max(2.0 * target_m, 20.0)
     before = None
     split = straightened = 0
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        dev = piece_deviations(path, plain, planned_legs, profile)
+        dev = piece_deviations(path, plain, planned_legs, within)
         if before is None:
             before = float(dev.max()) if len(dev) else 0.0
         bad = np.flatnonzero(dev > target_m)
@@ -167,6 +267,6 @@ def shape_path(path: TimedPath, planned_legs: list[np.ndarray], target_m: float,
         straightened += len(to_plain)
         split += len(to_split)
         path, plain = split_pieces(path, to_split, plain)
-    dev = piece_deviations(path, plain, planned_legs, profile)
+    dev = piece_deviations(path, plain, planned_legs, within)
     return path, plain, {"before_m": before or 0.0, "after_m": float(dev.max()) if len(dev) else 0.0,
                          "split": split, "plain": int(straightened), "rounds": rounds}

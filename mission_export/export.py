@@ -164,7 +164,7 @@ def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
         plain = None
         if options.corridor_m is not None and options.waypoint_kind == "spline":
             flown, plain, shaped = shape_path(flown, [np.asarray(s.waypoints, float) for s in uav_plan.segments],
-                                              TARGET_FRACTION * options.corridor_m, plan_vehicle(plan))
+                                              TARGET_FRACTION * options.corridor_m)
         items = build_items(flown, np.array(uav.start, float), params.h_uav_m, plan.origin, options.item_options(),
                             plain)
         bare = len(simplified.xy) == len(simplified.route_vertex_indices)

@@ -28,6 +28,7 @@ from ebtas_mav.vehicle import VehicleProfile
 from ebtas_mav.vehicle.models import MODEL_NAMES
 from ebtas_mav.vehicle.track import Track, achievable_bits, flight_energy_j, node_times
 
+from .corridor import polyline_distance
 from .export import ExportOptions, Mission, build_missions, commanded_plan, plan_vehicle
 from .flown import predict_flight
 
@@ -37,7 +38,7 @@ NODE_MATCH_M = 0.5
 DATA_TOLERANCE = 1e-3
 #: Rounds of the plan <-> model speed iteration, the largest speed-up of a leg's commanded speeds, and when a
 #: leg's flown flight time counts as matched.
-SPEED_ITERATIONS = 1
+SPEED_ITERATIONS = 12
 #: A speed-up round keeps a leg's raised speeds only while the leg's flown track can still process
 #: ``(1 + FLOWN_DATA_SPARE) Q`` (or what it could unraised, if less): the vehicle's own offload scheduling and
 #: small differences of the flown track eat into it.  The check is the best schedule along the track (the LP);
@@ -49,7 +50,11 @@ FLOWN_DATA_SPARE = 0.04
 #: Slot length of the data LP on a flown leg [s].
 LP_SLOT_S = 0.5
 MAX_SPEED_SCALE = 2.0
+#: ... and the most they are lowered by (a leg the vehicle flies faster than planned: a shorter flown path)
+MIN_SPEED_SCALE = 0.5
 SPEED_MATCH_TOLERANCE = 0.02
+#: A scale that moves by less than this (relative) counts as unchanged: the predicted flight has stopped changing.
+SCALE_CHANGE = 1e-3
 
 
 def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: float = 0.05) -> FlownUav:
@@ -73,22 +78,43 @@ def flyable_uav(plan: FleetPlan, mission: Mission, profile: VehicleProfile, dt: 
         processable = min(reach, seg.q_bits)
         legs.append(FlownLeg(seg.from_id, seg.to_id, duration_s=t1 - t0, energy_j=flown_energy,
                              processable_bits=processable, q_bits=seg.q_bits, spare_bits=reach - processable,
-                             ok=processable >= seg.q_bits * (1 - DATA_TOLERANCE)))
+                             ok=processable >= seg.q_bits * (1 - DATA_TOLERANCE),
+                             max_deviation_m=leg_deviation_m(predicted, t0, t1, seg.waypoints)))
     return FlownUav(mission.uav_id, time_s=times[-1] - times[0], energy_j=float(sum(l.energy_j for l in legs)),
                     legs=tuple(legs), items=len(mission.items),
                     flight_s=(max(track.reached.values()) - times[0]) if track.reached else 0.0)
 
 
-def _fly_uav(plan: FleetPlan, scales: np.ndarray, options: ExportOptions, profile: VehicleProfile) -> FlownUav:
+def leg_deviation_m(track: Track, t0: float, t1: float, waypoints) -> float:
+    """Largest distance of the track's samples from ``t0`` to ``t1`` (and its positions at both) from the leg's
+    planned path ``waypoints`` [m], as ``benchmarks/ardupilot_sitl.py`` measures a flown track."""
+    sel = (track.t_s >= t0) & (track.t_s <= t1)
+    pts = np.vstack([track.position_at(t0), track.xy[sel], track.position_at(t1)])
+    return float(polyline_distance(pts, np.asarray(waypoints, float)).max())
+
+
+def _at_v_max(mission: Mission, plan: FleetPlan, profile: VehicleProfile) -> np.ndarray:
+    """Per leg: whether every piece of the mission's leg is commanded at the top speed (V_max, or the speed the
+    airframe holds if lower) already: its speeds cannot be raised."""
+    path = mission.timed_path
+    top = min(plan.params.v_max_mps, profile.hold_speed_mps) - 1e-6
+    n = len(plan.uav(mission.uav_id).segments)
+    slow = np.bincount(path.leg_index, weights=(path.speed_mps < top).astype(float), minlength=n)
+    return slow[:n] == 0
+
+
+def _fly_uav(plan: FleetPlan, scales: np.ndarray, options: ExportOptions,
+             profile: VehicleProfile) -> tuple[FlownUav, np.ndarray]:
     """One UAV's flyable figures at commanded speeds ``scales`` (one factor per leg): its mission exported and
-    flown.  ``plan`` need hold only that UAV, so that a worker is sent no more than it flies."""
+    flown, and per leg whether it is commanded at the top speed already (:func:`_at_v_max`).  ``plan`` need hold
+    only that UAV, so that a worker is sent no more than it flies."""
     uav_id = plan.uavs[0].id
     mission = build_missions(commanded_plan(plan, {uav_id: scales}), options)[uav_id]
-    return flyable_uav(plan, mission, profile)
+    return flyable_uav(plan, mission, profile), _at_v_max(mission, plan, profile)
 
 
 def _flyable_figures(plan: FleetPlan, uavs: list[FlownUav], profile: VehicleProfile, options: ExportOptions,
-                     iterations: int, scales: dict[str, np.ndarray]) -> FlyableFigures:
+                     iterations: int, scales: dict[str, np.ndarray], converged: bool = False) -> FlyableFigures:
     times = [u.time_s for u in uavs]
     energies = [u.energy_j for u in uavs]
     return FlyableFigures(
@@ -96,33 +122,45 @@ def _flyable_figures(plan: FleetPlan, uavs: list[FlownUav], profile: VehicleProf
         waypoints=options.waypoint_kind, objective=p0_objective(times, energies, plan.params),
         total_energy_j=float(sum(energies)), avg_time_s=float(np.mean(times)), uavs=tuple(uavs),
         legs_ok=all(l.ok for u in uavs for l in u.legs), speed_iterations=iterations,
-        speed_scales={k: tuple(v.tolist()) for k, v in scales.items()})
+        speed_scales={k: tuple(v.tolist()) for k, v in scales.items()}, converged=converged,
+        corridor_m=options.corridor_m if options.waypoint_kind == "spline" else None)
 
 
 def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterations: int = SPEED_ITERATIONS,
                    executor: Executor | None = None) -> FleetPlan:
     """The plan with ``flyable`` figures: the missions ``options`` exports, flown by the navigation model.
 
-    Plan <-> model iteration (``iterations`` rounds): each leg's commanded speeds are raised by the ratio of its
-    flown to its planned flight time (at most ``MAX_SPEED_SCALE``, never above V_max), the missions exported and
-    flown again; a leg whose raised speeds cost it the data it had to spare (:data:`FLOWN_DATA_SPARE`) flies
-    at its commanded speeds again (the round is flown once more so); the round with the lowest flown P0 whose
-    every leg still processes its data is kept, and
-    ``plan.flyable.speed_scales`` says what the missions command: ``build_missions`` and ``ebtas export``
-    write those missions for the plan.
+    Plan <-> model iteration (at most ``iterations`` rounds after the first flight): each leg's commanded speeds
+    are scaled by the ratio of its flown to its planned flight time (within ``MIN_SPEED_SCALE`` ..
+    ``MAX_SPEED_SCALE``; the exporter never commands more than V_max), the missions of the UAVs whose scales
+    changed exported and flown again, until no scale changes: every leg is flown within
+    ``SPEED_MATCH_TOLERANCE`` of its planned time, or cannot be brought closer, which its ``FlownLeg.not_raised``
+    says — "v_max" (every piece commanded at the top speed already), "max_scale", or "data": a leg whose changed
+    speeds cost it the data it had to spare (:data:`FLOWN_DATA_SPARE`) goes back to the last speeds that kept it
+    and stays there (frozen).  Then the predicted flight has stopped changing (``plan.flyable.converged``); the
+    figures are always those of the last flight, the one the missions command (``plan.flyable.speed_scales``:
+    ``build_missions`` and ``ebtas export`` write those missions for the plan), whose every leg keeps its data
+    where the unscaled missions did.
 
-    ``executor`` (e.g. the planner's process pool): where the UAVs are flown, one job per UAV and round; the
-    figures are the same as in this process (``None``).
+    Why the earlier rule (one round, then the round of lowest P0 kept) could not converge: a leg whose raised
+    speeds overshot its planned time (flown faster: less time for its data) could not be slowed again (the scales
+    were clipped at 1), so it lost its spare data and was reset to scale 1 and frozen, undoing its raising; each
+    round froze more legs so, and the lowest P0 was that of the first raised round.
+
+    ``executor`` (e.g. the planner's process pool): where the UAVs are flown, one job per changed UAV and round;
+    the figures are the same as in this process (``None``).
     """
     plan = replace(plan, flyable=None)
     profile = plan_vehicle(plan)
     options = (options or ExportOptions()).for_autopilot(profile.autopilot)
     scales = {u.id: np.ones(len(u.segments)) for u in plan.uavs}
+    planned = {u.id: np.array([s.duration_s for s in u.segments]) for u in plan.uavs}
+    hover = {u.id: np.array([s.hover_s for s in u.segments]) for u in plan.uavs}
 
     alone = {u.id: replace(plan, uavs=(u,)) for u in plan.uavs}
-    flights: dict[tuple, FlownUav] = {}   # (UAV, its commanded speeds) -> its figures: a flight is pure
+    flights: dict[tuple, tuple[FlownUav, np.ndarray]] = {}   # (UAV, its commanded speeds) -> its flight: pure
 
-    def fly(round_: int) -> FlyableFigures:
+    def fly() -> dict[str, tuple[FlownUav, np.ndarray]]:
         keys = {u.id: (u.id, tuple(scales[u.id].tolist())) for u in plan.uavs}
         todo = [u for u in plan.uavs if keys[u.id] not in flights]
         if executor is None:
@@ -131,41 +169,62 @@ def attach_flyable(plan: FleetPlan, options: ExportOptions | None = None, iterat
             jobs = [executor.submit(_fly_uav, alone[u.id], scales[u.id], options, profile) for u in todo]
             done = [job.result() for job in jobs]
         flights.update((keys[u.id], figures) for u, figures in zip(todo, done))
-        return _flyable_figures(plan, [flights[keys[u.id]] for u in plan.uavs], profile, options, round_, scales)
+        return {u.id: flights[keys[u.id]] for u in plan.uavs}
 
-    def short_of_spare(flyable: FlyableFigures, unraised: FlyableFigures) -> dict[str, np.ndarray]:
-        """Per UAV, the legs whose flown track lost the spare data it had at the commanded speeds."""
-        out = {}
-        for u, u0 in zip(flyable.uavs, unraised.uavs):
-            out[u.id] = np.array([l.spare_bits < min(l0.spare_bits, FLOWN_DATA_SPARE * l.q_bits)
-                                  - DATA_TOLERANCE * l.q_bits for l, l0 in zip(u.legs, u0.legs)])
-        return out
+    def short_of_spare(flown: FlownUav, unscaled: FlownUav) -> np.ndarray:
+        """The legs whose flown track lost the spare data it had at the planned speeds."""
+        return np.array([l.spare_bits < min(l0.spare_bits, FLOWN_DATA_SPARE * l.q_bits) - DATA_TOLERANCE * l.q_bits
+                         for l, l0 in zip(flown.legs, unscaled.legs)])
 
-    best = unraised = None
-    frozen = {u.id: np.zeros(len(u.segments), dtype=bool) for u in plan.uavs}   # legs kept at commanded speeds
-    for round_ in range(iterations + 1):
-        flyable = fly(round_)
-        if unraised is None:
-            unraised = flyable
-        else:
-            short = short_of_spare(flyable, unraised)
-            if any(v.any() for v in short.values()):     # those legs fly at the commanded speeds again
-                for uid, legs in short.items():
-                    scales[uid][legs] = 1.0
-                    frozen[uid] |= legs
-                flyable = fly(round_)
-                if any(v.any() for v in short_of_spare(flyable, unraised).values()):
-                    break
-        if best is None or (flyable.legs_ok and (not best.legs_ok or flyable.objective < best.objective)):
-            best = flyable
-        done = True
-        for u, fu in zip(plan.uavs, flyable.uavs):
-            flown = np.array([l.duration_s for l in fu.legs]) - np.array([s.hover_s for s in u.segments])
-            planned = np.array([s.duration_s for s in u.segments])
-            ratio = np.where(planned > 0, flown / np.where(planned > 0, planned, 1.0), 1.0)
-            ratio[frozen[u.id]] = 1.0
-            done &= bool(np.all(np.abs(ratio - 1.0) <= SPEED_MATCH_TOLERANCE))
-            scales[u.id] = np.clip(scales[u.id] * ratio, 1.0, MAX_SPEED_SCALE)
-        if done or not flyable.legs_ok:
+    frozen = {u.id: np.zeros(len(u.segments), dtype=bool) for u in plan.uavs}
+    reasons = {u.id: [""] * len(u.segments) for u in plan.uavs}
+    safe = {uid: v.copy() for uid, v in scales.items()}        # per leg, the last scale that kept its data
+    state = fly()
+    unscaled = {uid: f for uid, (f, _) in state.items()}
+    converged = False
+    rounds = 0
+    for rounds in range(1, iterations + 1):
+        changed = False
+        for u in plan.uavs:
+            flown, at_top = state[u.id]
+            ratio = (np.array([l.duration_s for l in flown.legs]) - hover[u.id]) / np.where(planned[u.id] > 0,
+                                                                                            planned[u.id], 1.0)
+            ratio = np.where(planned[u.id] > 0, ratio, 1.0)
+            k = scales[u.id]
+            for j in range(len(k)):
+                reasons[u.id][j] = ""
+                if frozen[u.id][j]:
+                    reasons[u.id][j] = "data"
+                    continue
+                if abs(ratio[j] - 1.0) <= SPEED_MATCH_TOLERANCE:
+                    continue
+                target = float(np.clip(k[j] * ratio[j], MIN_SPEED_SCALE, MAX_SPEED_SCALE))
+                if ratio[j] > 1.0 and at_top[j]:
+                    reasons[u.id][j] = "v_max"
+                    continue
+                if ratio[j] > 1.0 and k[j] >= MAX_SPEED_SCALE - 1e-12:
+                    reasons[u.id][j] = "max_scale"
+                    continue
+                if abs(target - k[j]) > SCALE_CHANGE * k[j]:
+                    k[j] = target
+                    changed = True
+        if not changed:
+            converged = True
             break
-    return replace(plan, flyable=best)
+        state = fly()
+        # legs that lost their spare data at the new speeds go back to the last speeds that kept it, for good
+        # (until none does: going back changes the flight of the legs beside them)
+        while True:
+            lost = {u.id: short_of_spare(state[u.id][0], unscaled[u.id]) & ~frozen[u.id] for u in plan.uavs}
+            for uid, legs in lost.items():
+                safe[uid] = np.where(legs, safe[uid], scales[uid])
+                scales[uid][legs] = safe[uid][legs]
+                frozen[uid] |= legs
+            if not any(v.any() for v in lost.values()):
+                break
+            state = fly()
+    uavs = []
+    for u in plan.uavs:
+        flown = state[u.id][0]
+        uavs.append(replace(flown, legs=tuple(replace(l, not_raised=r) for l, r in zip(flown.legs, reasons[u.id]))))
+    return replace(plan, flyable=_flyable_figures(plan, uavs, profile, options, rounds, scales, converged))
