@@ -728,8 +728,33 @@ def _pct(flown: float | None, planned: float) -> str:
     return f"{100.0 * (flown - planned) / planned:+.1f}%"
 
 
+def predicted_flights(plan: FleetPlan) -> dict[str, tuple[Any, np.ndarray, float]]:
+    """Per UAV of a plan with flyable figures: the track the navigation model predicts for its exported mission
+    (what the flyable figures were read off: ``mission_export.flyable``), its cumulative propulsion energy [J] and
+    the time it reaches the flight altitude over the start; ``{}`` for a plan without flyable figures."""
+    if not plan.flyable:
+        return {}
+    from ebtas_mav.vehicle.track import Track
+
+    from .export import build_missions, plan_vehicle
+    from .flown import predict_flight
+
+    out = {}
+    profile = plan_vehicle(plan)
+    for uid, mission in build_missions(plan).items():
+        track = Track.from_flight(predict_flight(mission.items, profile), np.asarray(plan.scenario.uav(uid).start, float))
+        times = node_times(track, plan, plan.uav(uid))
+        out[uid] = (track, flight_energy_j(track, plan.params), times[0] if times and times[0] is not None else 0.0)
+    return out
+
+
 def plot_report(plan: FleetPlan, logs: Mapping[str, FlightLog], report: FlightReport, path: str | Path) -> Path:
-    """Planned versus flown tracks (left) and energy over the mission time, planned and flown (right)."""
+    """Planned versus flown tracks (left) and energy over the mission time, planned and flown (right).
+
+    "Planned" is what the report's tables compare with: for a plan with flyable figures the exported mission as
+    the navigation model flies it — its predicted track on the map (beside the planned path), its energy over
+    time (propulsion, plus the legs' planned transmission and computing where the flight's energy is the
+    mock's, which counts them) — else the idealised plan."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -741,10 +766,15 @@ def plot_report(plan: FleetPlan, logs: Mapping[str, FlightLog], report: FlightRe
     ax_map.scatter(sc.point_xy[:, 0], sc.point_xy[:, 1], marker="o", facecolors="none", edgecolors="k", s=40,
                    label="cruise point")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    predicted = predicted_flights(plan)
     for i, up in enumerate(plan.uavs):
         c = colours[i % len(colours)]
         planned = np.vstack([s.waypoints for s in up.segments]) if up.segments else np.zeros((0, 2))
         ax_map.plot(planned[:, 0], planned[:, 1], "--", color=c, lw=1.2, label=f"UAV {up.id} planned")
+        pred = predicted.get(up.id)
+        if pred is not None:
+            ax_map.plot(pred[0].east_m, pred[0].north_m, ":", color="k", lw=0.8,
+                        label=f"UAV {up.id} predicted (model)" if i == 0 else None)
         log = logs.get(up.id)
         rep = report.uav(up.id)
         if log is not None and len(log.t_s):
@@ -762,9 +792,21 @@ def plot_report(plan: FleetPlan, logs: Mapping[str, FlightLog], report: FlightRe
                 if len(battery):
                     ax_e.plot(battery.t_s - t0, (battery.value - battery.at(t0)) / 1e3, ":", color=c,
                               label=f"UAV {up.id} {ENERGY_BATTERY}")
-        t_plan = np.cumsum([0.0] + [s.hover_s + s.duration_s for s in up.segments])
-        e_plan = np.cumsum([0.0] + [s.energy_j for s in up.segments]) / 1e3
-        ax_e.plot(t_plan, e_plan, "--", color=c, label=f"UAV {up.id} planned")
+        legs = plan.leg_figures(up.id)
+        if pred is not None and legs is not None:
+            track, cumulative, t0 = pred
+            times = np.concatenate([[t0], t0 + np.cumsum([l.duration_s for l in legs])])
+            sel = (track.t_s >= t0) & (track.t_s <= times[-1])
+            t_pred = track.t_s[sel]
+            e_pred = cumulative[sel] - np.interp(t0, track.t_s, cumulative)
+            if log is not None and has_mock_energy(log):     # the mock counts transmission and computing too
+                other = np.array([s.energy_j - flight_part(s.energy_j, s.energy_breakdown_j) for s in up.segments])
+                e_pred = e_pred + np.interp(t_pred, times, np.concatenate([[0.0], np.cumsum(other)]))
+            ax_e.plot(t_pred - t0, e_pred / 1e3, "--", color=c, label=f"UAV {up.id} planned (flyable)")
+        else:
+            t_plan = np.cumsum([0.0] + [s.hover_s + s.duration_s for s in up.segments])
+            e_plan = np.cumsum([0.0] + [s.energy_j for s in up.segments]) / 1e3
+            ax_e.plot(t_plan, e_plan, "--", color=c, label=f"UAV {up.id} planned (idealised)")
         if not rep.ok:
             ax_map.annotate(f"UAV {up.id}: {rep.status}, failed: " + "; ".join(ch.name for ch in rep.failed_checks),
                             xy=(0.02, 0.97 - 0.04 * i), xycoords="axes fraction", color=c, fontsize=7)

@@ -237,13 +237,41 @@ def write_summary(plan, out, stream=None) -> None:
                       f"{sum(l.ok for l in fu.legs)}/{len(fu.legs)}"]
                      for u, fu in zip(plan.uavs, f.uavs)], out=buf)
         print(f"flyable ({f.waypoints} waypoints, as the vehicle flies them): average time {f.avg_time_s:.1f} s, "
-              f"total energy {f.total_energy_j:.1f} J, P0 objective {f.objective:.1f} J "
-              f"({100 * (f.total_energy_j / plan.total_energy_j - 1):+.1f} % energy over the idealised)", file=buf)
+              f"total energy {f.total_energy_j:.1f} J, P0 objective {f.objective:.1f} J"
+              + (f" ({100 * (f.total_energy_j / plan.total_energy_j - 1):+.1f} % energy over the idealised)"
+                 if plan.total_energy_j > 0 else ""), file=buf)
+        for line in flyable_notes(plan):
+            print(line, file=buf)
     for u in plan.uavs:
         print(f"  {u.id}: {' -> '.join(u.route)}", file=buf)
     text = buf.getvalue()
     _atomic_write(out, text)
     (stream or sys.stdout).write(text)
+
+
+def flyable_notes(plan) -> list[str]:
+    """summary.txt's lines on the flyable figures: the speed iteration's end, the predicted track's largest
+    distance from the planned path, and per reason the legs whose flown time stays off their planned time."""
+    from ..plan import FlownLeg
+
+    f = plan.flyable
+    lines = [f"speed iteration: {f.speed_iterations} rounds, "
+             + ("converged (the predicted flight stopped changing)" if f.converged else "stopped before converging")]
+    corridor = f" (corridor {f.corridor_m:g} m)" if f.corridor_m else ""
+    worst = max(((l.max_deviation_m, u.id, l) for u in f.uavs for l in u.legs), key=lambda x: x[0], default=None)
+    if worst:
+        lines.append(f"predicted track: at most {worst[0]:.1f} m from the planned path{corridor}, on UAV {worst[1]} "
+                     f"{worst[2].from_id}->{worst[2].to_id}")
+    for reason, meaning in FlownLeg.NOT_RAISED.items():
+        legs = []
+        for u, fu in zip(plan.uavs, f.uavs):
+            for seg, leg in zip(u.segments, fu.legs):
+                if leg.not_raised == reason and seg.duration_s > 0:
+                    err = 100 * ((leg.duration_s - seg.hover_s) / seg.duration_s - 1)
+                    legs.append(f"{u.id} {leg.from_id}->{leg.to_id} {err:+.1f} %")
+        if legs:
+            lines.append(f"legs flown off their planned time, {meaning}: {len(legs)}: " + ", ".join(legs))
+    return lines
 
 
 def _atomic_write(path: Path, text: str) -> None:

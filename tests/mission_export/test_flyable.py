@@ -6,6 +6,7 @@ flown by the navigation model (``mission_export.flown.predict_flight``), the fli
 from __future__ import annotations
 
 import dataclasses
+import io
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from ebtas_mav.physics.propulsion import flight_power
 from ebtas_mav.plan import load_plan, save_plan
 from mission_export.export import ExportOptions, build_missions, export_plan
 from mission_export.flown import predict_flight
-from mission_export.flyable import attach_flyable
+from mission_export.flyable import SPEED_ITERATIONS, attach_flyable
 from ebtas_mav.vehicle.commands import NAV_SPLINE_WAYPOINT, NAV_WAYPOINT
 from mission_export.qgc_wpl import read_waypoints
 
@@ -86,26 +87,85 @@ def test_a_leg_the_flown_track_cannot_carry_is_not_ok(plan):
     assert all(leg.ok for i, leg in enumerate(legs) if i != k and leg.q_bits > 0)
 
 
-def test_speed_iteration_brings_the_flown_legs_towards_the_planned_times(plan, flyable):
-    def mismatch(f):
-        out = []
-        for u, fu in zip(plan.uavs, f.uavs):
-            for s, leg in zip(u.segments, fu.legs):
-                out.append(abs((leg.duration_s - s.hover_s) / s.duration_s - 1))
-        return float(np.mean(out))
+def leg_times_of_exported(plan, tmp_path) -> dict[str, np.ndarray]:
+    """Per UAV: the flight time of each leg (hover excluded) of the plan's exported .waypoints read back from disk
+    and flown again by the navigation model, between node times found here (first pass within 5 m)."""
+    export_plan(plan, tmp_path, formats=("waypoints",))
+    out = {}
+    for u in plan.uavs:
+        track = predict_flight(read_waypoints(tmp_path / f"uav-{u.id}.waypoints"), plan.scenario.vehicle)
+        start = np.asarray(plan.scenario.uav(u.id).start, float)
+        xy = np.column_stack([track.east, track.north]) + start
+        t = [float(track.t[np.argmax(track.up >= plan.params.h_uav_m - 0.5)])]
+        for seg in u.segments:
+            end = np.asarray(seg.waypoints[-1], float)
+            near = (np.hypot(*(xy - end).T) <= 5.0) & (track.t > t[-1])
+            k = int(np.argmax(near))
+            d = np.hypot(*(xy - end).T)
+            while k + 1 < len(d) and d[k + 1] < d[k] - 0.2 * (track.t[k + 1] - track.t[k]):
+                k += 1
+            t.append(float(track.t[k]))
+        out[u.id] = np.diff(t) - np.array([s.hover_s for s in u.segments])
+    return out
 
-    plain = attach_flyable(plan, iterations=0).flyable
-    assert flyable.flyable.speed_iterations in (0, 1)
-    if flyable.flyable.speed_iterations == 1:
-        assert mismatch(flyable.flyable) < mismatch(plain)
-        assert flyable.flyable.objective <= plain.objective
-    # the missions written for the plan command the kept round's speeds
+
+def test_speed_iteration_runs_until_the_flight_stops_changing(plan, flyable, tmp_path):
+    """Checked on an independent re-flight of the written missions: one more round of the rule would change no
+    leg's speeds — each leg is flown within the match tolerance of its planned time, or says why not, truly."""
+    from mission_export.flyable import SPEED_MATCH_TOLERANCE
+
+    f = flyable.flyable
+    assert f.converged and 1 <= f.speed_iterations < SPEED_ITERATIONS
+    flown = leg_times_of_exported(flyable, tmp_path)
+    v_top = min(flyable.params.v_max_mps, flyable.scenario.vehicle.hold_speed_mps if flyable.scenario.vehicle
+                else flyable.params.v_max_mps)
     scaled = build_missions(flyable)
+    for u, fu in zip(flyable.uavs, f.uavs):
+        planned = np.array([s.duration_s for s in u.segments])
+        ratio = flown[u.id] / planned
+        stated = np.array([l.duration_s - s.hover_s for l, s in zip(fu.legs, u.segments)])
+        assert flown[u.id] == pytest.approx(stated, abs=0.2)           # the stated figures are this flight
+        path = scaled[u.id].timed_path
+        for j, leg in enumerate(fu.legs):
+            if leg.not_raised == "v_max":
+                assert ratio[j] > 1 + SPEED_MATCH_TOLERANCE
+                assert np.all(path.speed_mps[path.leg_index == j] >= v_top - 1e-6)
+            elif leg.not_raised == "":
+                assert abs(ratio[j] - 1) <= SPEED_MATCH_TOLERANCE + 0.005, (u.id, j, ratio[j])
+    # and the written missions command the kept speeds: raised where the legs were slow
     unscaled = build_missions(plan)
     for uid in scaled:
         a = [it.param2 for it in scaled[uid].items if it.command == 178]
         b = [it.param2 for it in unscaled[uid].items if it.command == 178]
         assert max(a) >= max(b) - 1e-9
+
+
+def test_legs_planned_at_v_max_are_recorded_as_not_raisable(plan, tmp_path):
+    """Every leg planned at V_max: none can be raised; each leg slower than planned says so, the iteration
+    ends at once (the flight cannot change), and summary.txt names them."""
+    from ebtas_mav.cli.plan import write_summary
+
+    v = plan.params.v_max_mps
+    uavs = []
+    for u in plan.uavs:
+        segs = tuple(dataclasses.replace(s, durations=np.asarray(s.lengths) / v,
+                                         duration_s=float(np.sum(np.asarray(s.lengths) / v))) for s in u.segments)
+        uavs.append(dataclasses.replace(u, segments=segs))
+    fast = dataclasses.replace(plan, uavs=tuple(uavs))
+    f = attach_flyable(fast).flyable
+    # one round may still lift the speeds the whole-second holds left a little below V_max up to it
+    assert f.converged and f.speed_iterations <= 2
+    slow = [(fu.id, l) for fu, u in zip(f.uavs, fast.uavs) for l, s in zip(fu.legs, u.segments)
+            if l.duration_s - s.hover_s > 1.02 * s.duration_s]
+    assert slow and all(l.not_raised == "v_max" for _, l in slow)
+    for m in build_missions(dataclasses.replace(fast, flyable=f)).values():
+        assert np.all(m.timed_path.speed_mps >= v - 1e-6)       # every piece commanded at V_max
+    back = load_plan(save_plan(dataclasses.replace(fast, flyable=f), tmp_path / "plan.json"))
+    assert back.flyable == f
+    write_summary(back, tmp_path / "summary.txt", stream=io.StringIO())
+    text = (tmp_path / "summary.txt").read_text()
+    assert "commanded at V_max already" in text and f"{slow[0][0]} {slow[0][1].from_id}->{slow[0][1].to_id}" in text
+    assert "converged" in text and "from the planned path (corridor 10 m)" in text
 
 
 def test_splines_fly_the_wavy_plan_faster_than_plain_waypoints(plan):
