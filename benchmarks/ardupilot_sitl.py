@@ -392,6 +392,7 @@ def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
             continue
         items = read_waypoints(plandir / f"uav-{uid}.waypoints")
         segments = uraw["segments"]
+        predicted_legs = next((fu["legs"] for fu in (raw.get("flyable") or {}).get("uavs", []) if fu["id"] == uid), [])
         ends = leg_end_seqs(items, segments, plan.origin)
         reached = {}
         for t, seq in log.commands_reached:
@@ -419,8 +420,9 @@ def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
                     pts = np.vstack([log.position_at(t0), xy[sel], log.position_at(t1)])
                     dev = float(polyline_distance(pts, seg["waypoints_enu_m"]).max())
                     flown_m = path_length(pts)
+            pred = predicted_legs[j].get("max_deviation_m") if j < len(predicted_legs) else None
             rows.append((f"{seg['from']}->{seg['to']}", plan_s, flown_s, cmd_s, end_seq, dev, flown_m,
-                         path_length(seg["waypoints_enu_m"])))
+                         path_length(seg["waypoints_enu_m"]), pred))
             tot_plan += plan_s
             if flown_s is None:
                 all_flown = False
@@ -435,13 +437,13 @@ def fly_scenario(scenario: Path, args, work: Path, out: list[str]) -> bool:
         say(f"UAV {uid} ({urep['status']}; {urep['points_reached']}/{urep['points_planned']} points; "
             f"{len(items)} items; tlog {urep.get('messages')} messages)")
         say(f"{'leg':<10} {'plan_s':>8} {'flown_s':>8} {'err':>7} {'cmd_s':>8} {'err':>7} {'end#':>5} "
-            f"{'maxdev_m':>8} {'flown_m':>8} {'plan_m':>8}")
+            f"{'maxdev_m':>8} {'flown_m':>8} {'plan_m':>8} {'pred_dev':>8}")
         pct = lambda a, b: "-" if a is None or not b else f"{100 * (a - b) / b:+.1f}%"  # noqa: E731
         num = lambda v, f="8.1f": f"{'-':>8}" if v is None else format(v, f)  # noqa: E731
-        for leg, plan_s, flown_s, cmd_s, end_seq, dev, flown_m, plan_m in rows:
+        for leg, plan_s, flown_s, cmd_s, end_seq, dev, flown_m, plan_m, pred in rows:
             say(f"{leg:<10} {plan_s:8.1f} {num(flown_s)} {pct(flown_s, plan_s):>7} {num(cmd_s)} "
                 f"{pct(cmd_s, plan_s):>7} {'-' if end_seq is None else end_seq:>5} {num(dev)} {num(flown_m)} "
-                f"{plan_m:8.0f}")
+                f"{plan_m:8.0f} {num(pred)}")
         say(f"{'total':<10} {tot_plan:8.1f} {num(tot_flown if all_flown else None)} "
             f"{pct(tot_flown if all_flown else None, tot_plan):>7} {num(tot_cmd if all_cmd else None)} "
             f"{pct(tot_cmd if all_cmd else None, tot_plan):>7}")
@@ -574,7 +576,8 @@ def main(argv: list[str] | None = None) -> int:
               "# plan_s: the plan's stated (flyable) leg time; flown_s: the report's (track within 5 m of each node,",
               "# from reaching the flight altitude); cmd_s: by the autopilot's 'Reached command #N' of the leg's end",
               "# item end# (the recordings' method; the first leg from reaching the flight altitude); maxdev_m: the",
-              "# largest horizontal distance of the flown track from the planned path over the leg."]
+              "# largest horizontal distance of the flown track from the planned path over the leg; pred_dev: the",
+              "# same of the track the plan's navigation model predicts (plan.json flyable max_deviation_m)."]
     for line in header:
         print(line, flush=True)
     out.extend(header)

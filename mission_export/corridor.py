@@ -17,9 +17,11 @@ stepping) and measures its largest distance from the leg's planned path; while a
    (the model: along the chord; ArduCopter passes a plain waypoint within ~1 m), at the cost of the corner's
    speed cap.
 
-A turn of :data:`REVERSAL_DEG` or more is flown over plain waypoints from the start (the turn's point and the next:
-the spline leaving a plain waypoint starts along the leg before it), as ArduCopter SITL overshot the spline
-reversals of fig7 by 15-16 m where the model turns at the point.  Every stop (a waypoint with a hold, and the
+A reversal (a turn of :data:`REVERSAL_DEG` or more) is flown over plain waypoints from the start (the turn's point
+and the next: the spline leaving a plain waypoint starts along the leg before it), as ArduCopter SITL overshot the
+spline reversals of fig7 by 15-16 m where the model turns at the point.  (Also tried on the SITL: the last 30 m
+into a reversal commanded at 3 m/s — the track 16.9 m off all the same, legs off their time by up to 17 %; only
+the turn's point plain — 11.1 m, legs off by up to 11 %.)  Every stop (a waypoint with a hold, and the
 last one) is a plain waypoint: a spline stop approached too fast is
 passed and flown back to (the model's "overrun", up to 110 m on the recorded k16 plan).  The speeds into a turn
 are the model's: a shaped corner's curvature caps the speed there, so the plan's flyable figures — flown by the
@@ -42,14 +44,14 @@ CORRIDOR_M = 10.0
 TARGET_FRACTION = 0.6
 #: Pieces at most this long are not split further [m] (twice the target of the default corridor).
 MIN_PIECE_M = 12.0
-#: A turn at least this sharp [deg] is flown over plain waypoints, the turn's and the next one: ArduCopter
-#: SITL passed a spline reversal (180 deg) 15-16 m straight on, where the model turns at the point (fig7).
-REVERSAL_DEG = 150.0
-#: How a reversal is flown: "slow" (spline waypoints, the last APPROACH_M before it at REVERSAL_SPEED_MPS) or
-#: "plain" (plain waypoints at the turn and the next point).
-REVERSAL_MODE = "slow"
-APPROACH_M = 30.0
-REVERSAL_SPEED_MPS = 3.0
+#: A turn at least this sharp [deg] (a reversal) is flown over plain waypoints, the turn's and the next one
+#: (:data:`PLAIN_REVERSALS`): ArduCopter SITL passed the spline reversals of fig7 (180 deg) 15-16 m straight on
+#: where the model turns at the point.  Not sharper turns too: the model times a plain waypoint inside a spline
+#: run 5-11 % off the SITL (with every turn from 150 deg plain, 9 of fig7's 22 legs were off their stated time
+#: by more than 5 %, the track within 8.2 m; without, 1 leg and 16.1 m).
+REVERSAL_DEG = 175.0
+#: Whether reversals are flown over plain waypoints at all (False: spline waypoints like every other turn).
+PLAIN_REVERSALS = True
 #: Rounds of the shaping (each splits or straightens at least one piece, or ends it).
 MAX_ROUNDS = 200
 
@@ -202,39 +204,6 @@ def turn_angles_deg(xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def slow_approaches(path: TimedPath, vertices, plain: np.ndarray) -> tuple[TimedPath, np.ndarray]:
-    """``path`` with the last :data:`APPROACH_M` before each of ``vertices`` (a point inserted there where the
-    piece is longer) commanded at most :data:`REVERSAL_SPEED_MPS`: the exporter writes a DO_CHANGE_SPEED before
-    it and one after the turn back to the speed before."""
-    for v in sorted(vertices, reverse=True):
-        k = v - 1
-        length = float(path.lengths_m[k])
-        if length > APPROACH_M + 2.0:
-            f = 1.0 - APPROACH_M / length
-            path, plain = _insert(path, k, f, plain)
-            k += 1
-        speed = path.speed_mps.copy()
-        dur = path.durations_s.copy()
-        speed[k] = min(speed[k], REVERSAL_SPEED_MPS)
-        dur[k] = float(path.lengths_m[k]) / speed[k]
-        path = TimedPath(path.xy, path.hold_s, dur, speed, path.node_ids, path.planned_arrival_s, path.leg_index)
-    return path, plain
-
-
-def _insert(path: TimedPath, k: int, f: float, plain: np.ndarray) -> tuple[TimedPath, np.ndarray]:
-    """``path`` with a shape point inserted on piece ``k`` at fraction ``f`` of it (the piece's speed, its time
-    shared by length)."""
-    xy = np.insert(path.xy, k + 1, path.xy[k] + f * (path.xy[k + 1] - path.xy[k]), axis=0)
-    dur = np.insert(path.durations_s, k + 1, (1 - f) * path.durations_s[k])
-    dur[k] = f * path.durations_s[k]
-    return (TimedPath(xy, np.insert(path.hold_s, k + 1, 0.0), dur, np.insert(path.speed_mps, k, path.speed_mps[k]),
-                      path.node_ids[:k + 1] + (None,) + path.node_ids[k + 1:],
-                      np.insert(path.planned_arrival_s, k + 1, path.planned_arrival_s[k] + f * (
-                          path.planned_arrival_s[k + 1] - path.planned_arrival_s[k])),
-                      np.insert(path.leg_index, k, path.leg_index[k])),
-            np.insert(np.asarray(plain, bool), k + 1, False))
-
-
 def split_pieces(path: TimedPath, pieces, plain: np.ndarray) -> tuple[TimedPath, np.ndarray]:
     """``path`` with each of ``pieces`` split at its midpoint (a shape point flown at the piece's speed, taking
     half its time), and ``plain`` extended so (the new point is a spline waypoint)."""
@@ -272,12 +241,10 @@ def shape_path(path: TimedPath, planned_legs: list[np.ndarray], target_m: float,
     plain = stops(path).copy()
     plain[0] = False
     turns = turn_angles_deg(path.xy)
-    reversals = [int(v) for v in np.flatnonzero(turns >= REVERSAL_DEG) if not stops(path)[v]]
-    if REVERSAL_MODE == "plain":
-        for v in reversals:
-            plain[v] = plain[v + 1] = True
-    else:
-        path, plain = slow_approaches(path, reversals, plain)
+    if PLAIN_REVERSALS:
+        for v in np.flatnonzero(turns >= REVERSAL_DEG):
+            if not stops(path)[v]:
+                plain[v] = plain[v + 1] = True
     within = max(2.0 * target_m, 20.0)
     before = None
     split = straightened = 0

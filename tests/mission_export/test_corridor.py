@@ -91,32 +91,27 @@ def fly_shaped(path, plain):
     return items, np.column_stack([track.east, track.north])[high], track.speed[high]
 
 
-@pytest.mark.parametrize("mode", ["slow", "plain"])
-def test_a_reversal_is_slowed_into_or_flown_over_plain_waypoints(mode, monkeypatch):
-    """A spline reversal overshot by 15 m on ArduCopter SITL: "slow" commands REVERSAL_SPEED_MPS over the last
-    APPROACH_M before it and the old speed after it; "plain" makes the turn and the next point plain waypoints.
-    Either way the model's flight turns within the corridor."""
+@pytest.mark.parametrize("plain_reversals", [True, False])
+def test_a_reversal_is_flown_over_plain_waypoints(plain_reversals, monkeypatch):
+    """A 180-degree turn (a spline reversal was overshot by 15 m on ArduCopter SITL): its point and the next are
+    plain waypoints, every other point but the stop a spline; the model's flight turns within the corridor
+    either way (the model flies a spline reversal through the point)."""
     import mission_export.corridor as corridor
 
-    monkeypatch.setattr(corridor, "REVERSAL_MODE", mode)
+    monkeypatch.setattr(corridor, "PLAIN_REVERSALS", plain_reversals)
     path, legs = reversal_path()
-    assert turn_angles_deg(path.xy)[2] > 170
+    assert turn_angles_deg(path.xy)[2] > corridor.REVERSAL_DEG
     shaped, plain, info = shape_path(path, legs, 6.0)
     corner = int(np.flatnonzero(np.all(np.isclose(shaped.xy, [600.0, 0.0]), axis=1))[0])
     items, flown, speed = fly_shaped(shaped, plain)
     assert distance_to_path(flown, path.xy).max() <= CORRIDOR
     nav = [it.command for it in items if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT)][1:]
     assert nav.count(NAV_WAYPOINT) == int(plain[1:].sum()) and plain[-1]
-    if mode == "plain":
-        assert plain[corner] and plain[corner + 1]
-    else:
-        assert not plain[1:-1].any()
-        approach = float(np.linalg.norm(shaped.xy[corner] - shaped.xy[corner - 1]))
-        assert approach == pytest.approx(corridor.APPROACH_M)
-        assert shaped.speed_mps[corner - 1] == corridor.REVERSAL_SPEED_MPS
-        assert shaped.speed_mps[corner] == 15.0 and shaped.speed_mps[corner - 2] == 15.0
+    assert (plain[corner] and plain[corner + 1]) == plain_reversals
+    assert plain[1:-1].sum() == (2 if plain_reversals else 0)
+    if plain_reversals:     # a plain reversal is a stop: the model turns there at rest
         at = int(np.argmin(np.linalg.norm(flown - [600.0, 0.0], axis=1)))
-        assert speed[at] <= corridor.REVERSAL_SPEED_MPS + 0.1        # through the turn at the approach speed
+        assert speed[at] < 0.5
 
 
 @pytest.mark.parametrize("seed", range(6))
