@@ -252,12 +252,14 @@ def _fence_polygon(path: TimedPath, uav, origin, margin_m: float | None) -> list
 
 def plan_export_options(plan, options: ExportOptions | None = None) -> ExportOptions:
     """``options`` (default: the defaults) with what they leave open decided for ``plan``: the waypoint kind its
-    flyable figures were made with, then the firmware and kind of its vehicle's autopilot
+    flyable figures were made with and the corridor their missions were shaped to, then the firmware and kind of its vehicle's autopilot
     (:meth:`ExportOptions.for_autopilot`)."""
     options = options or ExportOptions()
     flyable = plan.flyable
     if options.waypoint_kind is None and flyable and flyable.waypoints in WAYPOINT_KINDS:
         options = replace(options, waypoint_kind=flyable.waypoints)
+    if flyable:   # the corridor its missions were shaped to (None: a plan from before the shaping, unshaped)
+        options = replace(options, corridor_m=flyable.corridor_m)
     return options.for_autopilot(plan_vehicle(plan).autopilot)
 
 

@@ -139,3 +139,25 @@ def test_px4_and_unshaped_exports_are_not_touched(wavy):
     for m in unshaped.values():
         nav = [it.command for it in m.items if it.command in (NAV_WAYPOINT, NAV_SPLINE_WAYPOINT)][1:]
         assert set(nav) == {NAV_SPLINE_WAYPOINT}
+
+
+def test_a_plan_is_exported_as_its_flyable_figures_were_flown(wavy):
+    """build_missions of a plan with flyable figures shapes to the corridor recorded with them; a plan from before
+    the shaping (no corridor recorded) is exported unshaped, as its figures were flown."""
+    import dataclasses
+
+    from mission_export.export import commanded_plan
+    from mission_export.flyable import attach_flyable
+
+    flyable = attach_flyable(wavy, iterations=0)
+    assert flyable.flyable.corridor_m == CORRIDOR
+    shaped = build_missions(flyable)
+    for fu in flyable.flyable.uavs:
+        assert len(shaped[fu.id].items) == fu.items
+    old = dataclasses.replace(flyable, flyable=dataclasses.replace(flyable.flyable, corridor_m=None))
+    unshaped = build_missions(commanded_plan(wavy, flyable.flyable.speed_scales), ExportOptions(corridor_m=None))
+    for uid, m in build_missions(old).items():
+        assert [it.same_as(jt) for it, jt in zip(m.items, unshaped[uid].items)] == [True] * len(m.items)
+        assert len(m.items) == len(unshaped[uid].items) <= len(shaped[uid].items)
+        assert len(m.items) < len(shaped[uid].items) or any(
+            not it.same_as(jt) for it, jt in zip(m.items, shaped[uid].items))      # shaping changed the mission
