@@ -17,9 +17,9 @@ stepping) and measures its largest distance from the leg's planned path; while a
    (the model: along the chord; ArduCopter passes a plain waypoint within ~1 m), at the cost of the corner's
    speed cap.
 
-A reversal (a turn of :data:`REVERSAL_DEG` or more) is flown over plain waypoints from the start (the turn's point
-and the next: the spline leaving a plain waypoint starts along the leg before it), as ArduCopter SITL overshot the
-spline reversals of fig7 by 15-16 m where the model turns at the point.  (Also tried on the SITL: the last 30 m
+Optionally (:data:`PLAIN_REVERSALS`, off by default: see there) a reversal is flown over plain waypoints from the
+start (the turn's point and the next: the spline leaving a plain waypoint starts along the leg before it), as
+ArduCopter SITL overshot the spline reversals of fig7 by 15-16 m where the model turns at the point.  (Also tried on the SITL: the last 30 m
 into a reversal commanded at 3 m/s — the track 16.9 m off all the same, legs off their time by up to 17 %; only
 the turn's point plain — 11.1 m, legs off by up to 11 %.)  Every stop (a waypoint with a hold, and the
 last one) is a plain waypoint: a spline stop approached too fast is
@@ -44,14 +44,16 @@ CORRIDOR_M = 10.0
 TARGET_FRACTION = 0.6
 #: Pieces at most this long are not split further [m] (twice the target of the default corridor).
 MIN_PIECE_M = 12.0
-#: A turn at least this sharp [deg] (a reversal) is flown over plain waypoints, the turn's and the next one
-#: (:data:`PLAIN_REVERSALS`): ArduCopter SITL passed the spline reversals of fig7 (180 deg) 15-16 m straight on
-#: where the model turns at the point.  Not sharper turns too: the model times a plain waypoint inside a spline
-#: run 5-11 % off the SITL (with every turn from 150 deg plain, 9 of fig7's 22 legs were off their stated time
-#: by more than 5 %, the track within 8.2 m; without, 1 leg and 16.1 m).
+#: With :data:`PLAIN_REVERSALS`, a turn at least this sharp [deg] (a reversal) is flown over plain waypoints, the
+#: turn's and the next one: ArduCopter SITL passed the spline reversals of fig7 (180 deg) 15-16 m straight on
+#: where the model turns at the point.
 REVERSAL_DEG = 175.0
-#: Whether reversals are flown over plain waypoints at all (False: spline waypoints like every other turn).
-PLAIN_REVERSALS = True
+#: Off by default: the model times a plain waypoint inside a spline run 5-14 % slower than ArduCopter SITL flies
+#: it (it brakes for it at the spline's gentler limits, the SITL brakes late and hard), and a leg flown that much
+#: faster than stated loses data: on random-k28 two legs were "data late".  Measured on the SITL (fig7): every
+#: turn from 150 deg plain, the track within 8.2 m of the planned path but 9 of 22 legs 5-11 % off their stated
+#: time; from 175 deg, 12.7 m and 5 legs (up to 19 %); none plain, 16.1 m and 1 leg (-5.8 %).
+PLAIN_REVERSALS = False
 #: Rounds of the shaping (each splits or straightens at least one piece, or ends it).
 MAX_ROUNDS = 200
 
