@@ -189,29 +189,29 @@ def _cli(capsys, *argv):
 
 def test_cli_refuses_a_plan_over_the_battery_and_rebalances_on_request(tmp_path, capsys):
     """The command line compares the flyable figures (the exported mission as the vehicle flies it, about 25 %
-    above the idealised on these short legs), so its battery is 13.5 Wh: enough for the idealised plan of UAV a
-    (35.9 kJ with take-off and landing), not for its flyable one (39.7 kJ)."""
+    above the idealised on these short legs), so its battery is 13.4 Wh: enough for the idealised plan of UAV a
+    (35.9 kJ with take-off and landing), not for its flyable one (38.7 kJ with the shaped missions)."""
     src = save_scenario(scenario_from_dict(SMALL), tmp_path / "s.toml")
     out = tmp_path / "plan"
     common = ("plan", src, "--no-outer-loop", "--workers", 1, "--no-plots", "--no-missions", "--out", out,
-              "--battery-wh", 13.5)
+              "--battery-wh", 13.4)
     code, stdout, err = _cli(capsys, *common)
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("ebtas: error: battery: UAV a needs ")
     m = re.search(r"UAV a needs (\d+\.\d) kJ \(planned E_i (\d+\.\d) kJ as flown by the vehicle \+ take-off and "
-                  r"landing 22\.2 kJ\), (\d+\.\d) kJ .* allows \(38\.9 kJ: 13\.5 Wh less the 20 % reserve\)", err)
+                  r"landing 22\.2 kJ\), (\d+\.\d) kJ .* allows \(38\.6 kJ: 13\.4 Wh less the 20 % reserve\)", err)
     assert m, err
     assert float(m.group(1)) == pytest.approx(float(m.group(2)) + 22.2, abs=0.11)
     assert not (out / "plan.json").exists()                       # nothing written for a refused plan
 
     code, stdout, err = _cli(capsys, *common, "--rebalance")
     assert code == 0, err
-    assert "rebalance: moved 2 point(s) (s2 b->a, s3 a->b); cost dP0 " in stdout
+    assert "rebalance: moved 2 point(s) (s1 a->b, s4 b->a); cost dP0 " in stdout
     needs, budget = independent_needs(out / "plan.json")
-    assert budget == pytest.approx(38_880.0)
+    assert budget == pytest.approx(38_592.0)
     assert json.loads((out / "plan.json").read_text())["flyable"]   # the figures of the new routes
     assert all(n <= budget for n in needs.values()), needs
-    assert "budget 38.9 kJ per UAV" in stdout
+    assert "budget 38.6 kJ per UAV" in stdout
 
     code, _, err = _cli(capsys, "plan", src, "--workers", 1, "--out", out, "--battery-wh", -3)
     assert code == 2 and "vehicle.battery_wh: must be a number > 0 [Wh], got -3.0" in err
@@ -223,7 +223,7 @@ def test_the_battery_the_refusal_names_plans_and_one_wh_less_is_refused(tmp_path
     src = save_scenario(scenario_from_dict(SMALL), tmp_path / "s.toml")
     common = ("plan", src, "--no-outer-loop", "--workers", 1, "--no-plots", "--no-missions", "--out",
               tmp_path / "plan")
-    code, _, err = _cli(capsys, *common, "--battery-wh", 13.5)
+    code, _, err = _cli(capsys, *common, "--battery-wh", 13.4)
     assert code == 2 and err.count("\n") == 1
     m = re.search(r"; plan with --battery-wh (\d+) \(the least battery that fits; or battery_wh in the scenario's "
                   r"\[vehicle\] table\), or with --rebalance to move points to other UAVs$", err.strip())
