@@ -59,22 +59,14 @@ MAX_ROUNDS = 200
 
 
 def polyline_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Horizontal distance of each point (m, 2) from the polyline ``path`` (n, 2) [m]."""
+    """Horizontal distance of each point (m, 2) from the polyline ``path`` (n, 2) [m] (shapely/GEOS)."""
+    import shapely
+
     p = np.asarray(points, float).reshape(-1, 2)
     q = np.asarray(path, float).reshape(-1, 2)
     if len(q) == 1:
         return np.hypot(*(p - q[0]).T)
-    a, b = q[:-1], q[1:]
-    ab = b - a
-    len2 = np.maximum((ab ** 2).sum(axis=1), 1e-12)
-    out = np.full(len(p), np.inf)
-    for lo in range(0, len(a), 256):  # bounded memory on long paths
-        aa, bb, l2 = a[lo:lo + 256], ab[lo:lo + 256], len2[lo:lo + 256]
-        ap = p[:, None, :] - aa[None, :, :]
-        u = np.clip((ap * bb[None]).sum(axis=2) / l2[None], 0.0, 1.0)
-        closest = aa[None] + u[..., None] * bb[None]
-        out = np.minimum(out, np.hypot(*(p[:, None, :] - closest).transpose(2, 0, 1)).min(axis=1))
-    return out
+    return shapely.distance(shapely.points(p), shapely.linestrings(q))
 
 
 def stops(path: TimedPath) -> np.ndarray:
