@@ -6,8 +6,9 @@ session.
 The plans are made once by this checkout (``ebtas plan EXAMPLE --seed 1``, ArduPilot and PX4 vehicles); every
 version then loads the same ``plan.json`` and attaches its flyable figures in a fresh process (imports, and the
 compiled models' start, outside the timing), in this process only (no pool), ``--runs`` times, versions
-alternating.  Printed per plan: the median seconds per version, the median of the per-run ratios, and whether
-the flyable objective is the same to 1e-9.
+alternating.  Printed per plan: the median seconds per version, the median of the per-run ratios, whether the
+flyable objective is the same to 1e-9, and the speed-iteration rounds each version flew (a version that iterates
+further flies more).
 """
 from __future__ import annotations
 
@@ -31,13 +32,15 @@ plan = load_plan(sys.argv[1])
 attach_flyable(plan)                      # warm: imports, the compiled models' start
 t = time.perf_counter()
 flyable = attach_flyable(plan).flyable
-print(json.dumps({"s": time.perf_counter() - t, "objective": flyable.objective}))
+print(json.dumps({"s": time.perf_counter() - t, "objective": flyable.objective,
+                  "rounds": flyable.speed_iterations}))
 """
 
 
 def _time(checkout: Path, plan: Path) -> dict:
     out = subprocess.run([sys.executable, "-c", CHILD, str(plan)], env={"PYTHONPATH": str(checkout),
-                         "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"}, capture_output=True, text=True, check=True)
+                         "PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"}, cwd=str(checkout),   # -c: cwd first
+                         capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -52,7 +55,7 @@ def main(argv=None) -> int:
     lines = [f"# python benchmarks/flight_prediction.py {' '.join(sys.argv[1:])}",
              "# versions: " + ", ".join(f"{v} ({_head(v)})" for v in versions), ""]
     head = f"{'plan':<16} " + " ".join(f"{'s v' + str(i):>8}" for i in range(len(versions))) + " " + " ".join(
-        f"{'v0/v' + str(i):>8}" for i in range(1, len(versions))) + "  same objective"
+        f"{'v0/v' + str(i):>8}" for i in range(1, len(versions))) + "  same objective  rounds"
     lines.append(head)
     for name, (example, autopilot) in PLANS.items():
         out = work / name.replace(" ", "-")
@@ -67,7 +70,8 @@ def main(argv=None) -> int:
         ratios = [statistics.median(a["s"] / b["s"] for a, b in zip(runs[0], runs[i])) for i in range(1, len(runs))]
         same = all(abs(rs[0]["objective"] / runs[0][0]["objective"] - 1) < 1e-9 for rs in runs)
         lines.append(f"{name:<16} " + " ".join(f"{m:>8.2f}" for m in med) + " "
-                     + " ".join(f"{r:>8.3f}" for r in ratios) + f"  {same}")
+                     + " ".join(f"{r:>8.3f}" for r in ratios) + f"  {same!s:<14}  "
+                     + "/".join(str(rs[0]["rounds"]) for rs in runs))
         print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
     print(text)
