@@ -35,6 +35,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ebtas_mav.vehicle.navigation import spline_piece
+
 from .timed_path import TimedPath
 
 #: The corridor the issue states: every sample of the flown track within this of the planned path [m].
@@ -93,38 +95,18 @@ def _navigator():
 def _piece_curve(window: tuple[float, ...], spline: tuple[bool, ...], index: int) -> np.ndarray:
     """The model's curve of piece ``index`` of the run stretch ``window`` (flattened points) whose legs are
     ``spline``: a piece's curve depends only on its two points, the one before and the one after, and the kinds
-    of their legs, so a window of at most four points gives it exactly.  The cubic Hermite curve of
-    ``Navigator._curve`` (its tangents and their 4-chord bound, sampled as it samples them), evaluated for the one
-    piece (``Navigator._curve`` walks its whole polyline to find the points again: 100x slower);
-    ``tests/mission_export/test_corridor.py`` checks the two agree."""
+    of their legs, so a window of at most four points gives it exactly: the model's own
+    :func:`~ebtas_mav.vehicle.navigation.spline_piece`, as ``Navigator._curve`` builds its path of them
+    (``tests/mission_export/test_corridor.py`` checks the two agree)."""
     points = np.asarray(window, float).reshape(-1, 2)
     flags = spline
-    j, n = index, len(points) - 1
+    j = index
     p0, p1 = points[j], points[j + 1]
     chord = float(np.hypot(*(p1 - p0)))
     if not flags[j] or chord <= 0:
         return points[j:j + 2].copy()
     fit = _navigator().fit
-    gain = fit.spline_tangent_gain
-    if j == 0:
-        m0 = 0.1 * (p1 - p0)
-    elif not flags[j - 1]:
-        m0 = points[j] - points[j - 1]
-    else:
-        m0 = gain * (p1 - points[j - 1])
-    if j + 1 >= n:
-        m1 = 0.1 * (p1 - p0)
-    elif not flags[j + 1]:
-        m1 = points[j + 2] - p1
-    else:
-        m1 = gain * (points[j + 2] - p0)
-    total = float(np.hypot(*m0) + np.hypot(*m1))
-    limit = fit.spline_tangent_scale * 4.0 * chord
-    if total > limit > 0:
-        m0, m1 = m0 * (limit / total), m1 * (limit / total)
-    u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[:, None]
-    h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
-    return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+    return spline_piece(points, flags, j, fit.spline_tangent_gain, fit.spline_tangent_scale)
 
 
 def _piece_keys(path: TimedPath, plain: np.ndarray) -> list[tuple]:

@@ -624,43 +624,15 @@ class Navigator(MissionStepper):
 
     def _curve(self, points: np.ndarray, spline_legs: np.ndarray, gain: float):
         """The dense polyline through ``points`` (straight legs straight, spline legs cubic Hermite curves with
-        tangent gain ``gain``, see ``tangents``), its along-track positions and those of the points."""
+        tangent gain ``gain``, :func:`spline_piece`), its along-track positions and those of the points."""
         n = len(points) - 1
-
-        def tangents(j):
-            """End tangents of spline leg j (du units): from a stop a tenth of the chord; after or before a straight
-            leg along it; between spline legs ``gain`` times the vector from the previous to the next waypoint;
-            both scaled down together when they add up to more than ``4 chords * Fit.spline_tangent_scale``."""
-            p0, p1 = points[j], points[j + 1]
-            if j == 0:
-                m0 = 0.1 * (p1 - p0)
-            elif not spline_legs[j - 1]:
-                m0 = points[j] - points[j - 1]
-            else:
-                m0 = gain * (p1 - points[j - 1])
-            if j + 1 >= n:
-                m1 = 0.1 * (p1 - p0)
-            elif not spline_legs[j + 1]:
-                m1 = points[j + 2] - p1
-            else:
-                m1 = gain * (points[j + 2] - p0)
-            total = float(np.hypot(*m0) + np.hypot(*m1))
-            limit = self.fit.spline_tangent_scale * 4.0 * float(np.hypot(*(p1 - p0)))
-            if total > limit > 0:
-                m0, m1 = m0 * (limit / total), m1 * (limit / total)
-            return m0, m1
-
         pieces = [points[:1]]
         for j in range(n):
             p0, p1 = points[j], points[j + 1]
-            chord = float(np.hypot(*(p1 - p0)))
-            if not spline_legs[j] or chord <= 0:
+            if not spline_legs[j] or float(np.hypot(*(p1 - p0))) <= 0:
                 pieces.append(p1[None, :])
                 continue
-            m0, m1 = tangents(j)
-            u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[1:, None]
-            h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
-            pieces.append(h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1)
+            pieces.append(spline_piece(points, spline_legs, j, gain, self.fit.spline_tangent_scale)[1:])
         xy = np.vstack(pieces)
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
         # each piece ends at its leg's end point (at u = 1 the Hermite basis is exactly (0, 0, 1, 0))
@@ -789,6 +761,36 @@ class Navigator(MissionStepper):
             self.v_east, self.v_north = v * (x1 - x0) / length, v * (y1 - y0) / length
         else:
             self.v_east = self.v_north = 0.0
+
+def spline_piece(points: np.ndarray, spline_legs, j: int, gain: float, tangent_scale: float) -> np.ndarray:
+    """The flown curve of spline leg ``j`` of the run through ``points`` (``spline_legs``: per leg, whether it
+    ends at a spline waypoint), from ``points[j]`` to ``points[j + 1]``: a cubic Hermite curve sampled every
+    ~2 m (at least 8 pieces).  Its end tangents (du units): from a stop a tenth of the chord; after or before a
+    straight leg along it; between spline legs ``gain`` times the vector from the previous to the next waypoint;
+    both scaled down together when they add up to more than ``4 chords * tangent_scale``."""
+    n = len(points) - 1
+    p0, p1 = points[j], points[j + 1]
+    chord = float(np.hypot(*(p1 - p0)))
+    if j == 0:
+        m0 = 0.1 * (p1 - p0)
+    elif not spline_legs[j - 1]:
+        m0 = points[j] - points[j - 1]
+    else:
+        m0 = gain * (p1 - points[j - 1])
+    if j + 1 >= n:
+        m1 = 0.1 * (p1 - p0)
+    elif not spline_legs[j + 1]:
+        m1 = points[j + 2] - p1
+    else:
+        m1 = gain * (points[j + 2] - p0)
+    total = float(np.hypot(*m0) + np.hypot(*m1))
+    limit = tangent_scale * 4.0 * chord
+    if total > limit > 0:
+        m0, m1 = m0 * (limit / total), m1 * (limit / total)
+    u = np.linspace(0.0, 1.0, max(8, int(math.ceil(chord / 2.0))) + 1)[:, None]
+    h00, h10, h01, h11 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2, u ** 3 - u ** 2
+    return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+
 
 def _curvature(xy: np.ndarray, s: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
     """The curvature [1/m] of a dense polyline at its inner vertices (their along-track positions, the
