@@ -871,6 +871,36 @@ def _fly_run(nav: Navigator, dt: float, every: int, n: int, emit, reached: dict[
     return steps
 
 
+def _fly_vertical(nav: Navigator, dt: float, every: int, n: int, emit, max_time_s: float) -> int:
+    """The take-off climb or the landing's descent of ``nav`` by the compiled kernels
+    (:func:`~ebtas_mav.vehicle.run_kernel.fly_climb`, :func:`~ebtas_mav.vehicle.run_kernel.fly_descent`: the
+    arithmetic of :meth:`Navigator._step_takeoff` and :meth:`Navigator._step_land`) up to the step that ends it,
+    which :meth:`Navigator.step` flies.  Returns the step count."""
+    from .run_kernel import ROW_BUFFER, ROW_FIELDS, fly_climb, fly_descent
+
+    buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
+    if nav.phase == "takeoff":
+        ax = nav.vertical
+        state = np.array([ax.s, ax.v, ax.a, nav.time, n], float)
+        n_rows = fly_climb(state, nav.profile.climb_mps, nav.fit.vertical_accel_mps2, nav.fit.vertical_jerk_mps3,
+                           nav._climb_to, dt, every, max_time_s, nav.east, nav.north, nav.v_east, nav.v_north,
+                           buffer)
+        ax.s, ax.v, ax.a, nav.time, steps = state.tolist()
+        nav.up = ax.s
+    else:
+        state = np.array([nav.up, nav.time, n, nav.climb], float)
+        n_rows = fly_descent(state, nav.profile.descent_mps, nav.profile.land_mps, LAND_ALT_LOW_M, dt, every,
+                             max_time_s, nav.east, nav.north, buffer)
+        up, nav.time, steps, climb = state.tolist()
+        if int(steps) > n:
+            nav.v_east = nav.v_north = 0.0
+            nav.up = up
+            nav.vertical = Axis(up, climb, 0.0)
+    if n_rows:
+        emit(samples(buffer[:n_rows]))
+    return int(steps)
+
+
 def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
                 start: tuple[float, float, float] = (0.0, 0.0, 0.0), vertical_speed: float = 0.0,
                 fit: Fit = DEFAULT_FIT, dt: float = 0.05, sample_s: float = 0.1, max_time_s: float = 36_000.0,
@@ -885,7 +915,10 @@ def fly_mission(items: Sequence[NavItem], profile: VehicleProfile | None = None,
         if (nav.phase == "run" and nav._run is not None and nav._next_wp < len(nav._run.seqs) and not nav._pending
                 and nav._fast_path()):
             steps = _fly_run(nav, dt, every, n, emit, reached, max_time_s)
-            return steps if steps > n else None     # no step flown (an overrun begins): Navigator.step flies on
-        return None
+        elif nav.phase in ("takeoff", "land") and not nav._pending:
+            steps = _fly_vertical(nav, dt, every, n, emit, max_time_s)
+        else:
+            return None
+        return steps if steps > n else None     # no step flown (an overrun, the top, touch-down): step flies it
 
     return record_flight(nav, dt, sample_s, max_time_s, fast_run)

@@ -341,3 +341,54 @@ def fly_px4_run(state, s_points, points_x, points_y, ups, speeds, caps_s, caps_v
     state[0], state[1], state[2], state[3] = s, v, a, time
     state[4], state[5], state[6], state[7], state[8] = next_wp, cruise, settled, n, level_left
     return n_rows, n_passed
+
+
+@njit(cache=True)
+def fly_climb(state, v_target, accel, jerk, climb_to, dt, every, max_time_s, east, north, v_east, v_north, rows):
+    """:meth:`Navigator._step_takeoff <.navigation.Navigator._step_takeoff>`, step for step, from ``state`` =
+    ``[s, v, a, time, n]`` (the vertical axis; updated in place) until the step that reaches ``climb_to`` (not
+    flown here: the navigator's ``step`` ends the take-off), ``max_time_s`` or ``rows`` full; returns the rows."""
+    s, v, a, time, n = state[0], state[1], state[2], state[3], int(state[4])
+    none = np.empty(0)
+    ids = np.empty(1, np.int64)
+    n_rows = 0
+    while time < max_time_s and n_rows < rows.shape[0]:
+        before = (s, v, a, time)
+        time += dt
+        s, v, a = _axis_step(s, v, a, v_target, dt, accel, accel, accel, jerk, 0.0, climb_to + 1e-6, none, none,
+                             ids, 0, ids)
+        if s >= climb_to - ARRIVE_M or (v < 0.05 and climb_to - s < 0.05):
+            s, v, a = climb_to, 0.0, 0.0
+        if s >= climb_to - ARRIVE_M:
+            s, v, a, time = before
+            break
+        n += 1
+        if n % every == 0:
+            _sample(rows, n_rows, time, (east, north, s, v_east, v_north), 0.0, v)
+            n_rows += 1
+    state[0], state[1], state[2], state[3], state[4] = s, v, a, time, n
+    return n_rows
+
+
+@njit(cache=True)
+def fly_descent(state, descent, land, low_alt, dt, every, max_time_s, east, north, rows):
+    """:meth:`Navigator._step_land <.navigation.Navigator._step_land>`, step for step, from ``state`` = ``[up,
+    time, n, climb]`` (updated in place) until the step that touches down (not flown here), ``max_time_s`` or
+    ``rows`` full; returns the rows."""
+    up, time, n, climb = state[0], state[1], int(state[2]), state[3]
+    n_rows = 0
+    while time < max_time_s and n_rows < rows.shape[0]:
+        speed = descent if up > low_alt else land
+        new = up - speed * (dt)
+        new = new if new > 0.0 else 0.0
+        if new <= 0.0:
+            break
+        time += dt
+        up, climb = new, -speed
+        n += 1
+        if n % every == 0:
+            _sample(rows, n_rows, time, (east, north, up, 0.0, 0.0), 0.0, climb)
+            n_rows += 1
+    state[0], state[1], state[2], state[3] = up, time, n, climb
+    return n_rows
+
