@@ -180,9 +180,28 @@ def turn_angles_deg(xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def split_pieces(path: TimedPath, pieces, plain: np.ndarray) -> tuple[TimedPath, np.ndarray]:
+#: Where a piece is split: its midpoint, else the first of these fractions that keeps the shape point clear of
+#: every cruise point (``avoid``).
+SPLIT_FRACTIONS = (0.5, 0.35, 0.65, 0.25, 0.75)
+
+
+def _split_fraction(a: np.ndarray, b: np.ndarray, avoid: np.ndarray | None, clear_m: float) -> float:
+    """The fraction of the piece ``a -> b`` to split it at: a shape point within ``clear_m`` of a cruise point
+    would be taken for a visit of it (a vehicle, or the mock, reaching a waypoint there is at that point)."""
+    if avoid is None or not len(avoid):
+        return 0.5
+    for f in SPLIT_FRACTIONS:
+        p = a + f * (b - a)
+        if np.hypot(avoid[:, 0] - p[0], avoid[:, 1] - p[1]).min() > clear_m:
+            return f
+    return 0.5
+
+
+def split_pieces(path: TimedPath, pieces, plain: np.ndarray, avoid: np.ndarray | None = None,
+                 clear_m: float = 0.0) -> tuple[TimedPath, np.ndarray]:
     """``path`` with each of ``pieces`` split at its midpoint (a shape point flown at the piece's speed, taking
-    half its time), and ``plain`` extended so (the new point is a spline waypoint)."""
+    its share of the time), or off it where the midpoint lies within ``clear_m`` of a cruise point of ``avoid``
+    (:func:`_split_fraction`), and ``plain`` extended so (the new point is a spline waypoint)."""
     pieces = sorted(set(int(k) for k in pieces))
     if not pieces:
         return path, plain
@@ -191,14 +210,16 @@ def split_pieces(path: TimedPath, pieces, plain: np.ndarray) -> tuple[TimedPath,
                                                   list(path.planned_arrival_s), list(path.leg_index))
     flags = list(plain)
     for k in reversed(pieces):
-        mid = 0.5 * (np.asarray(xy[k]) + np.asarray(xy[k + 1]))
+        a, b = np.asarray(xy[k], float), np.asarray(xy[k + 1], float)
+        f = _split_fraction(a, b, avoid, clear_m)
+        mid = 0.5 * (a + b) if f == 0.5 else a + f * (b - a)
         xy.insert(k + 1, mid)
         hold.insert(k + 1, 0.0)
         nodes.insert(k + 1, None)
-        planned.insert(k + 1, 0.5 * (planned[k] + planned[k + 1]))
+        planned.insert(k + 1, 0.5 * (planned[k] + planned[k + 1]) if f == 0.5
+                       else planned[k] + f * (planned[k + 1] - planned[k]))
         flags.insert(k + 1, False)
-        half = 0.5 * dur[k]
-        dur[k:k + 1] = [half, half]
+        dur[k:k + 1] = [f * dur[k], (1.0 - f) * dur[k]]
         speed.insert(k, speed[k])
         legs.insert(k, legs[k])
     return (TimedPath(np.array(xy, float), np.array(hold, float), np.array(dur, float), np.array(speed, float),
@@ -207,13 +228,14 @@ def split_pieces(path: TimedPath, pieces, plain: np.ndarray) -> tuple[TimedPath,
 
 
 def shape_path(path: TimedPath, planned_legs: list[np.ndarray], target_m: float,
-               min_piece_m: float = MIN_PIECE_M, max_rounds: int = MAX_ROUNDS
-               ) -> tuple[TimedPath, np.ndarray, dict]:
+               min_piece_m: float = MIN_PIECE_M, max_rounds: int = MAX_ROUNDS, avoid: np.ndarray | None = None,
+               clear_m: float = 0.0) -> tuple[TimedPath, np.ndarray, dict]:
     """The mission path and which vertices are plain waypoints so that every piece's predicted path lies within
     ``target_m`` of its leg's planned path (``planned_legs[leg]``, the plan's waypoints); see the module
     docstring.  Returns the path, the per-vertex plain flags and a summary (``before_m``/``after_m``: the largest
     predicted deviation before and after, exact up to ``max(2 target, 20 m)`` (beyond, at least that), ``split``/``plain``: how many points were added / made plain,
-    ``rounds``)."""
+    ``rounds``).  ``avoid``, ``clear_m``: no shape point within ``clear_m`` of these cruise points where a split
+    can help it (:func:`split_pieces`)."""
     plain = stops(path).copy()
     plain[0] = False
     turns = turn_angles_deg(path.xy)
@@ -250,7 +272,7 @@ def shape_path(path: TimedPath, planned_legs: list[np.ndarray], target_m: float,
             plain[v] = True
         straightened += len(to_plain)
         split += len(to_split)
-        path, plain = split_pieces(path, to_split, plain)
+        path, plain = split_pieces(path, to_split, plain, avoid, clear_m)
     dev = piece_deviations(path, plain, planned_legs, within)
     return path, plain, {"before_m": before or 0.0, "after_m": float(dev.max()) if len(dev) else 0.0,
                          "split": split, "plain": int(straightened), "rounds": rounds}

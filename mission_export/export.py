@@ -163,8 +163,11 @@ def _mission_for(plan, uav_plan, options: ExportOptions) -> Mission:
         flown = command_speeds(simplified, params.v_max_mps, options.speed_options(scale))
         plain = None
         if options.corridor_m is not None and options.waypoint_kind == "spline":
+            # no shape point where it would be taken for a visit of a cruise point (the vehicle's acceptance
+            # radius and a metre: the mock's capture)
             flown, plain, shaped = shape_path(flown, [np.asarray(s.waypoints, float) for s in uav_plan.segments],
-                                              TARGET_FRACTION * options.corridor_m)
+                                              TARGET_FRACTION * options.corridor_m, avoid=scenario.point_xy,
+                                              clear_m=options.shape_acceptance_m + 2.0)
         items = build_items(flown, np.array(uav.start, float), params.h_uav_m, plan.origin, options.item_options(),
                             plain)
         bare = len(simplified.xy) == len(simplified.route_vertex_indices)

@@ -161,3 +161,22 @@ def test_a_plan_is_exported_as_its_flyable_figures_were_flown(wavy):
         assert len(m.items) == len(unshaped[uid].items) <= len(shaped[uid].items)
         assert len(m.items) < len(shaped[uid].items) or any(
             not it.same_as(jt) for it, jt in zip(m.items, shaped[uid].items))      # shaping changed the mission
+
+
+def test_a_split_keeps_clear_of_other_cruise_points():
+    """A shape point where another UAV's cruise point is would be taken for a visit of it (the mock captured that
+    point's data and mis-counted a leg): the split moves along the piece, the piece's time is kept."""
+    from mission_export.corridor import split_pieces
+
+    xy = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 80.0]])
+    path = TimedPath(xy, np.zeros(3), np.array([10.0, 8.0]), np.array([10.0, 10.0]), ("s", None, "e"),
+                     np.array([0.0, 10.0, 18.0]), np.array([0, 0]))
+    plain = np.zeros(3, bool)
+    free, _ = split_pieces(path, [0], plain)
+    assert np.allclose(free.xy[1], [50.0, 0.0])
+    foreign = np.array([[51.0, 1.5]])
+    moved, flags = split_pieces(path, [0], plain, avoid=foreign, clear_m=7.0)
+    assert np.hypot(*(moved.xy[1] - foreign[0])) > 7.0 and moved.xy[1][1] == 0.0
+    assert moved.durations_s[:2].sum() == pytest.approx(10.0) and len(flags) == 4
+    f = moved.xy[1][0] / 100.0
+    assert moved.durations_s[0] == pytest.approx(10.0 * f) and moved.planned_arrival_s[1] == pytest.approx(10.0 * f)
