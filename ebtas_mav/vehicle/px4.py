@@ -600,14 +600,13 @@ def _fly_run(nav: Px4Navigator, dt: float, every: int, n: int, emit, reached: di
     run = nav._run
     if nav.phase != "run" or run is None or nav._reached_stop or nav.time < nav._depart_at:
         return None
-    from .run_kernel import ROW_BUFFER, ROW_FIELDS, fly_px4_run, position
+    from .run_kernel import ROW_BUFFER, ROW_FIELDS, fly_px4_run
 
     ax, fit = nav._axis, nav.fit
-    arrays = run.kernel_arrays()
     state = np.array([ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav.cruise, nav.settled, n, nav._level_left], float)
     buffer = np.empty((ROW_BUFFER, ROW_FIELDS))
     passed = np.empty((len(run.seqs), 2))
-    n_rows, n_passed = fly_px4_run(state, *arrays, nav.params.nav_acc_rad, nav.accel, nav.decel, nav.decel_land,
+    n_rows, n_passed = fly_px4_run(state, *run.kernel_arrays(), nav.params.nav_acc_rad, nav.accel, nav.decel, nav.decel_land,
                                    nav.jerk, fit.creep_fraction, fit.creep_tau_s, nav.tilt_speed, fit.level_gain,
                                    dt, every, max_time_s, buffer, passed)
     steps = int(state[7])
@@ -620,8 +619,5 @@ def _fly_run(nav: Px4Navigator, dt: float, every: int, n: int, emit, reached: di
     s, v, a, time, next_wp, cruise, settled, _, level_left = state.tolist()
     ax.s, ax.v, ax.a, nav.time, nav._next_wp, nav.cruise, nav.settled = s, v, a, time, int(next_wp), cruise, settled
     nav._level_left = level_left
-    nav.east, nav.north, up, nav.v_east, nav.v_north = position(s, v, arrays[0], arrays[1], arrays[2], arrays[0],
-                                                               arrays[3])
-    nav.up = up - level_left                 # Px4Navigator._set_position
-    nav.climb = fit.level_gain * level_left
+    nav._set_position(s, v)
     return steps

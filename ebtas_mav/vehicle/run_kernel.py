@@ -379,7 +379,7 @@ def fly_descent(state, descent, land, low_alt, dt, every, max_time_s, east, nort
     n_rows = 0
     while time < max_time_s and n_rows < rows.shape[0]:
         speed = descent if up > low_alt else land
-        new = up - speed * (dt)
+        new = up - speed * dt
         new = new if new > 0.0 else 0.0
         if new <= 0.0:
             break
